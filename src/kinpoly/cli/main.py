@@ -1,0 +1,187 @@
+"""The ``kinpoly`` command: one subcommand per user task, thin over the library layers.
+
+Every subcommand prints human-readable text, or one JSON object with ``--json``. A user error (bad file,
+wrong shape, unknown skeleton, ...) prints ``error: <file>: <problem>`` without a traceback and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from kinpoly.errors import KinpolyError
+
+
+def _print(result: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key:>14}: {value}")
+
+
+def default_data_dir() -> Path:
+    """``$KINPOLY_DATA``, else ``../shared/data`` from the working directory or from this checkout."""
+    env = os.environ.get("KINPOLY_DATA")
+    candidates = [Path(env)] if env else []
+    candidates += [Path.cwd().parent / "shared" / "data", Path(__file__).resolve().parents[4] / "shared" / "data"]
+    for c in candidates:
+        if c.is_dir():
+            return c
+    raise KinpolyError("no motion data found: set KINPOLY_DATA or pass --data (the README says where "
+                       "to get the Bandai, SAMP and AMASS data)")
+
+
+# -- humanoid ----------------------------------------------------------------------------------
+def cmd_humanoid_info(args) -> None:
+    from kinpoly.humanoid.mjcf import build_mjcf, humanoid_summary
+
+    if args.xml:
+        from kinpoly.motion.fileio import atomic_path
+
+        with atomic_path(args.xml) as tmp:
+            tmp.write_text(build_mjcf())
+    _print(humanoid_summary(), args.json)
+
+
+# -- motion ------------------------------------------------------------------------------------
+def cmd_motion_info(args) -> None:
+    from kinpoly.motion.io import load_motion
+
+    clip = load_motion(args.file, fps=args.fps)
+    info = clip.info()
+    if not args.json:
+        info["lowest_foot_z_m"] = round(float(clip.foot_lowest_z()[0]), 4)
+        info.update({k: v for k, v in clip.meta.items() if not isinstance(v, list)})
+    _print(info, args.json)
+
+
+def cmd_motion_convert(args) -> None:
+    from kinpoly.motion.io import load_motion, save_motion
+    from kinpoly.motion.retarget import read_bvh_clip
+
+    src = Path(args.input)
+    if args.skeleton and src.suffix.lower() == ".bvh":
+        clip = read_bvh_clip(src, skeleton=args.skeleton, fps=args.fps)
+    else:
+        clip = load_motion(src, fps=args.fps)
+    save_motion(clip, args.output, fmt=args.format)
+    _print({"input": str(src), "output": str(args.output), **clip.info()}, args.json)
+
+
+def cmd_motion_index(args) -> None:
+    from kinpoly.motion.library import MotionLibrary
+
+    lib = MotionLibrary(args.dir, cache_dir=args.cache, fps=args.fps).index(progress=not args.json)
+    result = lib.summary()
+    if args.split_by:
+        test_values = args.test.split(",") if args.test else None
+        train, test = lib.split(args.split_by, test_values, args.test_fraction)
+        result.update({"split_by": args.split_by, "train": len(train), "test": len(test),
+                       "test_values": sorted({e.get(args.split_by) for e in test})})
+    if args.out:
+        lib.save_index(args.out)
+        result["index"] = str(args.out)
+    for err in lib.errors if not args.json else []:
+        print(f"skipped: {err.error}", file=sys.stderr)
+    _print(result, args.json)
+
+
+# -- render / demo -----------------------------------------------------------------------------
+def cmd_render(args) -> None:
+    from kinpoly.motion.io import load_motion
+    from kinpoly.viz.render import render_mp4
+
+    clips = [load_motion(p) for p in args.clips]
+    out = render_mp4(clips, args.output, width=args.width, height=args.height,
+                     egocentric=args.egocentric, progress=not args.json)
+    _print({"output": str(out), "frames": max(c.num_frames for c in clips)}, args.json)
+
+
+def cmd_demo(args) -> None:
+    """Until the estimator lands: replay a real SAMP sit-down capture on the humanoid, to an MP4."""
+    from kinpoly.motion.io import load_motion
+    from kinpoly.viz.render import render_mp4
+
+    data = Path(args.data) if args.data else default_data_dir()
+    src = data / "samp" / "chair_mo001.npz"
+    clip = load_motion(src)
+    start, stop = clip.meta.get("valid_range", [0, clip.num_frames])
+    clip = clip.trimmed(start, min(stop, start + int(args.seconds * clip.fps)))
+    out = Path(args.out) / "demo_replay.mp4"
+    render_mp4([clip], out, width=args.width, height=args.height, progress=not args.json)
+    result = {"clip": str(src), "frames": clip.num_frames, "fps": clip.fps,
+              "object_class": clip.meta.get("object_class"), "lowest_foot_z_m":
+              round(float(clip.foot_lowest_z()[0]), 4), "video": str(out)}
+    _print(result, args.json)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="kinpoly", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def add(parent, name, func, help_):
+        sp = parent.add_parser(name, help=help_, description=help_)
+        sp.add_argument("--json", action="store_true", help="print one JSON object")
+        sp.set_defaults(func=func)
+        return sp
+
+    hum = sub.add_parser("humanoid", help="the simulated SMPL humanoid").add_subparsers(dest="sub", required=True)
+    sp = add(hum, "info", cmd_humanoid_info, "model sizes, mass and height")
+    sp.add_argument("--xml", help="also write the generated MJCF here")
+
+    mot = sub.add_parser("motion", help="motion files: inspect, convert, index").add_subparsers(
+        dest="sub", required=True)
+    sp = add(mot, "info", cmd_motion_info, "frames, frame rate and duration of a motion file")
+    sp.add_argument("file")
+    sp.add_argument("--fps", type=float, default=30.0)
+    sp = add(mot, "convert", cmd_motion_convert, "convert bvh/npz/pkl to npz (AMASS-style) or bvh")
+    sp.add_argument("input")
+    sp.add_argument("output")
+    sp.add_argument("--format", choices=["amass", "clip", "world_joints"], default=None,
+                    help="npz layout (default amass)")
+    sp.add_argument("--skeleton", help="BVH rig name (default: detected from joint names)")
+    sp.add_argument("--fps", type=float, default=30.0)
+    sp = add(mot, "index", cmd_motion_index, "index and cache a folder of motion files")
+    sp.add_argument("dir")
+    sp.add_argument("--cache", help="cache folder (default $KINPOLY_CACHE/motion or ~/.cache/kinpoly/motion)")
+    sp.add_argument("--fps", type=float, default=30.0)
+    sp.add_argument("--split-by", help="attribute whose groups are split (style, content, object_class, ...)")
+    sp.add_argument("--test", help="comma-separated values of --split-by that form the test split")
+    sp.add_argument("--test-fraction", type=float, default=0.2, help="hash-based share of groups for test")
+    sp.add_argument("--out", help="write the index (entries, splits) as JSON here")
+
+    sp = add(sub, "render", cmd_render, "render one or two motions side by side to an MP4")
+    sp.add_argument("clips", nargs="+", metavar="CLIP")
+    sp.add_argument("-o", "--output", required=True)
+    sp.add_argument("--egocentric", action="store_true", help="view from the head-mounted camera")
+    sp.add_argument("--width", type=int, default=640)
+    sp.add_argument("--height", type=int, default=480)
+
+    sp = add(sub, "demo", cmd_demo, "the main job on built-in defaults")
+    sp.add_argument("--data", help="data folder (default $KINPOLY_DATA or ../shared/data)")
+    sp.add_argument("--out", default="out", help="output folder")
+    sp.add_argument("--seconds", type=float, default=20.0)
+    sp.add_argument("--width", type=int, default=640)
+    sp.add_argument("--height", type=int, default=480)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "command", None) == "render" and len(args.clips) > 2:
+        print("error: render takes one or two clips", file=sys.stderr)
+        return 2
+    try:
+        args.func(args)
+    except KinpolyError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

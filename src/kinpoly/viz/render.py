@@ -1,0 +1,98 @@
+"""Offscreen MP4 rendering of one or two motions side by side (``MUJOCO_GL=egl`` works on the CPU).
+
+Each panel replays a clip kinematically on the humanoid model (no dynamics) seen by a camera that
+follows the pelvis (or the head-mounted ``egocentric`` camera); two clips are rendered with the same
+camera path (the first clip's) and placed side by side.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from kinpoly.errors import KinpolyError  # noqa: E402
+from kinpoly.humanoid.mjcf import build_model  # noqa: E402
+from kinpoly.motion.clip import MotionClip  # noqa: E402
+from kinpoly.motion.fileio import atomic_path  # noqa: E402
+
+
+def _tracking_lookat(clip: MotionClip, smoothing_s: float = 0.5) -> np.ndarray:
+    """Pelvis path (T, 3) smoothed by an exponential filter, so the camera does not shake with the gait."""
+    root = clip.qpos[:, :3].copy()
+    alpha = 1.0 - np.exp(-clip.dt / smoothing_s) if smoothing_s > 0 else 1.0
+    out = np.empty_like(root)
+    out[0] = root[0]
+    for t in range(1, len(root)):
+        out[t] = out[t - 1] + alpha * (root[t] - out[t - 1])
+    out[:, 2] = 0.9
+    return out
+
+
+def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
+                  egocentric: bool = False, progress: bool = True, azimuth: float = 135.0,
+                  smoothing_s: float = 0.5, distance: float = 4.0):
+    """Yield RGB frames (height, width * len(clips), 3) uint8 of the clips side by side."""
+    if not 1 <= len(clips) <= 2:
+        raise KinpolyError(f"render one or two clips, got {len(clips)}")
+    model = build_model()
+    renderer = mujoco.Renderer(model, height=height, width=width)
+    datas = [mujoco.MjData(model) for _ in clips]
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.distance, cam.elevation, cam.azimuth = distance, -15.0, azimuth
+    lookat = _tracking_lookat(clips[0], smoothing_s)
+    n = max(c.num_frames for c in clips)
+    try:
+        for t in tqdm(range(n), desc="render", unit="frame", disable=not progress):
+            panels = []
+            for clip, data in zip(clips, datas):
+                data.qpos[:] = clip.qpos[min(t, clip.num_frames - 1)]
+                mujoco.mj_forward(model, data)
+                if egocentric:
+                    renderer.update_scene(data, camera="egocentric")
+                else:
+                    cam.lookat[:] = lookat[min(t, len(lookat) - 1)]
+                    renderer.update_scene(data, camera=cam)
+                panels.append(renderer.render())
+            yield np.concatenate(panels, axis=1)
+    finally:
+        renderer.close()
+
+
+def render_mp4(clips: list[MotionClip], out: str | Path, width: int = 640, height: int = 480,
+               egocentric: bool = False, progress: bool = True) -> Path:
+    """Render clips (see ``render_frames``) to an H.264 MP4 at the first clip's frame rate, atomically."""
+    import imageio.v2 as imageio
+
+    out = Path(out)
+    if out.suffix.lower() != ".mp4":
+        raise KinpolyError("output must end in .mp4", out)
+    with atomic_path(out) as tmp:
+        with imageio.get_writer(tmp, fps=clips[0].fps, codec="libx264", quality=7,
+                                macro_block_size=8, format="FFMPEG") as writer:
+            for frame in render_frames(clips, width, height, egocentric, progress):
+                writer.append_data(frame)
+    return out
+
+
+def render_png(clip: MotionClip, out: str | Path, frames: list[int], width: int = 480,
+               height: int = 480, azimuth: float = 135.0) -> Path:
+    """A contact sheet: the given frames of one clip side by side, as PNG."""
+    import imageio.v2 as imageio
+
+    frames = [min(max(f, 0), clip.num_frames - 1) for f in frames]
+    images = []
+    gen_clip = MotionClip(clip.qpos[frames], fps=clip.fps)
+    for img in render_frames([gen_clip], width, height, progress=False, azimuth=azimuth,
+                             smoothing_s=0.0, distance=2.8):
+        images.append(img)
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        imageio.imwrite(tmp, np.concatenate(images, axis=1), format="PNG")
+    return out
