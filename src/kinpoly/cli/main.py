@@ -164,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add(sub, "demo", cmd_demo, "the main job on built-in defaults")
     sp.add_argument("--data", help="data folder (default $KINPOLY_DATA or ../shared/data)")
     sp.add_argument("--out", default="out", help="output folder")
-    sp.add_argument("--seconds", type=float, default=20.0)
+    sp.add_argument("--seconds", type=float, default=12.0)
     sp.add_argument("--width", type=int, default=640)
     sp.add_argument("--height", type=int, default=480)
     return p

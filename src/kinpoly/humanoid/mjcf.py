@@ -186,18 +186,19 @@ def build_mjcf(cfg: HumanoidConfig = HumanoidConfig()) -> str:
     ET.SubElement(root, "size", memory="16M")
     visual = ET.SubElement(root, "visual")
     ET.SubElement(visual, "global", offwidth="1920", offheight="1080")
-    ET.SubElement(visual, "quality", shadowsize="2048")
+    ET.SubElement(visual, "quality", shadowsize="1024")
+    ET.SubElement(visual, "map", shadowclip="3", shadowscale="0.6", znear="0.05")
     asset = ET.SubElement(root, "asset")
     ET.SubElement(asset, "texture", name="grid", type="2d", builtin="checker", width="512",
                   height="512", rgb1="0.82 0.84 0.86", rgb2="0.68 0.70 0.73")
     ET.SubElement(asset, "material", name="grid", texture="grid", texrepeat="1 1",
-                  texuniform="true", reflectance="0.05")
+                  texuniform="true", reflectance="0")
     ET.SubElement(asset, "material", name="body", rgba="0.85 0.55 0.35 1")
     ET.SubElement(asset, "texture", name="sky", type="skybox", builtin="gradient",
                   rgb1="0.55 0.65 0.8", rgb2="0.95 0.95 0.97", width="256", height="256")
     worldbody = ET.SubElement(root, "worldbody")
     ET.SubElement(worldbody, "light", name="sun", directional="true", pos="0 0 5",
-                  dir="-0.3 0.3 -1", diffuse="0.8 0.8 0.8", castshadow="true")
+                  dir="-0.2 0.2 -1", diffuse="0.8 0.8 0.8", castshadow="true")
     ET.SubElement(worldbody, "geom", name="floor", type="plane", size="0 0 0.05", material="grid",
                   contype="0", conaffinity="1", condim="3", friction=f"{cfg.friction:g} 0.005 0.0001")
     actuator = ET.Element("actuator")
