@@ -123,7 +123,7 @@ def _add_humanoid(worldbody: ET.Element, actuator: ET.Element, cfg: HumanoidConf
                 ET.SubElement(
                     body, "joint", name=f"{spec.name}_{axis}", type="hinge",
                     axis={"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}[axis],
-                    range=_fmt((lo, hi)), armature=_fmt(cfg.armature),
+                    range=_fmt(np.deg2rad((lo, hi))), armature=_fmt(cfg.armature),
                 )
         geom = ET.SubElement(
             body, "geom", name=spec.name, type=spec.geom_type, size=_fmt(spec.geom_size),

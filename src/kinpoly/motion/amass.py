@@ -11,6 +11,7 @@ SMPL-H's two hand joints are replaced by fingers; our L_Hand/R_Hand are then zer
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,11 @@ def qpos_to_smpl_pose(qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rot.matrix_to_axis_angle(smpl[:, MUJOCO_TO_SMPL]), qpos[:, :3] - PELVIS_REST
 
 
+def _text(value) -> str:
+    value = np.asarray(value).item()
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
 def _chain(local: np.ndarray) -> np.ndarray:
     """Local rotations (T, 24, 3, 3), MuJoCo order, root world -> world rotations."""
     world = np.empty_like(local)
@@ -67,23 +73,29 @@ def read_amass(path: str | Path, fps: float = DEFAULT_FPS) -> MotionClip:
     for key, arr in (("poses", poses), ("trans", trans)):
         if not np.all(np.isfinite(arr)):
             raise KinpolyError(f"'{key}' has NaN or infinite values", path)
-    src_fps = float(data["mocap_framerate"]) if "mocap_framerate" in data else float(data.get("mocap_frame_rate", 0) or 0)
+    src_fps = float(data.get("mocap_framerate", data.get("mocap_frame_rate", 0.0)))
     if not src_fps > 0:
         raise KinpolyError("missing or non-positive 'mocap_framerate'", path)
+    meta = {"surface_model": "smplh" if poses.shape[1] != 72 else "smpl",
+            "gender": _text(data.get("gender", "neutral"))}
+    if "kinpoly_meta" in data:
+        try:
+            meta.update(json.loads(str(data["kinpoly_meta"])))
+        except json.JSONDecodeError as exc:
+            raise KinpolyError(f"'kinpoly_meta' is not valid JSON ({exc})", path) from None
     aa = np.zeros((poses.shape[0], 24, 3))
     n_body = 24 if poses.shape[1] == 72 else 22
     aa[:, :n_body] = poses[:, : 3 * n_body].reshape(-1, n_body, 3)
     clip = MotionClip(smpl_pose_to_qpos(aa, trans), fps=src_fps, name=Path(path).stem,
-                      source_format="amass", source_path=str(path),
-                      meta={"surface_model": "smplh" if n_body == 22 else "smpl",
-                            "gender": str(data["gender"]) if "gender" in data else "neutral"})
+                      source_format="amass", source_path=str(path), meta=meta)
     return clip.resampled(fps)
 
 
 def write_amass(path: str | Path, clip: MotionClip) -> None:
     """Write ``clip`` as an AMASS-style npz: SMPL ``poses`` (T, 72), ``trans``, ``mocap_framerate``,
-    zero ``betas`` (mean shape), ``gender`` "neutral". Readable by AMASS/SMPL tools and by ``read_amass``."""
+    zero ``betas`` (mean shape), ``gender`` "neutral", plus ``kinpoly_meta`` (JSON of ``clip.meta``, e.g.
+    the furniture placement of a sit clip), which other tools ignore. Readable by ``read_amass``."""
     aa, trans = qpos_to_smpl_pose(clip.qpos)
     atomic_save_npz(path, poses=aa.reshape(len(aa), 72), trans=trans,
                     mocap_framerate=np.float64(clip.fps), betas=np.zeros(10), gender=np.str_("neutral"),
-                    surface_model_type=np.str_("smpl"))
+                    surface_model_type=np.str_("smpl"), kinpoly_meta=np.str_(json.dumps(clip.meta)))

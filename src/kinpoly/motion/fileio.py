@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import tempfile
 import zipfile
+import zlib
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -22,7 +23,7 @@ def load_npz(path: str | Path, required: tuple[str, ...] = ()) -> dict:
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError) as exc:
         raise KinpolyError(f"not a readable npz archive ({exc})", path) from None
     missing = [k for k in required if k not in data]
     if missing:

@@ -59,6 +59,8 @@ def save_motion(clip: MotionClip, path: str | Path, fmt: str | None = None) -> N
     """Write ``clip``: ``.bvh`` or ``.npz`` (``fmt`` = "amass" [default], "clip", "world_joints")."""
     path = Path(path)
     suffix = path.suffix.lower()
+    if not np.all(np.isfinite(clip.qpos)):  # a clip edited after validation: never write an unreadable file
+        raise KinpolyError("cannot write a clip with NaN or infinite qpos", path)
     if suffix == ".bvh":
         write_smpl_bvh(path, clip)
     elif suffix == ".npz":

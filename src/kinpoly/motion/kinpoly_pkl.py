@@ -13,7 +13,6 @@ the ``qpos`` root position (the file has no per-frame translation; ``meta["root_
 
 from __future__ import annotations
 
-import pickle
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +42,7 @@ def read_kinpoly_pkl(path: str | Path, fps: float = DEFAULT_FPS) -> MotionClip:
         import joblib
 
         data = joblib.load(path)
-    except (pickle.UnpicklingError, EOFError, ValueError, KeyError, IndexError, OSError) as exc:
+    except Exception as exc:  # a corrupt or foreign pickle can raise almost anything
         raise KinpolyError(f"not a readable pickle ({type(exc).__name__}: {exc})", path) from None
     if not isinstance(data, dict):
         raise KinpolyError(f"expected a dict, got {type(data).__name__}", path)

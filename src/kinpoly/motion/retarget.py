@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from kinpoly.errors import KinpolyError
+from kinpoly.geometry.rotations import axis_angle_to_matrix as axis_angle_matrix
 from kinpoly.humanoid.skeleton import BODIES, MUJOCO_NAMES, MUJOCO_PARENTS
 from kinpoly.motion.bvh import BvhMotion, read_bvh
 from kinpoly.motion.clip import DEFAULT_FPS, MotionClip, qpos_from_world_rotations
@@ -120,6 +121,36 @@ def _two_vector_rotation(a1, a2, b1, b2) -> np.ndarray:
     return frame(b1, b2) @ frame(a1, a2).T
 
 
+def _bone_axis(k: int) -> np.ndarray:
+    """Unit direction of body k's bone in its rest frame (towards its main child; leaves: own offset)."""
+    rest = _smpl_rest_world()
+    name = MUJOCO_NAMES[k]
+    child = _PRIMARY_CHILD.get(name, ())
+    d = rest[MUJOCO_NAMES.index(child[0])] - rest[k] if child else np.asarray(BODIES[k].pos)
+    return d / np.linalg.norm(d)
+
+
+def _resolve_twist(parent_rot: np.ndarray, rot: np.ndarray, k: int) -> np.ndarray:
+    """Fix the twist of body k about its own bone to the quarter turn that keeps its local rotations
+    smallest over the clip.
+
+    The zero-pose calibration fixes each bone's direction exactly but not its twist: a rig whose joint
+    frames differ from their parents' by quarter turns (the Bandai rig's right side and spine do) would
+    otherwise give constant 90/180-degree twists between neighbours. Rigs build their frames from axis
+    permutations, so only quarter turns are considered, which makes the choice identical across clips.
+    """
+    axis = _bone_axis(k)
+    best, best_cost = rot, np.inf
+    for quarter in range(4):
+        candidate = rot @ axis_angle_matrix(axis * (quarter * np.pi / 2))
+        local = np.swapaxes(parent_rot, -1, -2) @ candidate
+        cos = np.clip((np.trace(local, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+        cost = float(np.mean(np.arccos(cos)))
+        if cost < best_cost - 1e-9:
+            best, best_cost = candidate, cost
+    return best
+
+
 def calibrate(motion: BvhMotion, smap: SkeletonMap) -> dict[str, np.ndarray]:
     """World rotation (BVH axes) of each mapped BVH joint in the SMPL rest pose; see the module doc."""
     sk = motion.skeleton
@@ -187,6 +218,8 @@ def retarget_bvh(motion: BvhMotion, smap: SkeletonMap | None = None, path=None,
         if name in smap.joints:
             b = sk.names.index(smap.joints[name])
             rot_out[:, k] = axes @ world_rot[:, b] @ calib[name].T @ axes.T
+            if k > 0 and name not in _ACROSS:
+                rot_out[:, k] = _resolve_twist(rot_out[:, MUJOCO_PARENTS[k]], rot_out[:, k], k)
         else:
             rot_out[:, k] = rot_out[:, MUJOCO_PARENTS[k]]
     scale = _leg_length_smpl() / _leg_length_bvh(sk, smap)
