@@ -13,6 +13,7 @@ import torch
 from conftest import quat_close_up_to_sign, random_qpos
 from kinpoly.humanoid import skeleton as sk
 from kinpoly.humanoid.fk import forward_kinematics, forward_kinematics_matrices
+from kinpoly.humanoid.hinges import HINGE_ORDERS, hinge_axis_names
 from kinpoly.humanoid.mjcf import (JOINT_LIMITS_DEG, GeomSpec, HumanoidConfig, SceneObject, build_mjcf,
                                    build_model, default_model, humanoid_summary)
 
@@ -45,18 +46,27 @@ def test_physics_options(model):
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
 
-def test_root_is_free_and_every_other_body_has_xyz_hinges(model):
+def test_root_is_free_and_every_other_body_has_three_hinges_in_its_order(model):
     assert model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
     assert model.jnt_bodyid[0] == 1
     assert model.njnt == 1 + 69
     for k, name in enumerate(sk.MUJOCO_NAMES[1:]):
-        for a, axis in enumerate("xyz"):
+        order = HINGE_ORDERS[name]
+        assert sorted(order) == ["x", "y", "z"]
+        for a, axis in enumerate(order):
             j = 1 + 3 * k + a
             assert _joint_name(model, j) == f"{name}_{axis}"
             assert model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
             assert model.jnt_bodyid[j] == k + 2
-            np.testing.assert_array_equal(model.jnt_axis[j], np.eye(3)[a])
+            np.testing.assert_array_equal(model.jnt_axis[j], np.eye(3)["xyz".index(axis)])
             assert model.jnt_qposadr[j] == 7 + 3 * k + a
+
+
+def test_hinge_orders_put_flexion_first_where_joints_bend_far(model):
+    # knees and hips flex past 90 degrees (sitting): flexion must not be the gimbal-locking middle hinge
+    for name in ("L_Hip", "R_Hip", "L_Knee", "R_Knee"):
+        assert HINGE_ORDERS[name][0] == "y"
+    assert hinge_axis_names()[:3] == ["L_Hip_y", "L_Hip_x", "L_Hip_z"]
 
 
 def test_mass_and_height(model):
@@ -92,7 +102,8 @@ def test_joint_ranges_contain_zero_and_are_radians(model):
         assert hi - lo > 0.1
         # A hinge range wider than a full turn is meaningless: the range must be in radians.
         assert -np.pi - 1e-4 <= lo and hi <= np.pi + 1e-4, (_joint_name(model, j), lo, hi)
-    expected = np.deg2rad([JOINT_LIMITS_DEG[n] for n in sk.MUJOCO_NAMES[1:]]).reshape(69, 2)
+    expected = np.deg2rad([JOINT_LIMITS_DEG[n]["xyz".index(a)] for n in sk.MUJOCO_NAMES[1:]
+                           for a in HINGE_ORDERS[n]])
     np.testing.assert_allclose(model.jnt_range[1:], expected, atol=1e-5)
     # The actuators' control ranges are the joint ranges.
     order = model.actuator_trnid[:, 0]

@@ -16,6 +16,7 @@ import pytest
 from conftest import bandai_files, quat_close_up_to_sign, random_qpos
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
+from kinpoly.humanoid.hinges import HINGE_ORDERS
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES, NUM_JOINTS, SMPL_NAMES, SMPLX_NAMES, body_offsets
 from kinpoly.motion.amass import C_SMPL_TO_OURS, PELVIS_REST, read_amass, smpl_pose_to_qpos, write_amass
 from kinpoly.motion.bvh import read_bvh
@@ -30,8 +31,9 @@ WALKS = ("dataset-1/dataset-1_walk_normal_001.bvh", "dataset-2/dataset-2_walk_no
 
 
 def hinges(clip: MotionClip, body: str) -> np.ndarray:
-    """(T, 3) x, y, z hinge angles of one body."""
-    return clip.qpos[:, 7:].reshape(-1, NUM_JOINTS, 3)[:, IDX[body] - 1]
+    """(T, 3) angles of one body's hinges about x, y, z (reordered from the body's nesting order)."""
+    angles = clip.qpos[:, 7:].reshape(-1, NUM_JOINTS, 3)[:, IDX[body] - 1]
+    return angles[:, [HINGE_ORDERS[body].index(a) for a in "xyz"]]
 
 
 def assert_same_pose(a: MotionClip, b: MotionClip, pos_atol: float, quat_atol: float) -> None:

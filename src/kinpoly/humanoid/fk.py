@@ -1,7 +1,7 @@
 """Forward kinematics of the humanoid in torch (batched, differentiable) and geom extents.
 
 ``forward_kinematics(qpos)`` maps the 76-d qpos (root position 3, root quaternion wxyz 4, 23 x 3 hinge
-angles in MuJoCo body order) to world body positions (B, 24, 3) and orientations, in MuJoCo body order.
+angles in MuJoCo body order, each body's hinges in its ``HINGE_ORDERS`` order) to world body positions (B, 24, 3) and orientations, in MuJoCo body order.
 It reproduces ``mujoco.mj_kinematics`` on the generated model (``xpos`` / ``xquat``); joints sit at body
 origins, so body positions are the joint positions.
 """
@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from kinpoly.geometry import rotations as rot
+from kinpoly.humanoid.hinges import hinge_to_matrix
 from kinpoly.humanoid.skeleton import BODIES, MUJOCO_PARENTS, NQ, NUM_BODIES, body_offsets
 
 _OFFSETS = body_offsets()
@@ -23,7 +24,7 @@ def forward_kinematics_matrices(qpos: torch.Tensor) -> tuple[torch.Tensor, torch
         raise ValueError(f"qpos must have {NQ} entries in its last axis, got shape {tuple(qpos.shape)}")
     offsets = torch.as_tensor(_OFFSETS, dtype=qpos.dtype, device=qpos.device)
     root_rot = rot.quat_to_matrix(rot.quat_normalize(qpos[..., 3:7]))
-    local_rot = rot.hinge_xyz_to_matrix(qpos[..., 7:].reshape(*qpos.shape[:-1], NUM_BODIES - 1, 3))
+    local_rot = hinge_to_matrix(qpos[..., 7:].reshape(*qpos.shape[:-1], NUM_BODIES - 1, 3))
     positions = [qpos[..., :3]]
     rotations = [root_rot]
     for k in range(1, NUM_BODIES):

@@ -3,7 +3,8 @@
 The model (MuJoCo 4.0.1):
 
 * 24 bodies in MuJoCo depth-first order (``skeleton.MUJOCO_NAMES``), a free root on the Pelvis and three
-  hinges (x, y, z, in that order) on each of the other 23 bodies: ``nq = 76``, ``nv = 75``.
+  hinges (about x, y, z, nested in the per-body order of ``hinges.HINGE_ORDERS``) on each of the
+  other 23 bodies: ``nq = 76``, ``nv = 75``.
 * One geom per body with the SMPL mean-shape size and a density, so mass comes from volume (about 70 kg).
 * 69 position actuators (PD: ``tau = kp (q_target - q) - kv qdot``, evaluated inside MuJoCo with the
   ``implicitfast`` integrator), per-joint gains in ``JOINT_GAINS``, clamped torques.
@@ -27,7 +28,8 @@ import mujoco
 import numpy as np
 
 from kinpoly.humanoid.fk import rest_height
-from kinpoly.humanoid.skeleton import BODIES, HINGE_AXES
+from kinpoly.humanoid.hinges import HINGE_ORDERS
+from kinpoly.humanoid.skeleton import BODIES
 
 TIMESTEP = 1.0 / 450.0
 
@@ -108,6 +110,11 @@ def _fmt(values) -> str:
     return " ".join(f"{float(v):.6g}" for v in np.atleast_1d(values))
 
 
+def _hinges(body: str) -> list[tuple[str, tuple[float, float]]]:
+    """(axis, range in degrees) of a body's hinges, in its nesting order."""
+    return [(a, JOINT_LIMITS_DEG[body]["xyz".index(a)]) for a in HINGE_ORDERS[body]]
+
+
 def _add_humanoid(worldbody: ET.Element, actuator: ET.Element, cfg: HumanoidConfig) -> None:
     contype, conaffinity = (1, 1) if cfg.self_collision else (1, 0)
     elements: dict[str, ET.Element] = {}
@@ -119,7 +126,7 @@ def _add_humanoid(worldbody: ET.Element, actuator: ET.Element, cfg: HumanoidConf
         if spec.parent is None:
             ET.SubElement(body, "freejoint", name="root")
         else:
-            for axis, (lo, hi) in zip(HINGE_AXES, JOINT_LIMITS_DEG[spec.name]):
+            for axis, (lo, hi) in _hinges(spec.name):
                 ET.SubElement(
                     body, "joint", name=f"{spec.name}_{axis}", type="hinge",
                     axis={"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}[axis],
@@ -143,7 +150,7 @@ def _add_humanoid(worldbody: ET.Element, actuator: ET.Element, cfg: HumanoidConf
                           xyaxes="0.707 0.707 0 -0.08 0.08 0.994", fovy="45")
     for spec in BODIES[1:]:
         kp = JOINT_GAINS[spec.name] * cfg.gain_scale
-        for axis, (lo, hi) in zip(HINGE_AXES, JOINT_LIMITS_DEG[spec.name]):
+        for axis, (lo, hi) in _hinges(spec.name):
             ET.SubElement(
                 actuator, "position", name=f"{spec.name}_{axis}", joint=f"{spec.name}_{axis}",
                 kp=_fmt(kp), kv=_fmt(kp * DAMPING_RATIO), ctrlrange=_fmt(np.deg2rad((lo, hi))),

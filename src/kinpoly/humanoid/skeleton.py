@@ -95,7 +95,7 @@ NUM_BODIES = len(BODIES)  # 24
 NUM_JOINTS = NUM_BODIES - 1  # 23 non-root joints, 3 hinges each
 NQ = 7 + 3 * NUM_JOINTS  # 76
 NV = 6 + 3 * NUM_JOINTS  # 75
-HINGE_AXES = "xyz"  # three hinges per body, in this order: local rotation = Rx(a) Ry(b) Rz(c)
+# Each body has three hinges (about its x, y and z axes); their nesting order is per body, see hinges.py.
 
 FOOT_BODIES: tuple[str, ...] = ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")
 

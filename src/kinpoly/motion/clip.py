@@ -1,7 +1,7 @@
 """The motion clip: a humanoid trajectory as the paper's 76-d qpos, usually at 30 Hz.
 
 ``qpos[t] = [root position (3, world, m), root quaternion (4, wxyz, world), 23 x 3 hinge angles (rad,
-MuJoCo body order, each body's x, y, z hinges)]``. Velocities follow MuJoCo's free-joint convention:
+MuJoCo body order, each body's three hinges in its order from ``humanoid.hinges.HINGE_ORDERS``)]``. Velocities follow MuJoCo's free-joint convention:
 ``qvel[t] = [root linear velocity (3, world), root angular velocity (3, root's local frame),
 69 hinge velocities]``.
 """
@@ -15,6 +15,7 @@ import numpy as np
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics_np, geom_lowest_z
+from kinpoly.humanoid.hinges import hinge_to_quat, matrix_to_hinge, quat_to_hinge
 from kinpoly.humanoid.skeleton import FOOT_BODIES, MUJOCO_NAMES, MUJOCO_PARENTS, NQ, NUM_JOINTS
 
 DEFAULT_FPS = 30.0
@@ -134,7 +135,7 @@ class MotionClip:
 
     def joint_quaternions(self) -> np.ndarray:
         """(T, 24, 4): the root's world quaternion, then each joint's local rotation as a quaternion."""
-        local = rot.hinge_xyz_to_quat(self.qpos[:, 7:].reshape(-1, NUM_JOINTS, 3))
+        local = hinge_to_quat(self.qpos[:, 7:].reshape(-1, NUM_JOINTS, 3))
         return np.concatenate([self.qpos[:, None, 3:7], local], axis=1)
 
     def translated(self, offset) -> "MotionClip":
@@ -163,7 +164,7 @@ class MotionClip:
 
 def qpos_from_quaternions(root_pos: np.ndarray, quats: np.ndarray) -> np.ndarray:
     """Inverse of ``joint_quaternions``: root position (T, 3) and (T, 24, 4) -> qpos (T, 76)."""
-    hinge = rot.quat_to_hinge_xyz(quats[:, 1:])
+    hinge = quat_to_hinge(quats[:, 1:])
     return np.concatenate([root_pos, quats[:, 0], hinge.reshape(len(root_pos), -1)], axis=1)
 
 
@@ -171,7 +172,7 @@ def qpos_from_world_rotations(root_pos: np.ndarray, world_rot: np.ndarray) -> np
     """Root position (T, 3) and world body rotations (T, 24, 3, 3) in MuJoCo order -> qpos (T, 76)."""
     parents = world_rot[:, MUJOCO_PARENTS[1:]]
     local = np.swapaxes(parents, -1, -2) @ world_rot[:, 1:]
-    hinge = rot.matrix_to_hinge_xyz(local)
+    hinge = matrix_to_hinge(local)
     root_quat = rot.matrix_to_quat(world_rot[:, 0])
     return np.concatenate([root_pos, root_quat, hinge.reshape(len(root_pos), -1)], axis=1)
 
