@@ -4,27 +4,22 @@ Usage::
 
     python benchmarks/motion_io.py [--data DIR] [--repeats 3] [--json]
 
-Section 1 (speed), single-threaded torch:
+Speed (single-threaded torch, medians of ``--repeats``):
 
-* ``bandai``: every ``data/bandai/**/*.bvh`` loaded and retargeted with ``kinpoly.motion.io.load_motion``
-  (no cache), ``--repeats`` times; the median clips/s and frames/s (output frames at 30 Hz), and the split
-  between BVH parsing (``read_bvh``) and retargeting (``retarget_bvh``) from a separate timed pass.
-* ``samp``: the same for ``data/samp/*.npz``; the split is reading the npz (``load_npz``) against the
-  conversion (``read_world_joints`` minus its own npz read).
-* ``cached``: ``MotionLibrary`` over data/bandai and data/samp with a fresh temporary cache dir: the first
-  index (convert + write the cache) against the second (read the cache).
+* ``bandai``: every ``data/bandai/**/*.bvh`` through ``load_motion`` (no cache): clips/s, frames/s (output
+  frames at 30 Hz), and the split between ``read_bvh`` and ``retarget_bvh`` from a separate timed pass.
+* ``samp``: the same for ``data/samp/*.npz``; split = ``load_npz`` against ``read_world_joints`` minus its read.
+* ``cached``: ``MotionLibrary`` over both sets with a fresh cache dir: first index (convert + write the cache)
+  against the second (read the cache).
 
-Section 2 (quality), over all Bandai and SAMP clips as retargeted: clips with any NaN, the largest
-|lowest foot z| at frame 0, and the joint-limit coverage: the fraction of frames x hinges whose angle lies
-inside ``kinpoly.humanoid.mjcf.JOINT_LIMITS_DEG`` (hinges x, y, z per body, MuJoCo body order =
-``qpos[7:].reshape(23, 3)``), overall and per body.
+Quality, over every retargeted Bandai and SAMP clip: clips with any NaN; the largest |lowest foot z| in the
+first second of each clip (and, as info, the lowest foot z over whole clips); joint-limit coverage of the 69
+hinges against ``kinpoly.humanoid.mjcf.JOINT_LIMITS_DEG`` (given by axis; qpos slot i of body k is axis
+``BODY_HINGE_ORDERS[k][i]``), overall, by set, as the fraction of frames with all hinges inside, and per
+hinge for the bodies with the most out-of-range samples; gimbal proximity: how often a body's middle hinge
+(qpos slot 1, whose +-90 deg is the lock of its nesting order) exceeds 80 deg.
 
-Hinge angles come from an intrinsic xyz Euler decomposition, whose middle (y) angle lies in [-90, 90] deg;
-a rotation past 90 deg about y shows up as (x + 180, +-180 - y, z + 180). The report therefore also counts,
-per body, the samples that are out of range as stored but whose equivalent other Euler branch is in range
-("branch-fixable"), and gives percentiles on the branch that is closer to zero as well.
-
-The table goes to stdout, followed by one JSON line with every number (``--json``: the JSON line only).
+The tables go to stdout, followed by one JSON line with every number (``--json``: the JSON line only).
 """
 
 from __future__ import annotations
@@ -41,9 +36,9 @@ import numpy as np
 import torch
 
 from kinpoly.errors import KinpolyError
-from kinpoly.humanoid.fk import forward_kinematics_np, geom_lowest_z
+from kinpoly.humanoid.hinges import BODY_HINGE_ORDERS
 from kinpoly.humanoid.mjcf import JOINT_LIMITS_DEG
-from kinpoly.humanoid.skeleton import FOOT_BODIES, HINGE_AXES, MUJOCO_NAMES, NUM_JOINTS
+from kinpoly.humanoid.skeleton import MUJOCO_NAMES, NUM_JOINTS
 from kinpoly.motion.bvh import read_bvh
 from kinpoly.motion.clip import DEFAULT_FPS
 from kinpoly.motion.fileio import load_npz
@@ -54,9 +49,11 @@ from kinpoly.motion.world_joints import read_world_joints
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 JOINT_BODIES = MUJOCO_NAMES[1:]  # the 23 bodies with hinges, MuJoCo order
-FOOT_IDX = [MUJOCO_NAMES.index(n) for n in FOOT_BODIES]
-LIMITS = np.array([JOINT_LIMITS_DEG[n] for n in JOINT_BODIES], dtype=np.float64)  # (23, 3, 2) degrees
-TOP_BODIES = 5
+# (23, 3, 2) degrees, in qpos slot order: slot i of body k is about axis BODY_HINGE_ORDERS[k][i]
+SLOT_LIMITS = np.array([[JOINT_LIMITS_DEG[n]["xyz".index(a)] for a in order]
+                        for n, order in zip(JOINT_BODIES, BODY_HINGE_ORDERS)], dtype=np.float64)
+TOP_BODIES = 6
+GIMBAL_DEG = 80.0
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -172,102 +169,54 @@ def bench_cached(roots: list[Path], repeats: int) -> dict:
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _wrap_deg(a: np.ndarray) -> np.ndarray:
-    return (a + 180.0) % 360.0 - 180.0
-
-
-def _other_branch(ang: np.ndarray) -> np.ndarray:
-    """The equivalent intrinsic-xyz triple (x + 180, +-180 - y, z + 180), degrees, (..., 3)."""
-    x, y, z = ang[..., 0], ang[..., 1], ang[..., 2]
-    y2 = np.where(y >= 0, 180.0 - y, -180.0 - y)
-    return np.stack([_wrap_deg(x + 180.0), y2, _wrap_deg(z + 180.0)], axis=-1)
-
-
-def _inside(ang: np.ndarray) -> np.ndarray:
-    """(N, 23, 3) degrees -> bool, inside the model's range (inclusive)."""
-    return (ang >= LIMITS[..., 0]) & (ang <= LIMITS[..., 1])
+def _frac(mask: np.ndarray) -> float:
+    return round(float(np.mean(mask)), 5)
 
 
 def _pct(a: np.ndarray, q: float) -> float:
     return round(float(np.percentile(a, q)), 1)
 
 
-def quality(clips_by_set: dict[str, list], errors_by_set: dict[str, int]) -> dict:
-    nan_clips = 0
-    foot0 = []  # (|z|, name)
-    hinge_parts, set_of_frame = [], []
+def quality(clips_by_set: dict[str, list]) -> dict:
+    nan_clips, first_second, whole_min, angles, set_of_frame = [], [], [], [], []
     for set_name, clips in clips_by_set.items():
         for c in clips:
-            q = c.qpos
-            if not np.all(np.isfinite(q)):
-                nan_clips += 1
+            label = f"{set_name}:{c.name}"
+            if not np.all(np.isfinite(c.qpos)):
+                nan_clips.append(label)
                 continue
-            pos, mats = forward_kinematics_np(q[:1])
-            z0 = float(geom_lowest_z(pos, mats)[0, FOOT_IDX].min())
-            foot0.append((abs(z0), f"{set_name}:{c.name}"))
-            hinge_parts.append(np.rad2deg(q[:, 7:].reshape(-1, NUM_JOINTS, 3)))
-            set_of_frame.append(np.full(q.shape[0], set_name))
-    ang = np.concatenate(hinge_parts)  # (N, 23, 3) degrees
+            foot_z = c.foot_lowest_z()
+            first_second.append((float(np.abs(foot_z[: max(1, round(c.fps))]).max()), label))
+            whole_min.append((float(foot_z.min()), label))
+            angles.append(np.rad2deg(c.qpos[:, 7:].reshape(-1, NUM_JOINTS, 3)))
+            set_of_frame.append(np.full(c.num_frames, set_name))
+    ang = np.concatenate(angles)  # (N, 23, 3) degrees, qpos slot order
     which = np.concatenate(set_of_frame)
-    inside = _inside(ang)
-    alt = _other_branch(ang)
-    alt_inside = _inside(alt)
-    # Branch closer to zero per (frame, body): the other branch when it shrinks |x| + |z|.
-    use_alt = (np.abs(alt[..., 0]) + np.abs(alt[..., 2])) < (np.abs(ang[..., 0]) + np.abs(ang[..., 2]))
-    near = np.where(use_alt[..., None], alt, ang)
-    near_inside = _inside(near)
+    inside = (ang >= SLOT_LIMITS[..., 0]) & (ang <= SLOT_LIMITS[..., 1])
+    gimbal = np.abs(ang[:, :, 1]) > GIMBAL_DEG  # (N, 23)
 
-    n = ang.shape[0]
     per_body = {}
-    for b, name in enumerate(JOINT_BODIES):
-        ins = inside[:, b]
-        fixable = (~ins.all(axis=1)) & alt_inside[:, b].all(axis=1)
+    for k, (name, order) in enumerate(zip(JOINT_BODIES, BODY_HINGE_ORDERS)):
         per_body[name] = {
-            "in_range": round(float(ins.mean()), 5),
-            "out_samples": int((~ins).sum()),
-            "frames_all_in": round(float(ins.all(axis=1).mean()), 5),
-            "branch_fixable_frames": round(float(fixable.mean()), 5),
-            "other_branch_frames": round(float(use_alt[:, b].mean()), 5),
-            "near_branch_in_range": round(float(near_inside[:, b].mean()), 5),
-            "hinges": {
-                axis: {
-                    "limit": [float(v) for v in LIMITS[b, h]],
-                    "in_range": round(float(ins[:, h].mean()), 5),
-                    "p1": _pct(ang[:, b, h], 1), "p99": _pct(ang[:, b, h], 99),
-                    "p0.25": _pct(ang[:, b, h], 0.25), "p99.75": _pct(ang[:, b, h], 99.75),
-                    "min": round(float(ang[:, b, h].min()), 1), "max": round(float(ang[:, b, h].max()), 1),
-                    "near_p0.25": _pct(near[:, b, h], 0.25), "near_p1": _pct(near[:, b, h], 1),
-                    "near_p99": _pct(near[:, b, h], 99), "near_p99.75": _pct(near[:, b, h], 99.75),
-                }
-                for h, axis in enumerate(HINGE_AXES)
-            },
+            "order": order, "in_range": _frac(inside[:, k]), "out_samples": int((~inside[:, k]).sum()),
+            "frames_all_in": _frac(inside[:, k].all(axis=1)), "gimbal_frames": _frac(gimbal[:, k]),
+            "hinges": {axis: {"limit": [float(v) for v in SLOT_LIMITS[k, i]], "in_range": _frac(inside[:, k, i]),
+                              "p0.5": _pct(ang[:, k, i], 0.5), "p99.5": _pct(ang[:, k, i], 99.5)}
+                       for i, axis in enumerate(order)},
         }
-    top = sorted(per_body, key=lambda k: -per_body[k]["out_samples"])[:TOP_BODIES]
-    by_set, per_body_by_set = {}, {}
-    for s in clips_by_set:
-        m = which == s
-        by_set[s] = {"frames": int(m.sum()), "in_range": round(float(inside[m].mean()), 5),
-                     "frames_all_in": round(float(inside[m].all(axis=(1, 2)).mean()), 5)}
-        per_body_by_set[s] = {
-            name: {"in_range": round(float(inside[m, b].mean()), 5),
-                   "median": [round(float(v), 1) for v in np.median(ang[m, b], axis=0)],
-                   "near_p0.25": [_pct(near[m, b, h], 0.25) for h in range(3)],
-                   "near_p99.75": [_pct(near[m, b, h], 99.75) for h in range(3)]}
-            for b, name in enumerate(JOINT_BODIES)}
-    worst = max(foot0)
+    by_set = {s: {"frames": int((which == s).sum()), "in_range": _frac(inside[which == s]),
+                  "frames_all_in": _frac(inside[which == s].all(axis=(1, 2)))} for s in clips_by_set}
     return {
-        "clips": sum(len(v) for v in clips_by_set.values()),
-        "frames": n,
-        "load_errors": sum(errors_by_set.values()),
-        "nan_clips": nan_clips,
-        "max_abs_foot_z0_m": float(f"{worst[0]:.3g}"),
-        "max_abs_foot_z0_clip": worst[1],
-        "limit_coverage": round(float(inside.mean()), 5),
-        "limit_coverage_frames_all_in": round(float(inside.all(axis=(1, 2)).mean()), 5),
-        "limit_coverage_near_branch": round(float(near_inside.mean()), 5),
+        "clips": sum(len(v) for v in clips_by_set.values()), "frames": int(ang.shape[0]),
+        "nan_clips": len(nan_clips), "nan_clip_names": nan_clips[:5],
+        "max_abs_foot_z_first_s_m": float(f"{max(first_second)[0]:.3g}"),
+        "max_abs_foot_z_first_s_clip": max(first_second)[1],
+        "min_foot_z_worst": [[float(f"{z:.3g}"), n] for z, n in sorted(whole_min)[:3]],
+        "limit_coverage": _frac(inside), "limit_coverage_frames_all_in": _frac(inside.all(axis=(1, 2))),
         "limit_coverage_by_set": by_set,
-        "top_out_of_range": top,
-        "per_body_by_set": per_body_by_set,
+        "gimbal_frames_any_body": _frac(gimbal.any(axis=1)), "gimbal_samples": _frac(gimbal),
+        "gimbal_worst": sorted(per_body, key=lambda n: -per_body[n]["gimbal_frames"])[:3],
+        "top_out_of_range": sorted(per_body, key=lambda n: -per_body[n]["out_samples"])[:TOP_BODIES],
         "per_body": per_body,
     }
 
@@ -278,69 +227,51 @@ def quality(clips_by_set: dict[str, list], errors_by_set: dict[str, int]) -> dic
 
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
-    cols = list(zip(header, *rows))
-    widths = [max(len(str(x)) for x in col) for col in cols]
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows)]
     line = lambda r: "  ".join(str(x).rjust(w) if i else str(x).ljust(w)  # noqa: E731
                                for i, (x, w) in enumerate(zip(r, widths)))
-    out = [line(header), "  ".join("-" * w for w in widths)]
-    out += [line(r) for r in rows]
-    return "\n".join(out)
+    return "\n".join([line(header), "  ".join("-" * w for w in widths)] + [line(r) for r in rows])
 
 
 def print_report(res: dict) -> None:
-    b, s, c = res["bandai"], res["samp"], res["cached"]
+    b, s, c, q = res["bandai"], res["samp"], res["cached"], res["quality"]
     print(f"motion I/O benchmark: median of {res['repeats']} repeats, torch threads = {res['threads']}, "
           f"output at {DEFAULT_FPS:g} Hz")
-    rows = [
-        ["bandai  load_motion (bvh)", b["clips"], b["frames"], f"{b['total_s']:.3f}", f"{b['clips_per_s']:.1f}",
-         f"{b['frames_per_s']:.0f}", f"{b['parse_s']:.3f}", f"{b['retarget_s']:.3f}"],
-        ["samp    load_motion (npz)", s["clips"], s["frames"], f"{s['total_s']:.3f}", f"{s['clips_per_s']:.1f}",
-         f"{s['frames_per_s']:.0f}", f"{s['parse_s']:.3f}", f"{s['retarget_s']:.3f}"],
-        ["library first index (cold)", c["clips"], c["frames"], f"{c['first_index_s']:.3f}",
-         f"{c['first_clips_per_s']:.1f}", f"{c['first_frames_per_s']:.0f}", "-", "-"],
-        ["library second index (cached)", c["clips"], c["frames"], f"{c['second_index_s']:.3f}",
-         f"{c['second_clips_per_s']:.1f}", f"{c['second_frames_per_s']:.0f}", "-", "-"],
-    ]
+    rows = [[label, r["clips"], r["frames"], f"{r['total_s']:.3f}", f"{r['clips_per_s']:.1f}",
+             f"{r['frames_per_s']:.0f}", f"{r['parse_s']:.3f}", f"{r['retarget_s']:.3f}"]
+            for label, r in (("bandai  load_motion (bvh)", b), ("samp    load_motion (npz)", s))]
+    for which, label in (("first", "library first index (cold)"), ("second", "library second index (cached)")):
+        rows.append([label, c["clips"], c["frames"], f"{c[f'{which}_index_s']:.3f}",
+                     f"{c[f'{which}_clips_per_s']:.1f}", f"{c[f'{which}_frames_per_s']:.0f}", "-", "-"])
     print(_table(rows, ["path", "clips", "frames", "total_s", "clips/s", "frames/s", "parse_s", "retarget_s"]))
     print(f"(bandai parse = read_bvh, retarget = retarget_bvh; samp parse = load_npz, retarget = "
           f"read_world_joints - its npz read; cache speed-up {c['speedup']}x; load errors: bandai "
           f"{b['errors']}, samp {s['errors']}, library {c['errors']})")
-    q = res["quality"]
-    print()
-    print(f"retarget quality over {q['clips']} clips / {q['frames']} frames (bandai + samp)")
-    print(f"  clips with any NaN: {q['nan_clips']}   load errors: {q['load_errors']}")
-    print(f"  max |lowest foot z at frame 0|: {q['max_abs_foot_z0_m']:.3g} m ({q['max_abs_foot_z0_clip']})")
-    sets = ", ".join(f"{k} {v['in_range']:.4f}" for k, v in q["limit_coverage_by_set"].items())
-    print(f"  joint-limit coverage (frames x hinges inside JOINT_LIMITS_DEG): {q['limit_coverage']:.4f} "
-          f"({sets}); frames with all 69 inside: {q['limit_coverage_frames_all_in']:.4f}")
-    print(f"  coverage if each (frame, body) used the Euler branch closer to zero: "
-          f"{q['limit_coverage_near_branch']:.4f}")
-    print(f"  the {TOP_BODIES} bodies with the most out-of-range samples (angles in degrees):")
+    print(f"\nretarget quality over {q['clips']} clips / {q['frames']} frames (bandai + samp)")
+    print(f"  clips with any NaN: {q['nan_clips']}")
+    print(f"  max |lowest foot z| over each clip's first second: {q['max_abs_foot_z_first_s_m']:.3g} m "
+          f"({q['max_abs_foot_z_first_s_clip']})")
+    print("  info: lowest foot z over whole clips, worst 3: "
+          + ", ".join(f"{z:.3g} m ({n})" for z, n in q["min_foot_z_worst"]))
+    sets = ", ".join(f"{k} {v['in_range']:.4f} / {v['frames_all_in']:.4f}"
+                     for k, v in q["limit_coverage_by_set"].items())
+    print(f"  joint-limit coverage, samples / frames with all 69 hinges inside: {q['limit_coverage']:.4f} / "
+          f"{q['limit_coverage_frames_all_in']:.4f} ({sets})")
+    pb = q["per_body"]
+    worst = ", ".join(f"{n} ({pb[n]['order']}) {pb[n]['gimbal_frames']:.4f}" for n in q["gimbal_worst"])
+    print(f"  gimbal proximity, |middle hinge| > {GIMBAL_DEG:g} deg: frames with any body {q['gimbal_frames_any_body']:.4f}, "
+          f"samples {q['gimbal_samples']:.5f}; worst bodies: {worst}")
+    print(f"  the {TOP_BODIES} bodies with the most out-of-range samples (degrees; hinges by axis, in nesting order):")
     rows = []
     for name in q["top_out_of_range"]:
-        pb = q["per_body"][name]
-        for i, axis in enumerate(HINGE_AXES):
-            h = pb["hinges"][axis]
-            lo, hi = h["limit"]
-            rows.append([name if i == 0 else "", f"{pb['in_range']:.4f}" if i == 0 else "",
-                         f"{pb['out_samples']}" if i == 0 else "",
-                         f"{pb['branch_fixable_frames']:.4f}" if i == 0 else "",
-                         axis, f"[{lo:g}, {hi:g}]", f"{h['in_range']:.4f}", f"{h['p1']:.1f}", f"{h['p99']:.1f}",
-                         f"{h['near_p1']:.1f}", f"{h['near_p99']:.1f}"])
-    print(_table(rows, ["body", "in_range", "out", "fixable", "hinge", "limit", "in_range", "p1", "p99",
-                        "near_p1", "near_p99"]))
-    print("  (fixable: fraction of frames out of range as stored whose other Euler branch is fully in range;"
-          " near_*: percentiles on the branch closer to zero)")
-    sets = list(q["per_body_by_set"])
-    print("  per body and source: fraction of samples in range, median angle (x, y, z) in degrees:")
-    rows = []
-    for name in JOINT_BODIES:
-        row = [name]
-        for st in sets:
-            pb = q["per_body_by_set"][st][name]
-            row += [f"{pb['in_range']:.4f}", " ".join(f"{v:7.1f}" for v in pb["median"])]
-        rows.append(row)
-    print(_table(rows, ["body"] + [h for st in sets for h in (f"{st} in", f"{st} median x y z")]))
+        for i, (axis, h) in enumerate(pb[name]["hinges"].items()):
+            first = i == 0
+            rows.append([name if first else "", pb[name]["order"] if first else "",
+                         f"{pb[name]['out_samples']}" if first else "",
+                         f"{pb[name]['frames_all_in']:.4f}" if first else "", axis,
+                         f"[{h['limit'][0]:g}, {h['limit'][1]:g}]", f"{h['in_range']:.4f}",
+                         f"{h['p0.5']:.1f}", f"{h['p99.5']:.1f}"])
+    print(_table(rows, ["body", "order", "out", "frames_in", "axis", "limit", "in_range", "p0.5", "p99.5"]))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -353,24 +284,20 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--repeats must be at least 1")
     data = args.data.resolve()
     bandai_dir, samp_dir = data / "bandai", data / "samp"
-    for d in (bandai_dir, samp_dir):
-        if not d.is_dir():
-            sys.exit(f"motion_io benchmark: data folder {d} not found; pass --data DIR pointing at the shared "
-                     f"data (with bandai/ and samp/ inside)")
     bandai = sorted(bandai_dir.rglob("*.bvh"))
     samp = sorted(samp_dir.glob("*.npz"))
     if not bandai or not samp:
-        sys.exit(f"motion_io benchmark: no .bvh under {bandai_dir} or no .npz in {samp_dir}")
+        sys.exit(f"motion_io benchmark: no .bvh under {bandai_dir} or no .npz in {samp_dir}; pass --data DIR "
+                 f"pointing at the shared data (with bandai/ and samp/ inside)")
 
     torch.set_num_threads(1)
     t_start = time.perf_counter()
     res_b, clips_b = bench_source(bandai, args.repeats, _time_bvh_split)
     res_s, clips_s = bench_source(samp, args.repeats, _time_npz_split)
     res_c = bench_cached([bandai_dir, samp_dir], args.repeats)
-    qual = quality({"bandai": clips_b, "samp": clips_s}, {"bandai": res_b["errors"], "samp": res_s["errors"]})
-    res = {"bandai": res_b, "samp": res_s, "cached": res_c, "quality": qual, "repeats": args.repeats,
-           "threads": torch.get_num_threads(), "data": str(data),
-           "wall_s": round(time.perf_counter() - t_start, 2)}
+    res = {"bandai": res_b, "samp": res_s, "cached": res_c,
+           "quality": quality({"bandai": clips_b, "samp": clips_s}), "repeats": args.repeats,
+           "threads": torch.get_num_threads(), "data": str(data), "wall_s": round(time.perf_counter() - t_start, 2)}
     if not args.json:
         print_report(res)
         print(f"(benchmark wall time {res['wall_s']:.1f} s)")

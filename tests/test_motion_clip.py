@@ -159,20 +159,24 @@ def test_resample_nearly_same_rate_keeps_frames():
 
 
 # -- grounding and editing ----------------------------------------------------------------------
-def test_ground_aligned_puts_first_frame_foot_on_floor():
+def test_ground_aligned_puts_the_lowest_foot_of_the_first_second_on_floor():
     rng = np.random.default_rng(6)
-    q = random_qpos(rng, 6, hinge_max=0.3)
+    q = random_qpos(rng, 40, hinge_max=0.3)
     q[:, 3:7] = [1, 0, 0, 0]
-    q[:, 2] = [1.3, 1.2, 1.4, 1.1, 1.0, 1.3]
+    q[:, 2] = 1.3
+    q[:6, 2] = [1.3, 1.2, 1.4, 1.1, 1.0, 1.3]  # the first frame is "mid-air"
     clip = MotionClip(q)
     before = clip.foot_lowest_z()
     assert abs(before[0]) > 0.1
     g = clip.ground_aligned()
     after = g.foot_lowest_z()
-    assert after[0] == pytest.approx(0.0, abs=1e-9)
+    assert after[:30].min() == pytest.approx(0.0, abs=1e-9)  # the lowest foot of the first second
+    assert after[0] > 0.01
     np.testing.assert_allclose(after - after[0], before - before[0], atol=1e-9)  # one shift for all frames
     np.testing.assert_allclose(g.qpos[:, [0, 1]], clip.qpos[:, [0, 1]])
     assert np.all(g.lowest_z() <= g.foot_lowest_z() + 1e-12)
+    first_frame = clip.ground_aligned(window_s=0.0)
+    assert first_frame.foot_lowest_z()[0] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_rest_pose_stands_on_its_feet():

@@ -285,7 +285,7 @@ def test_samp_all_clips(samp_clips):
     for name, clip in samp_clips.items():
         assert clip.source_format == "world_joints" and clip.fps == 30.0, name
         assert np.all(np.isfinite(clip.qpos)), name
-        assert abs(clip.foot_lowest_z()[0]) < 0.02, name
+        assert abs(clip.foot_lowest_z(slice(0, 30)).min()) < 0.02, name  # on the floor at the start
         for key in ("object_class", "object_pos", "object_quat"):
             assert key in clip.meta, (name, key)
         assert len(clip.meta["object_pos"]) == 3 and len(clip.meta["object_quat"]) == 4
@@ -353,7 +353,8 @@ def test_every_bandai_clip_retargets(data_dir):
         frames += clip.num_frames
         assert clip.fps == 30.0 and clip.source_format == "bvh" and clip.meta["skeleton"] == "bandai", path
         assert np.all(np.isfinite(clip.qpos)), path
-        assert abs(clip.foot_lowest_z()[0]) < 0.02, path
+        assert abs(clip.foot_lowest_z(slice(0, 30)).min()) < 0.02, path  # on the floor at the start
+        assert clip.foot_lowest_z().min() > -0.05, path  # and never far below it
         assert 0.5 < clip.qpos[0, 2] < 1.2, path  # pelvis height in the first frame
     elapsed = time.perf_counter() - start
     assert frames > 80_000

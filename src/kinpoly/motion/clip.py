@@ -93,9 +93,9 @@ class MotionClip:
         """World joint positions (T, 24, 3), MuJoCo body order."""
         return self.body_transforms()[0]
 
-    def foot_lowest_z(self) -> np.ndarray:
-        """(T,) lowest z over the ankle and toe geoms."""
-        pos, mats = self.body_transforms()
+    def foot_lowest_z(self, frames: slice = slice(None)) -> np.ndarray:
+        """(T,) lowest z over the ankle and toe geoms (of ``frames`` only, if given)."""
+        pos, mats = forward_kinematics_np(self.qpos[frames])
         return geom_lowest_z(pos, mats)[:, _FOOT_IDX].min(axis=1)
 
     def lowest_z(self) -> np.ndarray:
@@ -104,10 +104,14 @@ class MotionClip:
         return geom_lowest_z(pos, mats).min(axis=1)
 
     # -- editing (each returns a new clip) ---------------------------------------------------
-    def ground_aligned(self) -> "MotionClip":
-        """Shift the whole clip vertically so the lowest foot/toe geom touches z = 0 at the first frame."""
+    def ground_aligned(self, window_s: float = 1.0) -> "MotionClip":
+        """Shift the whole clip vertically so the lowest foot/toe geom touches z = 0 at the start.
+
+        "The start" is the first ``window_s`` seconds, not the first frame, so a clip that begins
+        mid-stride (both feet briefly off the floor) is not pushed into the floor.
+        """
         q = self.qpos.copy()
-        q[:, 2] -= self.foot_lowest_z()[0]
+        q[:, 2] -= self.foot_lowest_z(slice(0, max(1, int(round(window_s * self.fps))))).min()
         return replace(self, qpos=q)
 
     def trimmed(self, start: int = 0, stop: int | None = None) -> "MotionClip":

@@ -17,6 +17,7 @@ zero pose is not a T-pose), so retargeting goes through world orientations:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,11 +91,13 @@ def detect_skeleton(motion: BvhMotion, path=None) -> SkeletonMap:
                        f"({', '.join(SKELETON_MAPS)}); add a SkeletonMap for it", path)
 
 
+@functools.lru_cache(maxsize=1)
 def _smpl_rest_world() -> np.ndarray:
     """World positions (24, 3) of our bodies in the rest pose, MuJoCo order (pelvis at the origin)."""
     pos = np.zeros((len(BODIES), 3))
     for k in range(1, len(BODIES)):
         pos[k] = pos[MUJOCO_PARENTS[k]] + np.asarray(BODIES[k].pos)
+    pos.setflags(write=False)  # cached and shared
     return pos
 
 
@@ -121,13 +124,15 @@ def _two_vector_rotation(a1, a2, b1, b2) -> np.ndarray:
     return frame(b1, b2) @ frame(a1, a2).T
 
 
-def _bone_axis(k: int) -> np.ndarray:
-    """Unit direction of body k's bone in its rest frame (towards its main child; leaves: own offset)."""
+@functools.lru_cache(maxsize=None)
+def _quarter_twists(k: int) -> np.ndarray:
+    """(4, 3, 3) rotations by 0, 90, 180, 270 degrees about body k's bone in its rest frame (towards
+    its main child; for leaves, along its own offset)."""
     rest = _smpl_rest_world()
-    name = MUJOCO_NAMES[k]
-    child = _PRIMARY_CHILD.get(name, ())
+    child = _PRIMARY_CHILD.get(MUJOCO_NAMES[k], ())
     d = rest[MUJOCO_NAMES.index(child[0])] - rest[k] if child else np.asarray(BODIES[k].pos)
-    return d / np.linalg.norm(d)
+    d = d / np.linalg.norm(d)
+    return axis_angle_matrix(d[None] * (np.arange(4)[:, None] * np.pi / 2))
 
 
 def _resolve_twist(parent_rot: np.ndarray, rot: np.ndarray, k: int) -> np.ndarray:
@@ -139,16 +144,11 @@ def _resolve_twist(parent_rot: np.ndarray, rot: np.ndarray, k: int) -> np.ndarra
     otherwise give constant 90/180-degree twists between neighbours. Rigs build their frames from axis
     permutations, so only quarter turns are considered, which makes the choice identical across clips.
     """
-    axis = _bone_axis(k)
-    best, best_cost = rot, np.inf
-    for quarter in range(4):
-        candidate = rot @ axis_angle_matrix(axis * (quarter * np.pi / 2))
-        local = np.swapaxes(parent_rot, -1, -2) @ candidate
-        cos = np.clip((np.trace(local, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-        cost = float(np.mean(np.arccos(cos)))
-        if cost < best_cost - 1e-9:
-            best, best_cost = candidate, cost
-    return best
+    local = np.swapaxes(parent_rot, -1, -2) @ rot  # (T, 3, 3)
+    # trace(local @ Q) for each quarter turn Q: larger trace = smaller local rotation angle
+    cos = (np.einsum("tij,qji->tq", local, _quarter_twists(k)) - 1.0) / 2.0
+    best = int(np.argmin(np.arccos(np.clip(cos, -1.0, 1.0)).mean(axis=0)))
+    return rot @ _quarter_twists(k)[best]
 
 
 def calibrate(motion: BvhMotion, smap: SkeletonMap) -> dict[str, np.ndarray]:

@@ -14,6 +14,7 @@ scaled pelvis meets it) and kept in ``clip.meta``; the clip is ground-aligned.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,8 @@ def read_world_joints(path: str | Path, fps: float = DEFAULT_FPS) -> MotionClip:
         scale = leg_length(humanoid_rest_offsets_smpl()) / leg_length(np.asarray(data["rest_offsets"]))
     world_rot = rot.quat_to_matrix(rot.quat_normalize(quat))[:, SMPL_TO_MUJOCO]
     qpos = qpos_from_world_rotations(pos[:, 0] * scale, world_rot)
-    meta = {"retarget_scale": scale}
+    meta = json.loads(str(data["kinpoly_meta"])) if "kinpoly_meta" in data else {}
+    meta["retarget_scale"] = scale  # the scale this read applied
     if "valid_range" in data:
         meta["valid_range"] = [int(v) for v in np.asarray(data["valid_range"]).ravel()[:2]]
     for key in ("action", "object_class", "object_name", "source"):
@@ -85,10 +87,12 @@ def read_world_joints(path: str | Path, fps: float = DEFAULT_FPS) -> MotionClip:
 
 
 def write_world_joints(path: str | Path, clip: MotionClip) -> None:
-    """Write a clip's world joint transforms (SMPL order, our mean-shape rest offsets) as npz."""
+    """Write a clip's world joint transforms (SMPL order, our mean-shape rest offsets) as npz, with the
+    clip's ``meta`` as JSON in ``kinpoly_meta`` (so a sit clip keeps its furniture placement)."""
     pos, mats = forward_kinematics_np(clip.qpos)
     quat = rot.matrix_to_quat(mats)[:, MUJOCO_TO_SMPL]
     atomic_save_npz(path, joint_names=np.array(SMPLX_NAMES), parents=SMPL_PARENTS,
                     world_pos=pos[:, MUJOCO_TO_SMPL], world_quat=quat,
-                    rest_offsets=humanoid_rest_offsets_smpl(), fps=np.float64(clip.fps))
+                    rest_offsets=humanoid_rest_offsets_smpl(), fps=np.float64(clip.fps),
+                    kinpoly_meta=np.str_(json.dumps(clip.meta)))
 
