@@ -56,6 +56,8 @@ def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
                 mujoco.mj_forward(model, data)
                 if egocentric:
                     renderer.update_scene(data, camera="egocentric")
+                    # the shadow map cannot resolve a floor seen to the horizon from head height
+                    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
                 else:
                     cam.lookat[:] = lookat[min(t, len(lookat) - 1)]
                     renderer.update_scene(data, camera=cam)
