@@ -9,8 +9,8 @@ Speed (single-threaded torch, medians of ``--repeats``): ``bandai`` = every ``da
 separate timed pass; ``samp`` = the same for ``data/samp/*.npz`` (``load_npz`` / ``read_world_joints`` minus its
 read); ``cached`` = ``MotionLibrary`` over both with a fresh cache dir, first index (convert + write) vs second.
 
-Quality, over every retargeted Bandai and SAMP clip: clips with any NaN; the largest |lowest foot z| in the
-first second of each clip (and, as info, the lowest foot z over whole clips); joint-limit coverage of the 69
+Quality, over every retargeted Bandai and SAMP clip: clips with any NaN; the largest |min foot z over the
+first second| of a clip (ground alignment; as info, the lowest foot z over whole clips); joint-limit coverage of the 69
 hinges against ``kinpoly.humanoid.mjcf.JOINT_LIMITS_DEG`` (given by axis; qpos slot i of body k is axis
 ``BODY_HINGE_ORDERS[k][i]``), overall, by set, as the fraction of frames with all hinges inside, and per
 hinge for the bodies with the most out-of-range samples; gimbal proximity: how often a body's middle hinge
@@ -171,7 +171,7 @@ def quality(clips_by_set: dict[str, list]) -> dict:
                 nan_clips.append(label)
                 continue
             foot_z = c.foot_lowest_z()
-            first_second.append((float(np.abs(foot_z[: max(1, round(c.fps))]).max()), label))
+            first_second.append((float(abs(foot_z[: max(1, round(c.fps))].min())), label))
             whole_min.append((float(foot_z.min()), label))
             angles.append(np.rad2deg(c.qpos[:, 7:].reshape(-1, NUM_JOINTS, 3)))
             set_of_frame.append(np.full(c.num_frames, set_name))
@@ -230,7 +230,7 @@ def print_report(res: dict) -> None:
 
     print(f"\nretarget quality over {q['clips']} clips / {q['frames']} frames (bandai + samp)")
     print(f"  clips with any NaN: {q['nan_clips']}")
-    print(f"  max |lowest foot z| over each clip's first second: {q['max_abs_foot_z_first_s_m']:.3g} m "
+    print(f"  max over clips of |min foot z in the first second| (ground alignment): {q['max_abs_foot_z_first_s_m']:.3g} m "
           f"({q['max_abs_foot_z_first_s_clip']})")
     print("  info: minimum foot z over whole clips, worst 3: "
           + ", ".join(f"{z:.3g} m ({n})" for z, n in q["min_foot_z_worst"]))

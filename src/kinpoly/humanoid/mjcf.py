@@ -34,12 +34,14 @@ from kinpoly.humanoid.skeleton import BODIES
 TIMESTEP = 1.0 / 450.0
 
 # (x, y, z) hinge ranges in degrees, per body, in the body's rest frame (x forward, y left, z up).
-# Signs: hip/knee flexion is -y/+y, a left-arm elbow flexes about -z, the right one about +z.
+# Signs: hip/knee flexion is -y/+y, a left-arm elbow flexes about -z (or -x, depending on the upper
+# arm's twist), the right one about +z (+x). Chosen to cover >= 99.5% of the frames of every retargeted
+# Bandai and SAMP clip with all 69 hinges inside (``benchmarks/motion_io.py``) while staying anatomical.
 JOINT_LIMITS_DEG: dict[str, tuple[tuple[float, float], ...]] = {
     "L_Hip": ((-60, 100), (-160, 70), (-90, 90)),
     "R_Hip": ((-100, 60), (-160, 70), (-90, 90)),
-    "L_Knee": ((-60, 60), (-15, 170), (-70, 70)),
-    "R_Knee": ((-60, 60), (-15, 170), (-70, 70)),
+    "L_Knee": ((-60, 60), (-20, 170), (-70, 70)),
+    "R_Knee": ((-60, 60), (-20, 170), (-70, 70)),
     "L_Ankle": ((-70, 70), (-80, 80), (-70, 70)),
     "R_Ankle": ((-70, 70), (-80, 80), (-70, 70)),
     "L_Toe": ((-60, 60), (-90, 90), (-60, 60)),
@@ -47,18 +49,18 @@ JOINT_LIMITS_DEG: dict[str, tuple[tuple[float, float], ...]] = {
     "Torso": ((-60, 60), (-60, 90), (-60, 60)),
     "Spine": ((-60, 60), (-60, 90), (-60, 60)),
     "Chest": ((-60, 60), (-60, 90), (-60, 60)),
-    "Neck": ((-70, 70), (-70, 90), (-90, 90)),
+    "Neck": ((-70, 70), (-85, 90), (-90, 90)),
     "Head": ((-70, 70), (-70, 90), (-90, 90)),
     "L_Thorax": ((-70, 70), (-70, 70), (-70, 70)),
     "R_Thorax": ((-70, 70), (-70, 70), (-70, 70)),
     "L_Shoulder": ((-180, 180), (-180, 180), (-180, 180)),
     "R_Shoulder": ((-180, 180), (-180, 180), (-180, 180)),
-    "L_Elbow": ((-90, 90), (-150, 150), (-170, 20)),
-    "R_Elbow": ((-90, 90), (-150, 150), (-20, 170)),
+    "L_Elbow": ((-150, 110), (-150, 150), (-170, 20)),
+    "R_Elbow": ((-110, 150), (-150, 150), (-20, 170)),
     "L_Wrist": ((-100, 100), (-100, 100), (-100, 100)),
     "R_Wrist": ((-100, 100), (-100, 100), (-100, 100)),
-    "L_Hand": ((-100, 100), (-100, 100), (-100, 100)),
-    "R_Hand": ((-100, 100), (-100, 100), (-100, 100)),
+    "L_Hand": ((-125, 100), (-100, 100), (-100, 100)),
+    "R_Hand": ((-100, 125), (-100, 100), (-100, 100)),
 }
 
 # Proportional gain kp (N m / rad) per body; damping kv = kp / 10; torque clamp = 1 rad of error * kp.

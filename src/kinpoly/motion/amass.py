@@ -20,7 +20,7 @@ from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.skeleton import BODIES, MUJOCO_PARENTS, MUJOCO_TO_SMPL, NUM_BODIES, SMPL_TO_MUJOCO
 from kinpoly.motion.clip import DEFAULT_FPS, MotionClip, qpos_from_world_rotations
-from kinpoly.motion.fileio import atomic_save_npz, load_npz
+from kinpoly.motion.fileio import atomic_save_npz, load_npz, require_frames_and_finite
 
 #: v_ours = C @ v_smpl_native (x_ours = z_smpl, y_ours = x_smpl, z_ours = y_smpl).
 C_SMPL_TO_OURS = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -68,11 +68,7 @@ def read_amass(path: str | Path, fps: float = DEFAULT_FPS) -> MotionClip:
         raise KinpolyError(f"'poses' must be (T, 72) SMPL or (T, 156) SMPL-H, got {poses.shape}", path)
     if trans.shape != (poses.shape[0], 3):
         raise KinpolyError(f"'trans' must be ({poses.shape[0]}, 3), got {trans.shape}", path)
-    if poses.shape[0] == 0:
-        raise KinpolyError("the motion has no frames", path)
-    for key, arr in (("poses", poses), ("trans", trans)):
-        if not np.all(np.isfinite(arr)):
-            raise KinpolyError(f"'{key}' has NaN or infinite values", path)
+    require_frames_and_finite(path, poses=poses, trans=trans)
     src_fps = float(data.get("mocap_framerate", data.get("mocap_frame_rate", 0.0)))
     if not src_fps > 0:
         raise KinpolyError("missing or non-positive 'mocap_framerate'", path)

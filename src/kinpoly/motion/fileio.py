@@ -31,6 +31,15 @@ def load_npz(path: str | Path, required: tuple[str, ...] = ()) -> dict:
     return data
 
 
+def require_frames_and_finite(path: str | Path, **arrays: np.ndarray) -> None:
+    """A motion's arrays (frames first) must have at least one frame and only finite values."""
+    for key, arr in arrays.items():
+        if arr.shape[0] == 0:
+            raise KinpolyError("the motion has no frames", path)
+        if not np.all(np.isfinite(arr)):
+            raise KinpolyError(f"'{key}' has NaN or infinite values", path)
+
+
 @contextmanager
 def atomic_path(path: str | Path):
     """Yield a temporary path beside ``path``; on success it replaces ``path``, on error it is removed."""

@@ -25,7 +25,7 @@ from kinpoly.humanoid.fk import forward_kinematics_np
 from kinpoly.humanoid.skeleton import (BODIES, MUJOCO_TO_SMPL, SMPL_NAMES, SMPL_PARENTS,
                                        SMPL_TO_MUJOCO, SMPLX_NAMES)
 from kinpoly.motion.clip import DEFAULT_FPS, MotionClip, qpos_from_world_rotations
-from kinpoly.motion.fileio import atomic_save_npz, load_npz
+from kinpoly.motion.fileio import atomic_save_npz, load_npz, require_frames_and_finite
 
 _LEG = ("L_Hip", "L_Knee", "L_Ankle", "R_Hip", "R_Knee", "R_Ankle")
 
@@ -49,11 +49,7 @@ def read_world_joints(path: str | Path, fps: float = DEFAULT_FPS) -> MotionClip:
         raise KinpolyError(f"'world_pos' must be (T, 24, 3), got {pos.shape}", path)
     if quat.shape != pos.shape[:2] + (4,):
         raise KinpolyError(f"'world_quat' must be ({pos.shape[0]}, 24, 4), got {quat.shape}", path)
-    if pos.shape[0] == 0:
-        raise KinpolyError("the motion has no frames", path)
-    for key, arr in (("world_pos", pos), ("world_quat", quat)):
-        if not np.all(np.isfinite(arr)):
-            raise KinpolyError(f"'{key}' has NaN or infinite values", path)
+    require_frames_and_finite(path, world_pos=pos, world_quat=quat)
     if np.any(np.linalg.norm(quat, axis=-1) < 1e-6):
         raise KinpolyError("'world_quat' has zero-length quaternions", path)
     if "joint_names" in data:
