@@ -620,3 +620,16 @@ def test_paths_are_path_like(tmp_path):
     save_motion(clip, str(tmp_path / "s.npz"))
     assert isinstance(load_motion(str(tmp_path / "s.npz")), MotionClip)
     assert Path(tmp_path / "s.npz").stat().st_size > 0
+
+
+def test_bandai_fixed_twists_agree_with_the_per_clip_rule_on_walks(data_dir):
+    # The rig's twist table was read off the per-clip rule; on plain walking both must give one pose.
+    import dataclasses
+
+    from kinpoly.motion.retarget import BANDAI, retarget_bvh
+
+    auto = dataclasses.replace(BANDAI, twists={})
+    for rel in WALKS:
+        motion = read_bvh(data_dir / "bandai" / rel)
+        fixed, free = retarget_bvh(motion, BANDAI), retarget_bvh(motion, auto)
+        np.testing.assert_allclose(fixed.qpos, free.qpos, atol=1e-9)

@@ -18,7 +18,7 @@ zero pose is not a T-pose), so retargeting goes through world orientations:
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +41,9 @@ class SkeletonMap:
     joints: dict[str, str]
     axes: tuple[tuple[float, ...], ...] = tuple(map(tuple, Y_UP_TO_Z_UP))
     ground_align: bool = True  # False keeps the file's world heights (our own exports)
+    #: quarter turns about the bone, per SMPL body, fixed for the rig (see ``_resolve_twist``); bodies
+    #: not listed are resolved per clip
+    twists: dict[str, int] = field(default_factory=dict)
 
     def matches(self, bvh_names: list[str]) -> bool:
         return all(j in bvh_names for j in self.joints.values())
@@ -52,6 +55,13 @@ BANDAI = SkeletonMap("bandai", {
     "R_Toe": "Toes_R", "Torso": "Spine", "Chest": "Chest", "Neck": "Neck", "Head": "Head",
     "L_Thorax": "Shoulder_L", "L_Shoulder": "UpperArm_L", "L_Elbow": "LowerArm_L", "L_Wrist": "Hand_L",
     "R_Thorax": "Shoulder_R", "R_Shoulder": "UpperArm_R", "R_Elbow": "LowerArm_R", "R_Wrist": "Hand_R",
+}, twists={
+    # The per-clip choice over all 652 shared Bandai clips: unanimous for legs, torso and collars; the
+    # majority (>= 75%) for neck/head and arms, whose twist a clip with raised or twisted arms blurs.
+    # The pattern is the rig's: its right side is its left turned half a turn about the bone.
+    "L_Hip": 0, "L_Knee": 0, "L_Ankle": 1, "L_Toe": 1, "R_Hip": 2, "R_Knee": 2, "R_Ankle": 1,
+    "R_Toe": 1, "Torso": 3, "Neck": 3, "Head": 3, "L_Thorax": 0, "L_Shoulder": 0, "L_Elbow": 0,
+    "L_Wrist": 0, "R_Thorax": 2, "R_Shoulder": 2, "R_Elbow": 2, "R_Wrist": 2,
 })
 
 # The CMU mocap skeleton as commonly distributed in BVH (Hips, LowerBack, Spine, Spine1, ...).
@@ -65,7 +75,8 @@ CMU = SkeletonMap("cmu", {
 })
 
 # Our own skeleton as written by ``smpl_bvh`` (its zero pose is our rest pose).
-SMPL = SkeletonMap("smpl", {n: n for n in MUJOCO_NAMES}, ground_align=False)
+SMPL = SkeletonMap("smpl", {n: n for n in MUJOCO_NAMES}, ground_align=False,
+                   twists={n: 0 for n in MUJOCO_NAMES})
 
 SKELETON_MAPS: dict[str, SkeletonMap] = {m.name: m for m in (SMPL, BANDAI, CMU)}
 
@@ -135,20 +146,20 @@ def _quarter_twists(k: int) -> np.ndarray:
     return axis_angle_matrix(d[None] * (np.arange(4)[:, None] * np.pi / 2))
 
 
-def _resolve_twist(parent_rot: np.ndarray, rot: np.ndarray, k: int) -> np.ndarray:
-    """Fix the twist of body k about its own bone to the quarter turn that keeps its local rotations
-    smallest over the clip.
+def _resolve_twist(parent_rot: np.ndarray, rot: np.ndarray, k: int) -> int:
+    """The quarter turn (0-3) about body k's own bone that keeps its local rotations smallest over the
+    clip.
 
     The zero-pose calibration fixes each bone's direction exactly but not its twist: a rig whose joint
     frames differ from their parents' by quarter turns (the Bandai rig's right side and spine do) would
     otherwise give constant 90/180-degree twists between neighbours. Rigs build their frames from axis
-    permutations, so only quarter turns are considered, which makes the choice identical across clips.
+    permutations, so only quarter turns are considered. A clip can blur the choice (raised, twisted
+    arms), so known rigs fix it in ``SkeletonMap.twists`` and this runs only for rigs that do not.
     """
     local = np.swapaxes(parent_rot, -1, -2) @ rot  # (T, 3, 3)
     # trace(local @ Q) for each quarter turn Q: larger trace = smaller local rotation angle
     cos = (np.einsum("tij,qji->tq", local, _quarter_twists(k)) - 1.0) / 2.0
-    best = int(np.argmin(np.arccos(np.clip(cos, -1.0, 1.0)).mean(axis=0)))
-    return rot @ _quarter_twists(k)[best]
+    return int(np.argmin(np.arccos(np.clip(cos, -1.0, 1.0)).mean(axis=0)))
 
 
 def calibrate(motion: BvhMotion, smap: SkeletonMap) -> dict[str, np.ndarray]:
@@ -219,7 +230,10 @@ def retarget_bvh(motion: BvhMotion, smap: SkeletonMap | None = None, path=None,
             b = sk.names.index(smap.joints[name])
             rot_out[:, k] = axes @ world_rot[:, b] @ calib[name].T @ axes.T
             if k > 0 and name not in _ACROSS:
-                rot_out[:, k] = _resolve_twist(rot_out[:, MUJOCO_PARENTS[k]], rot_out[:, k], k)
+                quarter = smap.twists.get(name)
+                if quarter is None:
+                    quarter = _resolve_twist(rot_out[:, MUJOCO_PARENTS[k]], rot_out[:, k], k)
+                rot_out[:, k] = rot_out[:, k] @ _quarter_twists(k)[quarter]
         else:
             rot_out[:, k] = rot_out[:, MUJOCO_PARENTS[k]]
     scale = _leg_length_smpl() / _leg_length_bvh(sk, smap)
