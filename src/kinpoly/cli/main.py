@@ -12,6 +12,8 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from kinpoly.errors import KinpolyError
 
 
@@ -109,14 +111,24 @@ def cmd_demo(args) -> None:
     data = Path(args.data) if args.data else default_data_dir()
     src = data / "samp" / "chair_mo001.npz"
     clip = load_motion(src)
-    start, stop = clip.meta.get("valid_range", [0, clip.num_frames])
-    clip = clip.trimmed(start, min(stop, start + int(args.seconds * clip.fps)))
+    start, stop = _sit_window(clip, args.seconds)
+    clip = clip.trimmed(start, stop)
     out = Path(args.out) / "demo_replay.mp4"
     render_mp4([clip], out, width=args.width, height=args.height, progress=not args.json)
     result = {"clip": str(src), "frames": clip.num_frames, "fps": clip.fps,
               "object_class": clip.meta.get("object_class"), "lowest_foot_z_m":
               round(float(clip.foot_lowest_z()[0]), 4), "video": str(out)}
     _print(result, args.json)
+
+
+def _sit_window(clip, max_seconds: float) -> tuple[int, int]:
+    """Frames from 4 s before the pelvis drops to sitting height until 2 s after it rises again."""
+    z = clip.qpos[:, 2]
+    seated = np.flatnonzero(z < 0.5 * (np.median(z) + z.min()))
+    lo, hi = clip.meta.get("valid_range", [0, clip.num_frames])
+    if len(seated):
+        lo, hi = max(lo, seated[0] - int(4 * clip.fps)), min(hi, seated[-1] + int(2 * clip.fps))
+    return int(lo), int(min(hi, lo + max_seconds * clip.fps))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -164,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add(sub, "demo", cmd_demo, "the main job on built-in defaults")
     sp.add_argument("--data", help="data folder (default $KINPOLY_DATA or ../shared/data)")
     sp.add_argument("--out", default="out", help="output folder")
-    sp.add_argument("--seconds", type=float, default=12.0)
+    sp.add_argument("--seconds", type=float, default=20.0, help="longest video")
     sp.add_argument("--width", type=int, default=640)
     sp.add_argument("--height", type=int, default=480)
     return p

@@ -7,6 +7,7 @@ camera path (the first clip's) and placed side by side.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -32,6 +33,24 @@ def _tracking_lookat(clip: MotionClip, smoothing_s: float = 0.5) -> np.ndarray:
         out[t] = out[t - 1] + alpha * (root[t] - out[t - 1])
     out[:, 2] = 0.9
     return out
+
+
+def _add_placement_marker(scene: mujoco.MjvScene, meta: dict) -> None:
+    """Draw a clip's recorded object placement (``meta["object_pos"]``, e.g. SAMP furniture) as a flat
+    translucent disc on the floor with a bar along the object's x axis. It marks where the capture put
+    the object; it is not the object's geometry (the scene layer builds that)."""
+    if "object_pos" not in meta or scene.ngeom + 2 > scene.maxgeom:
+        return
+    pos = np.asarray(meta["object_pos"], dtype=np.float64)
+    quat = np.asarray(meta.get("object_quat", (1.0, 0.0, 0.0, 0.0)), dtype=np.float64)
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    rgba = np.array([0.2, 0.45, 0.85, 0.5], dtype=np.float32)
+    for gtype, size, offset in ((mujoco.mjtGeom.mjGEOM_CYLINDER, [0.3, 0.004, 0.0], [0.0, 0.0, 0.004]),
+                                (mujoco.mjtGeom.mjGEOM_BOX, [0.3, 0.02, 0.006], [0.15, 0.0, 0.006])):
+        centre = pos + mat.reshape(3, 3) @ np.asarray(offset)
+        mujoco.mjv_initGeom(scene.geoms[scene.ngeom], gtype, np.asarray(size), centre, mat, rgba)
+        scene.ngeom += 1
 
 
 def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
@@ -61,6 +80,7 @@ def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
                 else:
                     cam.lookat[:] = lookat[min(t, len(lookat) - 1)]
                     renderer.update_scene(data, camera=cam)
+                _add_placement_marker(renderer.scene, clip.meta)
                 panels.append(renderer.render())
             yield np.concatenate(panels, axis=1)
     finally:
@@ -90,8 +110,8 @@ def render_png(clip: MotionClip, out: str | Path, frames: list[int], width: int 
 
     frames = [min(max(f, 0), clip.num_frames - 1) for f in frames]
     images = []
-    gen_clip = MotionClip(clip.qpos[frames], fps=clip.fps)
-    for img in render_frames([gen_clip], width, height, progress=False, azimuth=azimuth,
+    stills = dataclasses.replace(clip, qpos=clip.qpos[frames])
+    for img in render_frames([stills], width, height, progress=False, azimuth=azimuth,
                              smoothing_s=0.0, distance=2.8):
         images.append(img)
     out = Path(out)
