@@ -167,3 +167,21 @@ def test_console_script_help():
     res = subprocess.run([exe, "motion", "info", "/nonexistent/x.bvh"], capture_output=True, text=True,
                          timeout=60)
     assert res.returncode == 2 and res.stderr.startswith("error: ") and "Traceback" not in res.stderr
+
+
+def test_demo_renders_the_sit_down_window(capsys, tmp_path, data_dir):
+    code = main(["demo", "--data", str(data_dir), "--out", str(tmp_path), "--seconds", "1",
+                 "--width", "160", "--height", "120", "--json"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["frames"] == 30 and out["object_class"] == "chair"
+    video = Path(out["video"])
+    assert video.parent == tmp_path and video.stat().st_size > 1000
+
+
+def test_demo_without_data_exits_2(capsys, tmp_path):
+    code = main(["demo", "--data", str(tmp_path / "nowhere"), "--out", str(tmp_path), "--json"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "nowhere" in err and "Traceback" not in err
+    assert not list(tmp_path.glob("*.mp4"))
