@@ -1,9 +1,9 @@
 """The motion clip: a humanoid trajectory as the paper's 76-d qpos, usually at 30 Hz.
 
-``qpos[t] = [root position (3, world, m), root quaternion (4, wxyz, world), 23 x 3 hinge angles (rad,
-MuJoCo body order, each body's three hinges in its order from ``humanoid.hinges.HINGE_ORDERS``)]``. Velocities follow MuJoCo's free-joint convention:
-``qvel[t] = [root linear velocity (3, world), root angular velocity (3, root's local frame),
-69 hinge velocities]``.
+``qpos[t] = [root position (3, world, m), root quaternion (4, wxyz, world, w >= 0), 23 x 3 hinge angles
+(rad, MuJoCo body order, each body's three hinges in its ``humanoid.hinges.HINGE_ORDERS`` order)]``.
+Velocities follow MuJoCo's free-joint convention: ``qvel[t] = [root linear velocity (3, world), root
+angular velocity (3, root's local frame), 69 hinge velocities]``.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class MotionClip:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        q = np.asarray(self.qpos, dtype=np.float64)
+        q = np.array(self.qpos, dtype=np.float64)  # a copy: the caller's array is never modified
         where = self.source_path or None
         if q.ndim != 2 or q.shape[1] != NQ:
             raise KinpolyError(f"qpos must have shape (T, {NQ}), got {q.shape}", where)
@@ -50,11 +50,14 @@ class MotionClip:
         norms = np.linalg.norm(q[:, 3:7], axis=1)
         if np.any(norms < 1e-6):
             raise KinpolyError("root quaternion of zero length", where)
-        q[:, 3:7] = rot.quat_standardize(q[:, 3:7] / norms[:, None])
+        if np.any(np.abs(norms - 1.0) > 1e-12):  # leave unit quaternions bit-identical
+            q[:, 3:7] /= norms[:, None]
+        q[:, 3:7] = rot.quat_standardize(q[:, 3:7])
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise KinpolyError(f"frame rate must be positive, got {self.fps}", where)
         self.qpos = q
         self.fps = float(self.fps)
+        self.meta = dict(self.meta)  # clips made by replace() must not share one meta dict
 
     # -- basic facts -------------------------------------------------------------------------
     @property
@@ -115,12 +118,16 @@ class MotionClip:
         return replace(self, qpos=q)
 
     def trimmed(self, start: int = 0, stop: int | None = None) -> "MotionClip":
-        """Frames ``[start, stop)``."""
-        q = self.qpos[start:stop]
-        if q.shape[0] == 0:
+        """Frames ``[start, stop)`` (a ``valid_range`` in meta is moved along)."""
+        first, last, _ = slice(start, stop).indices(self.num_frames)
+        if last <= first:
             raise KinpolyError(f"trim [{start}, {stop}) leaves no frames of {self.num_frames}",
                                self.source_path or None)
-        return replace(self, qpos=q.copy())
+        clip = replace(self, qpos=self.qpos[first:last].copy())
+        if "valid_range" in self.meta:
+            lo, hi = self.meta["valid_range"]
+            clip.meta["valid_range"] = [min(max(lo - first, 0), last - first), min(max(hi - first, 0), last - first)]
+        return clip
 
     def resampled(self, fps: float = DEFAULT_FPS) -> "MotionClip":
         """Resample to ``fps``: root position linearly, root and joint rotations by quaternion slerp."""
@@ -143,9 +150,14 @@ class MotionClip:
         return np.concatenate([self.qpos[:, None, 3:7], local], axis=1)
 
     def translated(self, offset) -> "MotionClip":
+        """The clip moved by ``offset`` (3,), with the recorded object placement (if any)."""
+        offset = np.asarray(offset, dtype=np.float64)
         q = self.qpos.copy()
-        q[:, :3] += np.asarray(offset, dtype=np.float64)
-        return replace(self, qpos=q)
+        q[:, :3] += offset
+        clip = replace(self, qpos=q)
+        if "object_pos" in self.meta:
+            clip.meta["object_pos"] = (np.asarray(self.meta["object_pos"]) + offset).tolist()
+        return clip
 
     @staticmethod
     def concatenate(clips: list["MotionClip"], continuous: bool = False) -> "MotionClip":
