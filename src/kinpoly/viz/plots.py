@@ -1,0 +1,86 @@
+"""PNG plots of motions: root trajectory (top view), per-frame joint error, and contacts over time.
+
+Each function takes plain arrays (so the simulator, the metrics and the CLI can all feed it) and writes one
+PNG atomically. Matplotlib runs with the non-interactive Agg backend.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from kinpoly.motion.fileio import atomic_path  # noqa: E402
+
+
+def _save(fig, out: str | Path) -> Path:
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
+def plot_root_trajectories(trajectories: dict[str, np.ndarray], out: str | Path,
+                           objects: dict[str, np.ndarray] | None = None, fps: float = 30.0) -> Path:
+    """Top view (x forward, y left) of root paths ``{label: (T, 2 or 3)}``; start o, end x;
+    ``objects`` ``{label: (2 or 3,)}`` are drawn as squares."""
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    for label, path in trajectories.items():
+        path = np.asarray(path)
+        line, = ax.plot(path[:, 0], path[:, 1], label=f"{label} ({len(path) / fps:.1f} s)")
+        ax.plot(path[0, 0], path[0, 1], "o", color=line.get_color())
+        ax.plot(path[-1, 0], path[-1, 1], "x", color=line.get_color(), markersize=9)
+    for label, pos in (objects or {}).items():
+        ax.plot(pos[0], pos[1], "s", markersize=12, alpha=0.6, label=label)
+    ax.set_xlabel("x (m, forward)")
+    ax.set_ylabel("y (m, left)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("root trajectory, top view (o start, x end)")
+    return _save(fig, out)
+
+
+def plot_joint_error(errors_mm: dict[str, np.ndarray], out: str | Path, fps: float = 30.0) -> Path:
+    """Per-frame joint position error curves ``{label: (T,)}`` in mm against time."""
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    for label, err in errors_mm.items():
+        err = np.asarray(err)
+        ax.plot(np.arange(len(err)) / fps, err, label=f"{label} (mean {err.mean():.1f} mm)")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("joint error (mm)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return _save(fig, out)
+
+
+def plot_contacts(contacts: dict[str, np.ndarray], out: str | Path, fps: float = 30.0,
+                  penetration_mm: np.ndarray | None = None) -> Path:
+    """Contact timeline: one row per body/object pair ``{label: (T,) bool}``; optional per-frame
+    penetration (mm) underneath."""
+    rows = list(contacts.items())
+    nplots = 2 if penetration_mm is not None else 1
+    fig, axes = plt.subplots(nplots, 1, figsize=(8, 0.35 * len(rows) + 1.5 + 1.8 * (nplots - 1)),
+                             sharex=True, squeeze=False)
+    ax = axes[0, 0]
+    for i, (label, on) in enumerate(rows):
+        on = np.asarray(on, dtype=bool)
+        t = np.flatnonzero(on) / fps
+        ax.plot(t, np.full(len(t), i), "|", markersize=8)
+    ax.set_yticks(range(len(rows)), [label for label, _ in rows], fontsize=8)
+    ax.set_ylim(-0.7, len(rows) - 0.3)
+    ax.set_title("contacts")
+    ax.grid(alpha=0.3, axis="x")
+    if penetration_mm is not None:
+        pen = np.asarray(penetration_mm)
+        axes[1, 0].plot(np.arange(len(pen)) / fps, pen)
+        axes[1, 0].set_ylabel("penetration (mm)")
+        axes[1, 0].grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time (s)")
+    return _save(fig, out)
