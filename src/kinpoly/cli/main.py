@@ -92,6 +92,21 @@ def cmd_motion_index(args) -> None:
     _print(result, args.json)
 
 
+# -- sim / metrics -----------------------------------------------------------------------------
+def cmd_sim_replay(args) -> None:
+    from kinpoly.metrics.plausibility import replay_plausibility
+    from kinpoly.motion.io import load_motion
+
+    _print(replay_plausibility(load_motion(args.clip)), args.json)
+
+
+def cmd_metrics(args) -> None:
+    from kinpoly.metrics.plausibility import compare_motions
+    from kinpoly.motion.io import load_motion
+
+    _print(compare_motions(load_motion(args.pred), load_motion(args.gt), action=args.action), args.json)
+
+
 # -- render / demo -----------------------------------------------------------------------------
 def cmd_render(args) -> None:
     from kinpoly.motion.io import load_motion
@@ -165,6 +180,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--test", help="comma-separated values of --split-by that form the test split")
     sp.add_argument("--test-fraction", type=float, default=0.2, help="hash-based share of groups for test")
     sp.add_argument("--out", help="write the index (entries, splits) as JSON here")
+
+    sim = sub.add_parser("sim", help="the MuJoCo humanoid simulator").add_subparsers(dest="sub", required=True)
+    sp = add(sim, "replay", cmd_sim_replay, "kinematic replay of a clip: foot sliding and penetration")
+    sp.add_argument("clip")
+
+    sp = add(sub, "metrics", cmd_metrics, "the paper's metrics of an estimated motion against ground truth")
+    sp.add_argument("pred")
+    sp.add_argument("gt")
+    sp.add_argument("--action", choices=["sit", "push", "step", "avoid", "loco"],
+                    help="also judge interaction success (kinematic files support loco and avoid)")
 
     sp = add(sub, "render", cmd_render, "render one or two motions side by side to an MP4")
     sp.add_argument("clips", nargs="+", metavar="CLIP")

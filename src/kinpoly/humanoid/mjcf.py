@@ -81,7 +81,7 @@ class GeomSpec:
     size: tuple[float, ...]
     pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
     quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
-    rgba: tuple[float, float, float, float] = (0.6, 0.45, 0.3, 1.0)
+    rgba: tuple[float, float, float, float] = (0.42, 0.55, 0.72, 1.0)
 
 
 @dataclass(frozen=True)

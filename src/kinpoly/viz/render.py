@@ -18,7 +18,8 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from kinpoly.errors import KinpolyError  # noqa: E402
-from kinpoly.humanoid.mjcf import build_model  # noqa: E402
+from kinpoly.humanoid.mjcf import HumanoidConfig, SceneObject, build_model  # noqa: E402
+from kinpoly.humanoid.skeleton import NQ  # noqa: E402
 from kinpoly.motion.clip import MotionClip  # noqa: E402
 from kinpoly.motion.fileio import atomic_path  # noqa: E402
 
@@ -55,11 +56,12 @@ def _add_placement_marker(scene: mujoco.MjvScene, meta: dict) -> None:
 
 def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
                   egocentric: bool = False, progress: bool = True, azimuth: float = 135.0,
-                  smoothing_s: float = 0.5, distance: float = 4.0):
-    """Yield RGB frames (height, width * len(clips), 3) uint8 of the clips side by side."""
+                  smoothing_s: float = 0.5, distance: float = 4.0, objects: tuple[SceneObject, ...] = ()):
+    """Yield RGB frames (height, width * len(clips), 3) uint8 of the clips side by side, in a scene with
+    ``objects`` (shown at their placed poses)."""
     if not 1 <= len(clips) <= 2:
         raise KinpolyError(f"render one or two clips, got {len(clips)}")
-    model = build_model()
+    model = build_model(HumanoidConfig(objects=tuple(objects)))
     renderer = mujoco.Renderer(model, height=height, width=width)
     datas = [mujoco.MjData(model) for _ in clips]
     cam = mujoco.MjvCamera()
@@ -71,7 +73,7 @@ def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
         for t in tqdm(range(n), desc="render", unit="frame", disable=not progress):
             panels = []
             for clip, data in zip(clips, datas):
-                data.qpos[:] = clip.qpos[min(t, clip.num_frames - 1)]
+                data.qpos[:NQ] = clip.qpos[min(t, clip.num_frames - 1)]
                 mujoco.mj_forward(model, data)
                 if egocentric:
                     renderer.update_scene(data, camera="egocentric")
@@ -88,7 +90,7 @@ def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
 
 
 def render_mp4(clips: list[MotionClip], out: str | Path, width: int = 640, height: int = 480,
-               egocentric: bool = False, progress: bool = True) -> Path:
+               egocentric: bool = False, progress: bool = True, objects: tuple[SceneObject, ...] = ()) -> Path:
     """Render clips (see ``render_frames``) to an H.264 MP4 at the first clip's frame rate, atomically."""
     import imageio.v2 as imageio
 
@@ -98,13 +100,13 @@ def render_mp4(clips: list[MotionClip], out: str | Path, width: int = 640, heigh
     with atomic_path(out) as tmp:
         with imageio.get_writer(tmp, fps=clips[0].fps, codec="libx264", quality=7,
                                 macro_block_size=8, format="FFMPEG") as writer:
-            for frame in render_frames(clips, width, height, egocentric, progress):
+            for frame in render_frames(clips, width, height, egocentric, progress, objects=objects):
                 writer.append_data(frame)
     return out
 
 
 def render_png(clip: MotionClip, out: str | Path, frames: list[int], width: int = 480,
-               height: int = 480, azimuth: float = 135.0) -> Path:
+               height: int = 480, azimuth: float = 135.0, objects: tuple[SceneObject, ...] = ()) -> Path:
     """A contact sheet: the given frames of one clip side by side, as PNG."""
     import imageio.v2 as imageio
 
@@ -112,7 +114,7 @@ def render_png(clip: MotionClip, out: str | Path, frames: list[int], width: int 
     images = []
     stills = dataclasses.replace(clip, qpos=clip.qpos[frames])
     for img in render_frames([stills], width, height, progress=False, azimuth=azimuth,
-                             smoothing_s=0.0, distance=2.8):
+                             smoothing_s=0.0, distance=2.8, objects=objects):
         images.append(img)
     out = Path(out)
     with atomic_path(out) as tmp:

@@ -1,0 +1,129 @@
+"""Scene objects of the original release (chair, push box, step box) and a static obstacle.
+
+Each factory returns a ``kinpoly.humanoid.mjcf.SceneObject`` placed by a 6-DoF pose (``pos`` xyz in
+metres, ``quat`` wxyz). The pose is the object's *pivot on the floor*: its geoms are offset upward in
+the object frame so that an object placed at ``z = 0`` rests on the floor (its lowest face at z = 0).
+
+Sizes are MuJoCo half-sizes in metres, the original release's numbers (``shared/docs/REFERENCE.md``):
+
+=========  ===================================================  ========  ==========
+class      geoms (half-sizes, object frame)                     mass      joint
+=========  ===================================================  ========  ==========
+chair      seat box 0.209 x 0.165 x 0.2 (top at 0.4 m);         10 kg     free
+           back box 0.209 x 0.021 x 0.33 on the seat's -y edge,
+           its top tilted 14 degrees backward (towards -y)
+push_box   box 0.15 x 0.19 x 0.12                               1 kg      free
+step_box   box 0.4 x 0.4 x 0.17 (top at 0.34 m)                 40 kg     free
+obstacle   cylinder radius 0.25, half-height 0.9 (1.8 m tall)   static    none (welded)
+=========  ===================================================  ========  ==========
+
+The chair's frame follows the release's numbers: the seat is 0.418 m wide along x and 0.33 m deep
+along y, the back stands on the -y edge, so the chair *faces +y* (someone sitting on it looks along
++y); rotate it with ``quat`` to face elsewhere. REFERENCE does not give the chair's mass; 10 kg is our
+choice. The obstacle's size is ours too (a tall post, about a person's height). Masses are spread
+over the geoms by volume (uniform density).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from kinpoly.errors import KinpolyError
+from kinpoly.humanoid.mjcf import GeomSpec, SceneObject
+
+#: seat box half-sizes (m) and the derived seat-top height
+CHAIR_SEAT_HALF = (0.209, 0.165, 0.2)
+CHAIR_BACK_HALF = (0.209, 0.021, 0.33)
+CHAIR_BACK_TILT_DEG = 14.0
+CHAIR_MASS = 10.0
+CHAIR_SEAT_TOP = 2.0 * CHAIR_SEAT_HALF[2]
+PUSH_BOX_HALF = (0.15, 0.19, 0.12)
+PUSH_BOX_MASS = 1.0
+STEP_BOX_HALF = (0.4, 0.4, 0.17)
+STEP_BOX_MASS = 40.0
+OBSTACLE_RADIUS = 0.25
+OBSTACLE_HALF_HEIGHT = 0.9
+
+_WOOD = (0.62, 0.45, 0.3, 1.0)
+_CARDBOARD = (0.78, 0.63, 0.42, 1.0)
+_STEP = (0.45, 0.5, 0.58, 1.0)
+_OBSTACLE = (0.75, 0.25, 0.22, 1.0)
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+def _pose(pos, quat) -> tuple[Vec3, Quat]:
+    try:
+        p = tuple(float(v) for v in pos)
+        q = tuple(float(v) for v in quat)
+    except (TypeError, ValueError) as exc:
+        raise KinpolyError(f"object pose must be numbers: pos {pos!r}, quat {quat!r}") from exc
+    if len(p) != 3 or len(q) != 4:
+        raise KinpolyError(f"object pose needs pos (3) and quat wxyz (4), got {len(p)} and {len(q)}")
+    n = math.sqrt(sum(v * v for v in q))
+    if not math.isfinite(n) or n < 1e-9 or not all(math.isfinite(v) for v in p):
+        raise KinpolyError(f"object pose is not finite / quaternion is zero: pos {p}, quat {q}")
+    return p, tuple(v / n for v in q)  # type: ignore[return-value]
+
+
+def chair(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "chair",
+          mass: float = CHAIR_MASS) -> SceneObject:
+    """A chair: seat box on the floor plus a back box tilted 14 degrees backward; free joint."""
+    p, q = _pose(pos, quat)
+    sx, sy, sz = CHAIR_SEAT_HALF
+    bx, by, bz = CHAIR_BACK_HALF
+    tilt = math.radians(CHAIR_BACK_TILT_DEG)
+    # the back's bottom edge rests on the seat's top rear edge; rotating about +x tilts its top to -y
+    pivot_y, pivot_z = -sy + by, 2.0 * sz
+    back_pos = (0.0, pivot_y - bz * math.sin(tilt), pivot_z + bz * math.cos(tilt))
+    back_quat = (math.cos(tilt / 2.0), math.sin(tilt / 2.0), 0.0, 0.0)
+    geoms = (
+        GeomSpec("box", (sx, sy, sz), pos=(0.0, 0.0, sz), rgba=_WOOD),
+        GeomSpec("box", (bx, by, bz), pos=back_pos, quat=back_quat, rgba=_WOOD),
+    )
+    return SceneObject(name=name, geoms=geoms, pos=p, quat=q, mass=float(mass), free=True)
+
+
+def push_box(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "push_box",
+             mass: float = PUSH_BOX_MASS) -> SceneObject:
+    """The 1 kg box to push (half-sizes 0.15 x 0.19 x 0.12), resting on the floor; free joint."""
+    p, q = _pose(pos, quat)
+    geoms = (GeomSpec("box", PUSH_BOX_HALF, pos=(0.0, 0.0, PUSH_BOX_HALF[2]), rgba=_CARDBOARD),)
+    return SceneObject(name=name, geoms=geoms, pos=p, quat=q, mass=float(mass), free=True)
+
+
+def step_box(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "step_box",
+             mass: float = STEP_BOX_MASS) -> SceneObject:
+    """The 40 kg box to step onto (half-sizes 0.4 x 0.4 x 0.17, top at 0.34 m); free joint."""
+    p, q = _pose(pos, quat)
+    geoms = (GeomSpec("box", STEP_BOX_HALF, pos=(0.0, 0.0, STEP_BOX_HALF[2]), rgba=_STEP),)
+    return SceneObject(name=name, geoms=geoms, pos=p, quat=q, mass=float(mass), free=True)
+
+
+def obstacle(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "obstacle",
+             radius: float = OBSTACLE_RADIUS, half_height: float = OBSTACLE_HALF_HEIGHT) -> SceneObject:
+    """A static post to walk around: a cylinder (radius 0.25 m, 1.8 m tall) welded to the world."""
+    p, q = _pose(pos, quat)
+    geoms = (GeomSpec("cylinder", (float(radius), float(half_height)), pos=(0.0, 0.0, float(half_height)),
+                      rgba=_OBSTACLE),)
+    return SceneObject(name=name, geoms=geoms, pos=p, quat=q, mass=100.0, free=False)
+
+
+#: object class name -> factory ``f(pos, quat, name=...)``
+OBJECT_CLASSES: dict[str, Callable[..., SceneObject]] = {
+    "chair": chair,
+    "push_box": push_box,
+    "step_box": step_box,
+    "obstacle": obstacle,
+}
+
+
+def make_object(cls: str, pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0),
+                name: str | None = None) -> SceneObject:
+    """Build a scene object by class name (``OBJECT_CLASSES``); ``name`` defaults to the class name."""
+    factory = OBJECT_CLASSES.get(cls)
+    if factory is None:
+        raise KinpolyError(f"unknown scene object class {cls!r} (known: {', '.join(OBJECT_CLASSES)})")
+    return factory(pos, quat, name=cls if name is None else name)

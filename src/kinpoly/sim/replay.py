@@ -1,0 +1,63 @@
+"""Kinematic replay: put the humanoid in each frame's pose (no dynamics) and read back what physics would
+see - contacts with the floor and objects, the deepest penetration per frame, and the toes' positions.
+
+``kinpoly.metrics.plausibility`` turns these into foot sliding (FS) and penetration (PT), the paper's check
+of its MoCap data (FS 2.0 mm, PT 7.2 mm).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from kinpoly.humanoid.fk import geom_lowest_z
+from kinpoly.humanoid.mjcf import SceneObject
+from kinpoly.humanoid.skeleton import MUJOCO_NAMES, NQ, NUM_BODIES
+from kinpoly.motion.clip import MotionClip
+from kinpoly.sim.simulator import HumanoidSim, contacts_from_data, penetration_by_body_from_data
+
+TOES = (MUJOCO_NAMES.index("L_Toe"), MUJOCO_NAMES.index("R_Toe"))
+
+
+@dataclass
+class ReplayResult:
+    """Per-frame facts of a kinematic replay."""
+
+    penetration: np.ndarray  # (T,) deepest humanoid-scene penetration, m
+    floor_contact: np.ndarray  # (T, 24) bool, MuJoCo body order
+    toe_pos: np.ndarray  # (T, 2, 3): left/right toe xy and the lowest toe-geom z
+    object_contact: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (T, 24) bool
+
+    @property
+    def frames(self) -> int:
+        return len(self.penetration)
+
+
+def toe_positions(clip: MotionClip) -> np.ndarray:
+    """(T, 2, 3): left/right toe body xy and the z of each toe geom's lowest point (the FS input)."""
+    pos, mats = clip.body_transforms()
+    feet = pos[:, TOES].copy()
+    feet[..., 2] = geom_lowest_z(pos, mats)[:, TOES]
+    return feet
+
+
+def kinematic_replay(clip: MotionClip, objects: tuple[SceneObject, ...] = ()) -> ReplayResult:
+    """Replay ``clip`` pose by pose in a scene with ``objects`` (kept at their placed poses)."""
+    sim = HumanoidSim(objects=objects)
+    model, data, layout = sim.model, sim.data, sim.layout
+    T = clip.num_frames
+    depth = np.zeros(T)
+    floor = np.zeros((T, NUM_BODIES), dtype=bool)
+    touched = {name: np.zeros((T, NUM_BODIES), dtype=bool) for name in layout.object_names}
+    for t in range(T):
+        data.qpos[:NQ] = clip.qpos[t]
+        mujoco.mj_fwdPosition(model, data)
+        depth[t] = penetration_by_body_from_data(layout, data).max()
+        contacts = contacts_from_data(layout, data)
+        floor[t] = contacts.floor
+        for name, on in contacts.objects.items():
+            touched[name][t] = on
+    return ReplayResult(penetration=depth, floor_contact=floor, toe_pos=toe_positions(clip),
+                        object_contact=touched)
