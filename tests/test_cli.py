@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from kinpoly.cli.main import main
+from kinpoly.humanoid.fk import rest_qpos
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.motion.bvh import read_bvh
 from kinpoly.motion.clip import MotionClip
@@ -185,3 +186,16 @@ def test_demo_without_data_exits_2(capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.startswith("error:") and "nowhere" in err and "Traceback" not in err
     assert not list(tmp_path.glob("*.mp4"))
+
+
+def test_render_with_scene_objects(capsys, tmp_path):
+    clip = tmp_path / "c.npz"
+    save_motion(MotionClip(np.repeat(rest_qpos()[None], 6, axis=0)), clip)
+    out = tmp_path / "scene.mp4"
+    code = main(["render", str(clip), "-o", str(out), "--object", "chair:1,0,90", "--object", "push_box:0,1",
+                 "--width", "160", "--height", "120", "--json"])
+    assert code == 0 and out.stat().st_size > 1000
+    capsys.readouterr()
+    bad = tmp_path / "bad.mp4"
+    assert main(["render", str(clip), "-o", str(bad), "--object", "sofa:1,2"]) == 2
+    assert "bad --object" in capsys.readouterr().err and not bad.exists()

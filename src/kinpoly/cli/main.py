@@ -113,9 +113,28 @@ def cmd_render(args) -> None:
     from kinpoly.viz.render import render_mp4
 
     clips = [load_motion(p) for p in args.clips]
+    objects = tuple(_parse_object(spec, i) for i, spec in enumerate(args.object or ()))
     out = render_mp4(clips, args.output, width=args.width, height=args.height,
-                     egocentric=args.egocentric, progress=not args.json)
+                     egocentric=args.egocentric, progress=not args.json, objects=objects)
     _print({"output": str(out), "frames": max(c.num_frames for c in clips)}, args.json)
+
+
+def _parse_object(spec: str, index: int = 0):
+    """``CLASS:x,y[,yaw_deg]`` -> a scene object on the floor at (x, y), turned by yaw about z."""
+    from kinpoly.geometry.rotations import quat_from_yaw
+    from kinpoly.scene.objects import OBJECT_CLASSES, make_object
+
+    cls, _, where = spec.partition(":")
+    try:
+        values = [float(v) for v in where.split(",")] if where else [0.0, 0.0]
+    except ValueError:
+        values = []
+    if cls not in OBJECT_CLASSES or len(values) not in (2, 3):
+        raise KinpolyError(f"bad --object {spec!r}: expected CLASS:x,y[,yaw_deg] with CLASS one of "
+                           f"{', '.join(OBJECT_CLASSES)}")
+    yaw = np.deg2rad(values[2]) if len(values) == 3 else 0.0
+    quat = tuple(quat_from_yaw(np.array([yaw]))[0])
+    return make_object(cls, (values[0], values[1], 0.0), quat, name=f"{cls}_{index}")
 
 
 def cmd_demo(args) -> None:
@@ -195,6 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("clips", nargs="+", metavar="CLIP")
     sp.add_argument("-o", "--output", required=True)
     sp.add_argument("--egocentric", action="store_true", help="view from the head-mounted camera")
+    sp.add_argument("--object", action="append", metavar="CLASS:x,y[,yaw]",
+                    help="add a scene object (chair, push_box, step_box, obstacle); repeatable")
     sp.add_argument("--width", type=int, default=640)
     sp.add_argument("--height", type=int, default=480)
 

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from kinpoly.errors import KinpolyError
+from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics, rest_qpos
 from kinpoly.humanoid.mjcf import TIMESTEP, HumanoidConfig, SceneObject, build_model
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES, NQ, NUM_BODIES, NV
@@ -271,17 +272,9 @@ def root_pd_residual(qpos, qvel, target_pos, target_quat, kp_pos: float = 3000.0
     qpos = np.asarray(qpos, dtype=np.float64)
     qvel = np.asarray(qvel, dtype=np.float64)
     p, q, v, w = qpos[..., :3], qpos[..., 3:7], qvel[..., :3], qvel[..., 3:6]
-    t = np.asarray(target_quat, dtype=np.float64)
-    # e = log(conj(q) * t): the error rotation in the current root frame
-    qw, qv = q[..., :1], -q[..., 1:4]
-    tw, tv = t[..., :1], t[..., 1:4]
-    ew = qw * tw - np.sum(qv * tv, axis=-1, keepdims=True)
-    ev = qw * tv + tw * qv + np.cross(qv, tv)
-    ev = np.where(ew < 0, -ev, ev)
-    ew = np.abs(ew)
-    s = np.linalg.norm(ev, axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(s, ew)
-    err = ev * np.where(s > 1e-12, angle / np.maximum(s, 1e-300), 2.0)
+    t = np.broadcast_to(np.asarray(target_quat, dtype=np.float64), q.shape)
+    # e = log(conj(q) * t): the error rotation in the current root frame, shortest way round
+    err = rot.quat_to_axis_angle(rot.quat_standardize(rot.quat_mul(rot.quat_conjugate(q), t)))
     force = kp_pos * (np.asarray(target_pos, dtype=np.float64) - p) - kd_pos * v
     torque = kp_rot * err - kd_rot * w
     if max_force is not None:
