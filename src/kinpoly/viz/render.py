@@ -1,4 +1,5 @@
-"""Offscreen MP4 rendering of one or two motions side by side (``MUJOCO_GL=egl`` works on the CPU).
+"""Offscreen MP4 rendering of one or two motions side by side (``MUJOCO_GL=egl``, which ``import kinpoly``
+selects unless set, works on the CPU).
 
 Each panel replays a clip kinematically on the humanoid model (no dynamics) seen by a camera that
 follows the pelvis (or the head-mounted ``egocentric`` camera); two clips are rendered with the same
@@ -8,20 +9,17 @@ camera path (the first clip's) and placed side by side.
 from __future__ import annotations
 
 import dataclasses
-import os
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco
+import numpy as np
+from tqdm import tqdm
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
-
-from kinpoly.errors import KinpolyError  # noqa: E402
-from kinpoly.humanoid.mjcf import HumanoidConfig, SceneObject, build_model  # noqa: E402
-from kinpoly.humanoid.skeleton import NQ  # noqa: E402
-from kinpoly.motion.clip import MotionClip  # noqa: E402
-from kinpoly.motion.fileio import atomic_path  # noqa: E402
+from kinpoly.errors import KinpolyError
+from kinpoly.humanoid.mjcf import HumanoidConfig, SceneObject, build_model
+from kinpoly.humanoid.skeleton import NQ
+from kinpoly.motion.clip import MotionClip
+from kinpoly.motion.fileio import atomic_path
 
 
 def _tracking_lookat(clip: MotionClip, smoothing_s: float = 0.5) -> np.ndarray:
