@@ -108,6 +108,12 @@ def _to_numpy(out: Any, dtype: np.dtype) -> Any:
     return out
 
 
+def _np64(v: Any) -> np.ndarray:
+    """A contiguous float64 array torch can wrap (a copy when the input is read-only, e.g. a broadcast)."""
+    a = np.ascontiguousarray(v, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
+
+
 def _dual(*array_params: str) -> Callable[[F], F]:
     """Make a torch function accept numpy too; ``array_params`` name its array arguments.
 
@@ -137,13 +143,13 @@ def _dual(*array_params: str) -> Callable[[F], F]:
                 def conv(v: Any) -> Any:
                     if isinstance(v, torch.Tensor):
                         return v if v.is_floating_point() else v.to(dtype)
-                    return torch.as_tensor(np.ascontiguousarray(v, dtype=np.float64), dtype=dtype, device=device)
+                    return torch.as_tensor(_np64(v), dtype=dtype, device=device)
 
                 out_dtype = None
             else:
 
                 def conv(v: Any) -> Any:
-                    return torch.as_tensor(np.ascontiguousarray(v, dtype=np.float64))
+                    return torch.as_tensor(_np64(v))
 
                 out_dtype = _numpy_out_dtype(values)
             for pos, name in slots:
