@@ -72,3 +72,13 @@ def test_cli_sim_replay_and_metrics(capsys, tmp_path):
     assert row["s_inter"] is True  # ends 30 cm from the ground truth end: within 50 cm
     assert main(["sim", "replay", str(tmp_path / "missing.npz")]) == 2
     assert "missing.npz" in capsys.readouterr().err
+
+
+def test_cli_metrics_plots(capsys, tmp_path):
+    a = tmp_path / "a.npz"
+    save_motion(_standing(12, slide_per_frame=0.01), a)
+    assert main(["metrics", str(a), str(a), "--json", "--plots", str(tmp_path / "plots")]) == 0
+    row = json.loads(capsys.readouterr().out)
+    names = sorted(p.rsplit("/", 1)[-1] for p in row["plots"])
+    assert names == ["contacts.png", "joint_error.png", "root_paths.png"]
+    assert all((tmp_path / "plots" / n).stat().st_size > 5000 for n in names)

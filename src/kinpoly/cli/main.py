@@ -103,8 +103,13 @@ def cmd_sim_replay(args) -> None:
 def cmd_metrics(args) -> None:
     from kinpoly.metrics.plausibility import compare_motions
     from kinpoly.motion.io import load_motion
+    from kinpoly.viz.plots import plot_comparison
 
-    _print(compare_motions(load_motion(args.pred), load_motion(args.gt), action=args.action), args.json)
+    pred, gt = load_motion(args.pred), load_motion(args.gt)
+    result = compare_motions(pred, gt, action=args.action)
+    if args.plots:
+        result["plots"] = [str(p) for p in plot_comparison(pred, gt, args.plots)]
+    _print(result, args.json)
 
 
 # -- render / demo -----------------------------------------------------------------------------
@@ -209,6 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("gt")
     sp.add_argument("--action", choices=["sit", "push", "step", "avoid", "loco"],
                     help="also judge interaction success (kinematic files support loco and avoid)")
+    sp.add_argument("--plots", metavar="DIR", help="also write root-path, joint-error and contact PNGs here")
 
     sp = add(sub, "render", cmd_render, "render one or two motions side by side to an MP4")
     sp.add_argument("clips", nargs="+", metavar="CLIP")

@@ -55,3 +55,4 @@ def compare_motions(pred: MotionClip, gt: MotionClip, action: str | None = None)
                            action=action, success=success)
     row = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}
     return {"frames": n, **row, "fell": fell}
+

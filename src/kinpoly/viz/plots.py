@@ -1,7 +1,8 @@
 """PNG plots of motions: root trajectory (top view), per-frame joint error, and contacts over time.
 
-Each function takes plain arrays (so the simulator, the metrics and the CLI can all feed it) and writes one
-PNG atomically. Matplotlib runs with the non-interactive Agg backend.
+Each ``plot_*`` function takes plain arrays (so the simulator, the metrics and the CLI can all feed it) and
+writes one PNG atomically; ``plot_comparison`` draws all three for an estimate against ground truth.
+Matplotlib runs with the non-interactive Agg backend.
 """
 
 from __future__ import annotations
@@ -15,7 +16,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from kinpoly.humanoid.skeleton import MUJOCO_NAMES  # noqa: E402
+from kinpoly.motion.clip import MotionClip  # noqa: E402
 from kinpoly.motion.fileio import atomic_path  # noqa: E402
+from kinpoly.sim.replay import kinematic_replay  # noqa: E402
 
 
 def _save(fig, out: str | Path) -> Path:
@@ -84,3 +88,21 @@ def plot_contacts(contacts: dict[str, np.ndarray], out: str | Path, fps: float =
         axes[1, 0].grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time (s)")
     return _save(fig, out)
+
+
+def plot_comparison(pred: MotionClip, gt: MotionClip, out_dir: str | Path) -> list[Path]:
+    """Root paths (top view), per-frame root-relative joint error and the estimate's foot contacts, as
+    three PNGs in ``out_dir``."""
+    out_dir = Path(out_dir)
+    n = min(pred.num_frames, gt.num_frames)
+    pred, gt = pred.trimmed(0, n), gt.trimmed(0, n)
+    pj, gj = pred.joint_positions(), gt.joint_positions()
+    err = np.linalg.norm((pj - pj[:, :1]) - (gj - gj[:, :1]), axis=-1).mean(axis=1) * 1000.0
+    replay = kinematic_replay(pred)
+    contacts = {f"{name} / floor": replay.floor_contact[:, MUJOCO_NAMES.index(name)]
+                for name in ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe", "Pelvis")}
+    return [plot_root_trajectories({"estimate": pred.qpos[:, :3], "ground truth": gt.qpos[:, :3]},
+                                   out_dir / "root_paths.png", fps=pred.fps),
+            plot_joint_error({"estimate": err}, out_dir / "joint_error.png", fps=pred.fps),
+            plot_contacts(contacts, out_dir / "contacts.png", fps=pred.fps,
+                          penetration_mm=replay.penetration * 1000.0)]
