@@ -62,8 +62,8 @@ def test_episodes_truncate_at_the_clip_end_and_return_final_observations():
         assert not np.any(terminated)
         if np.any(truncated):
             seen_truncation = True
-            assert info["final_observation"].shape == (3, OBS_DIM)
-            assert np.all(np.isfinite(info["final_observation"]))
+            assert info["final_obs"].shape == (3, OBS_DIM)
+            assert np.all(np.isfinite(info["final_obs"]))
     assert seen_truncation  # a 4-frame clip has at most 3 steps to imitate
     assert np.all(env.steps <= 3)
     env.close()

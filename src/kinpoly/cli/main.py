@@ -112,6 +112,33 @@ def cmd_metrics(args) -> None:
     _print(result, args.json)
 
 
+# -- uhc -----------------------------------------------------------------------------------------
+def cmd_uhc_train(args) -> None:
+    """PPO training of the controller on the train split of a motion folder (resumable)."""
+    from dataclasses import replace
+
+    from kinpoly.motion.library import MotionLibrary
+    from kinpoly.uhc.train import PolicyConfig, TrainConfig, Trainer
+
+    lib = MotionLibrary(args.data, cache_dir=args.cache).index(progress=not args.json)
+    train, test = lib.split(args.split_by, args.test.split(",") if args.test else None, args.test_fraction)
+    clips = [lib.load(e.path) for e in train]
+    config = None
+    if not args.resume:
+        config = TrainConfig(n_envs=args.envs, iterations=args.iterations or 1000, seed=args.seed,
+                             policy=PolicyConfig(kind=args.policy))
+        config = replace(config, env=replace(config.env, nthread=args.threads),
+                         ppo=replace(config.ppo, batch_size=args.batch))
+    trainer = Trainer(clips, args.run, config, resume=args.resume, progress=not args.json)
+    if args.resume and args.iterations:
+        trainer.config.iterations = args.iterations  # a resumed run may be given a new total
+    history = trainer.train(max_minutes=args.minutes)
+    last = history[-1] if history else {}
+    _print({"run": str(args.run), "train_clips": len(clips), "test_clips": len(test),
+            "iteration": trainer.iteration, "mean_reward": last.get("mean_reward"),
+            "samples_per_s": last.get("samples_per_s")}, args.json)
+
+
 # -- render / demo -----------------------------------------------------------------------------
 def cmd_render(args) -> None:
     from kinpoly.motion.io import load_motion
@@ -215,6 +242,24 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--action", choices=["sit", "push", "step", "avoid", "loco"],
                     help="also judge interaction success (kinematic files support loco and avoid)")
     sp.add_argument("--plots", metavar="DIR", help="also write root-path, joint-error and contact PNGs here")
+
+    uhc = sub.add_parser("uhc", help="the universal humanoid controller").add_subparsers(dest="sub", required=True)
+    sp = add(uhc, "train", cmd_uhc_train, "train the controller with PPO (checkpoints in --run; --resume)")
+    sp.add_argument("--data", required=True, help="motion folder (its train split is used)")
+    sp.add_argument("--run", required=True, help="run folder: config.json, checkpoint.pt, tb/")
+    sp.add_argument("--resume", action="store_true", help="continue the run in --run")
+    sp.add_argument("--iterations", type=int, default=None,
+                    help="total PPO updates (default 1000; with --resume: a new total)")
+    sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")
+    sp.add_argument("--envs", type=int, default=64)
+    sp.add_argument("--batch", type=int, default=50000, help="samples per PPO update (the paper's 50000)")
+    sp.add_argument("--threads", type=int, default=None, help="physics threads (default: all cores)")
+    sp.add_argument("--policy", choices=["mcp", "mlp"], default="mcp")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--cache", help="motion cache folder")
+    sp.add_argument("--split-by", default="style")
+    sp.add_argument("--test", default="happy,youthful", help="held-out values of --split-by")
+    sp.add_argument("--test-fraction", type=float, default=0.2)
 
     sp = add(sub, "render", cmd_render, "render one or two motions side by side to an MP4")
     sp.add_argument("clips", nargs="+", metavar="CLIP")

@@ -10,7 +10,7 @@ and terminates early when the mean joint position deviation exceeds ``terminatio
 simulation diverges.
 
 ``VecImitationEnv`` is the batched form (arrays (N, ...) in and out, finished environments reset in the
-same call, their last observation in ``info["final_observation"]``); ``ImitationEnv`` is one environment
+same call, their last observation in ``info["final_obs"]``); ``ImitationEnv`` is one environment
 with the Gymnasium API (registered as ``kinpoly/UHCImitation-v0``).
 """
 
@@ -146,7 +146,7 @@ class VecImitationEnv:
         info = {"reward_terms": {k: v.numpy() for k, v in terms.items()}, "joint_deviation": deviation,
                 "episode_steps": self.steps.copy()}
         if np.any(done):
-            info["final_observation"] = self._observe_safe(done)
+            info["final_obs"] = self._observe_safe(done)
             self._start(done)
         obs = self._observe()
         reward = reward.numpy().copy()
@@ -184,7 +184,7 @@ class ImitationEnv(gym.Env):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.vec.step(np.asarray(action, dtype=np.float64)[None])
         if terminated[0] or truncated[0]:
-            obs = info["final_observation"]
+            obs = info["final_obs"]
         info = {"reward_terms": {k: float(v[0]) for k, v in info["reward_terms"].items()},
                 "joint_deviation": float(info["joint_deviation"][0])}
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info

@@ -1,0 +1,177 @@
+"""Train the universal humanoid controller with PPO, checkpointing atomically and resuming after a kill.
+
+A run lives in one folder: ``config.json`` (the full config), ``checkpoint.pt`` (networks, optimizers,
+observation statistics, iteration, start-frame probabilities; replaced atomically every
+``checkpoint_minutes`` and at the end) and ``tb/`` (TensorBoard: reward and its terms, approx-KL, clip
+fraction, value loss, episode length, termination rate, samples/s). ``resume`` continues from the saved
+iteration with the saved config; environments start fresh episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from kinpoly.errors import KinpolyError
+from kinpoly.motion.clip import MotionClip
+from kinpoly.motion.fileio import atomic_path
+from kinpoly.rl.networks import GaussianPolicy, MCPMean, MLPMean, RunningNorm, ValueNet
+from kinpoly.rl.ppo import PPO, PPOConfig
+from kinpoly.rl.rollout import collect
+from kinpoly.uhc.env import ACT_DIM, EnvConfig, VecImitationEnv
+from kinpoly.uhc.observation import OBS_DIM, observation
+
+
+@dataclass
+class PolicyConfig:
+    kind: str = "mcp"  # "mcp" (the paper's) or "mlp" ("UHC w/o MCP")
+    std: float = 0.1  # the paper's fixed action std
+    n_primitives: int = 8
+    primitive_hidden: tuple[int, ...] = (512, 256)
+    composer_hidden: tuple[int, ...] = (300, 200)
+    mlp_hidden: tuple[int, ...] = (1024, 512)
+    value_hidden: tuple[int, ...] = (512, 256)
+
+
+@dataclass
+class TrainConfig:
+    n_envs: int = 64  # environments stepped together
+    iterations: int = 1000  # PPO updates
+    checkpoint_minutes: float = 5.0
+    seed: int = 0
+    value_refresh_iterations: int = 50  # re-score start frames by value every this many updates (0: uniform)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    @property
+    def rollout_steps(self) -> int:
+        """Steps per environment per update so that one update sees ``ppo.batch_size`` samples."""
+        return max(1, -(-self.ppo.batch_size // self.n_envs))
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    """Inverse of ``dataclasses.asdict`` for ``TrainConfig`` (JSON lists back to tuples)."""
+    d = dict(d)
+    policy = {k: tuple(v) if isinstance(v, list) else v for k, v in d.pop("policy", {}).items()}
+    return TrainConfig(env=EnvConfig(**d.pop("env", {})), policy=PolicyConfig(**policy),
+                       ppo=PPOConfig(**d.pop("ppo", {})), **d)
+
+
+def build_networks(cfg: PolicyConfig) -> tuple[GaussianPolicy, ValueNet, RunningNorm]:
+    norm = RunningNorm(OBS_DIM)
+    if cfg.kind == "mcp":
+        mean = MCPMean(OBS_DIM, ACT_DIM, cfg.n_primitives, cfg.primitive_hidden, cfg.composer_hidden)
+    elif cfg.kind == "mlp":
+        mean = MLPMean(OBS_DIM, ACT_DIM, cfg.mlp_hidden)
+    else:
+        raise KinpolyError(f"unknown policy kind {cfg.kind!r}; choose 'mcp' or 'mlp'")
+    return GaussianPolicy(mean, ACT_DIM, cfg.std, obs_norm=norm), ValueNet(OBS_DIM, cfg.value_hidden, obs_norm=norm), norm
+
+
+class Trainer:
+    """PPO on ``VecImitationEnv`` with the run folder described in the module docstring."""
+
+    def __init__(self, clips: list[MotionClip], run_dir: str | Path, config: TrainConfig | None = None,
+                 resume: bool = False, progress: bool = True):
+        self.run_dir = Path(run_dir)
+        self.progress = progress
+        ckpt = self.run_dir / "checkpoint.pt"
+        if resume:
+            if not ckpt.is_file():
+                raise KinpolyError("no checkpoint.pt to resume from", self.run_dir)
+            saved = torch.load(ckpt, weights_only=False)
+            config = config_from_dict(saved["config"])
+        elif ckpt.exists():
+            raise KinpolyError("already holds a run; pass --resume to continue it or choose another folder",
+                               self.run_dir)
+        self.config = config or TrainConfig()
+        torch.manual_seed(self.config.seed)
+        self.env = VecImitationEnv(clips, self.config.n_envs, self.config.env, seed=self.config.seed)
+        self.policy, self.value, self.norm = build_networks(self.config.policy)
+        self.ppo = PPO(self.policy, self.value, self.config.ppo)
+        self.iteration = 0
+        if resume:
+            self.policy.load_state_dict(saved["policy"])
+            self.value.load_state_dict(saved["value"])
+            self.ppo.policy_optimizer.load_state_dict(saved["policy_optimizer"])
+            self.ppo.value_optimizer.load_state_dict(saved["value_optimizer"])
+            self.env.refs.probabilities = np.asarray(saved["start_probabilities"])
+            self.iteration = int(saved["iteration"])
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with atomic_path(self.run_dir / "config.json") as tmp:
+            tmp.write_text(json.dumps(asdict(self.config), indent=1))
+
+    def save(self) -> Path:
+        ckpt = self.run_dir / "checkpoint.pt"
+        payload = {"config": asdict(self.config), "iteration": self.iteration,
+                   "policy": self.policy.state_dict(), "value": self.value.state_dict(),
+                   "policy_optimizer": self.ppo.policy_optimizer.state_dict(),
+                   "value_optimizer": self.ppo.value_optimizer.state_dict(),
+                   "start_probabilities": self.env.refs.probabilities}
+        with atomic_path(ckpt) as tmp:
+            torch.save(payload, tmp)
+        return ckpt
+
+    def refresh_start_values(self) -> None:
+        """Score every start frame (reference pose, zero velocity) with the value net: ``p ∝ exp(-v/τ)``."""
+        refs = self.env.refs
+        qpos = refs.qpos[refs.start_frames]
+        obs = []
+        for i in range(0, len(qpos), 4096):
+            q = torch.as_tensor(qpos[i:i + 4096])
+            obs.append(observation(q, torch.zeros(len(q), qpos.shape[1] - 1),
+                                   torch.as_tensor(refs.qpos[refs.start_frames[i:i + 4096] + 1])))
+        with torch.no_grad():
+            values = self.value(torch.cat(obs).float()).numpy()
+        refs.set_values(values)
+
+    def train(self, iterations: int | None = None, max_minutes: float | None = None) -> list[dict]:
+        """Run until ``config.iterations`` updates in all (or ``iterations`` more, or ``max_minutes``);
+        returns one stats dict per update."""
+        from torch.utils.tensorboard import SummaryWriter
+
+        cfg = self.config
+        stop = cfg.iterations if iterations is None else min(cfg.iterations, self.iteration + iterations)
+        writer = SummaryWriter(str(self.run_dir / "tb"))
+        history, state = [], None
+        start = last_save = time.perf_counter()
+        bar = tqdm(total=stop - self.iteration, desc="uhc train", unit="it", disable=not self.progress)
+        try:
+            while self.iteration < stop:
+                t0 = time.perf_counter()
+                batch, stats, state = collect(self.env.step, lambda: self.env.reset()[0], self.policy, self.value,
+                                              cfg.rollout_steps, cfg.ppo.gamma, cfg.ppo.gae_lambda, state,
+                                              obs_norm=self.norm)
+                t1 = time.perf_counter()
+                update = self.ppo.update(batch)
+                t2 = time.perf_counter()
+                self.iteration += 1
+                samples = len(batch["obs"])
+                row = {"iteration": self.iteration, **stats, **update, "samples": samples,
+                       "collect_samples_per_s": samples / (t1 - t0), "samples_per_s": samples / (t2 - t0)}
+                history.append(row)
+                for key, value in row.items():
+                    if isinstance(value, (int, float)) and np.isfinite(value):
+                        writer.add_scalar(f"uhc/{key}", value, self.iteration)
+                bar.update(1)
+                bar.set_postfix(reward=f"{stats['mean_reward']:.3f}", sps=f"{row['samples_per_s']:.0f}")
+                if cfg.value_refresh_iterations and self.iteration % cfg.value_refresh_iterations == 0:
+                    self.refresh_start_values()
+                now = time.perf_counter()
+                if now - last_save > 60.0 * cfg.checkpoint_minutes:
+                    self.save()
+                    last_save = now
+                if max_minutes is not None and now - start > 60.0 * max_minutes:
+                    break
+        finally:
+            bar.close()
+            writer.close()
+            self.save()
+        return history

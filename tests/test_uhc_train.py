@@ -1,0 +1,80 @@
+"""UHC training runs, logs, checkpoints atomically and resumes from the same iteration."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from kinpoly.errors import KinpolyError
+from kinpoly.rl.ppo import PPOConfig
+from kinpoly.uhc.env import EnvConfig
+from kinpoly.uhc.train import PolicyConfig, TrainConfig, Trainer, config_from_dict
+
+from test_uhc_env import _swaying_clip
+
+
+def _tiny_config(iterations: int) -> TrainConfig:
+    return TrainConfig(n_envs=4, iterations=iterations, value_refresh_iterations=2, seed=3,
+                       env=EnvConfig(episode_len=30, nthread=1),
+                       policy=PolicyConfig(kind="mlp", mlp_hidden=(32, 32), value_hidden=(32, 32)),
+                       ppo=PPOConfig(batch_size=4 * 8, minibatch_size=16, num_epochs=2))
+
+
+def test_config_round_trips_through_json():
+    cfg = _tiny_config(5)
+    assert config_from_dict(json.loads(json.dumps(dataclasses.asdict(cfg)))) == cfg
+    assert cfg.rollout_steps == 8
+
+
+def test_train_checkpoint_and_resume_continue_from_the_saved_iteration(tmp_path):
+    torch.set_num_threads(1)
+    clips = [_swaying_clip(40)]
+    run = tmp_path / "run"
+    first = Trainer(clips, run, _tiny_config(6), progress=False)
+    history = first.train(iterations=3)  # stop early, as a killed run would have
+    assert [h["iteration"] for h in history] == [1, 2, 3]
+    assert all(np.isfinite(h["policy_loss"]) and h["samples"] == 32 for h in history)
+    assert (run / "checkpoint.pt").is_file() and json.loads((run / "config.json").read_text())["n_envs"] == 4
+    assert list((run / "tb").iterdir())  # TensorBoard events written
+    saved = {k: v.clone() for k, v in first.policy.state_dict().items()}
+    first.env.close()
+
+    with pytest.raises(KinpolyError, match="--resume"):
+        Trainer(clips, run, _tiny_config(6), progress=False)
+    resumed = Trainer(clips, run, resume=True, progress=False)
+    assert resumed.iteration == 3 and resumed.config == _tiny_config(6)
+    for k, v in resumed.policy.state_dict().items():
+        assert torch.equal(v, saved[k]), k  # networks and observation statistics restored exactly
+    # the value-based start distribution was refreshed at iteration 2 and restored
+    np.testing.assert_allclose(resumed.env.refs.probabilities, first.env.refs.probabilities)
+    rest = resumed.train()
+    assert [h["iteration"] for h in rest] == [4, 5, 6]
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["iteration"] == 6
+    resumed.env.close()
+
+
+def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(KinpolyError, match="no checkpoint"):
+        Trainer([_swaying_clip(10)], tmp_path / "nothing", resume=True, progress=False)
+
+
+def test_cli_train_then_resume_with_a_new_total(capsys, tmp_path, data_dir):
+    from kinpoly.cli.main import main
+    from kinpoly.motion.io import load_motion, save_motion
+
+    folder = tmp_path / "data"
+    for name in ("dataset-1_walk_happy_001", "dataset-1_bow_normal_001"):
+        save_motion(load_motion(data_dir / "bandai" / "dataset-1" / f"{name}.bvh"), folder / f"{name}.npz",
+                    fmt="clip")
+    common = ["uhc", "train", "--data", str(folder), "--run", str(tmp_path / "run"), "--cache",
+              str(tmp_path / "cache"), "--test", "happy", "--json"]
+    assert main(common + ["--iterations", "1", "--envs", "4", "--batch", "32", "--threads", "1",
+                          "--policy", "mlp"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert first["iteration"] == 1 and first["train_clips"] == 1 and first["test_clips"] == 1
+    assert main(common + ["--resume", "--iterations", "2"]) == 0
+    assert json.loads(capsys.readouterr().out)["iteration"] == 2
