@@ -78,3 +78,20 @@ def test_cli_train_then_resume_with_a_new_total(capsys, tmp_path, data_dir):
     assert first["iteration"] == 1 and first["train_clips"] == 1 and first["test_clips"] == 1
     assert main(common + ["--resume", "--iterations", "2"]) == 0
     assert json.loads(capsys.readouterr().out)["iteration"] == 2
+
+
+def test_smoke_training_raises_the_mean_reward(tmp_path):
+    # About 45 s on 2 cores: 50 PPO updates of 512 samples on a standing clip with a slow arm sway.
+    # With zero residual force the humanoid tips over within ~1.3 s; the policy learns to hold it longer.
+    torch.set_num_threads(1)
+    config = TrainConfig(n_envs=16, iterations=50, value_refresh_iterations=0, seed=0,
+                         env=EnvConfig(episode_len=60, nthread=1),
+                         policy=PolicyConfig(kind="mlp", std=0.1, mlp_hidden=(128, 128), value_hidden=(128, 128)),
+                         ppo=PPOConfig(batch_size=16 * 32, minibatch_size=256, num_epochs=10, policy_lr=3e-4,
+                                       value_lr=1e-3))
+    trainer = Trainer([_swaying_clip(120)], tmp_path / "run", config, progress=False)
+    history = trainer.train()
+    trainer.env.close()
+    rewards = np.array([h["mean_reward"] for h in history])
+    first, last = rewards[:10].mean(), rewards[-10:].mean()
+    assert last > first + 0.04, (first, last)
