@@ -95,3 +95,26 @@ def test_smoke_training_raises_the_mean_reward(tmp_path):
     rewards = np.array([h["mean_reward"] for h in history])
     first, last = rewards[:10].mean(), rewards[-10:].mean()
     assert last > first + 0.04, (first, last)
+
+
+def test_eval_cli_reports_per_clip_and_summary(capsys, tmp_path):
+    from kinpoly.cli.main import main
+    from kinpoly.motion.io import save_motion
+
+    torch.set_num_threads(1)
+    trainer = Trainer([_swaying_clip(40)], tmp_path / "run", _tiny_config(1), progress=False)
+    trainer.train()
+    trainer.env.close()
+    clip = tmp_path / "sway.npz"
+    save_motion(_swaying_clip(45), clip, fmt="clip")
+    video = tmp_path / "eval.mp4"
+    code = main(["uhc", "eval", "--checkpoint", str(tmp_path / "run"), "--data", str(clip), "--json",
+                 "--render", str(video)])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["clips"] == 1 and 0.0 <= out["success_rate"] <= 1.0
+    row = out["per_clip"][0]
+    assert row["frames"] == 45 and np.isfinite(row["mpjpe_mm"]) and row["residual_force_mean"] >= 0.0
+    assert video.stat().st_size > 1000
+    assert main(["uhc", "eval", "--checkpoint", str(tmp_path / "none"), "--data", str(clip)]) == 2
+    assert "checkpoint not found" in capsys.readouterr().err

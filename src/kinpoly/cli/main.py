@@ -139,6 +139,32 @@ def cmd_uhc_train(args) -> None:
             "samples_per_s": last.get("samples_per_s")}, args.json)
 
 
+def cmd_uhc_eval(args) -> None:
+    """Each clip from its first frame with the mean action; per-clip rows and the summary."""
+    from kinpoly.motion.io import MOTION_SUFFIXES, load_motion
+    from kinpoly.uhc.evaluate import evaluate_clip, load_policy, summarize
+    from kinpoly.viz.render import render_mp4
+
+    files = []
+    for item in map(Path, args.data):
+        if item.is_dir():
+            files += sorted(p for p in item.rglob("*") if p.suffix.lower() in MOTION_SUFFIXES)
+        else:
+            files.append(item)
+    policy = load_policy(args.checkpoint)
+    results = [evaluate_clip(policy, load_motion(f)) for f in files]
+    summary = summarize(results)
+    if args.render:
+        render_mp4([load_motion(files[0]), results[0].simulated], args.render, progress=not args.json)
+        summary["video"] = str(args.render)
+    if args.json:
+        print(json.dumps({**summary, "per_clip": [r.row() for r in results]}))
+    else:
+        for r in results:
+            print(json.dumps(r.row()))
+        _print(summary, False)
+
+
 # -- render / demo -----------------------------------------------------------------------------
 def cmd_render(args) -> None:
     from kinpoly.motion.io import load_motion
@@ -260,6 +286,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--split-by", default="style")
     sp.add_argument("--test", default="happy,youthful", help="held-out values of --split-by")
     sp.add_argument("--test-fraction", type=float, default=0.2)
+
+    sp = add(uhc, "eval", cmd_uhc_eval, "evaluate a controller checkpoint on clips (no early termination)")
+    sp.add_argument("--checkpoint", required=True, help="checkpoint.pt or its run folder")
+    sp.add_argument("--data", required=True, nargs="+", help="motion files or folders")
+    sp.add_argument("--render", metavar="OUT.mp4", help="reference vs simulated video of the first clip")
 
     sp = add(sub, "render", cmd_render, "render one or two motions side by side to an MP4")
     sp.add_argument("clips", nargs="+", metavar="CLIP")

@@ -1,0 +1,129 @@
+"""Controller training and evaluation speed on this machine, printed as a table and one JSON line.
+
+* raw physics: ``BatchedHumanoidSim.step`` with zero actions (control steps/s = samples/s upper bound);
+* environment stepping: ``VecImitationEnv.step`` (physics + 640-D observation + reward + resets);
+* rollout collection: ``rl.rollout.collect`` with the paper's MCP policy (physics + observation + batched
+  policy and value inference);
+* end to end: collection + one PPO update (10 epochs of 2048-sample minibatches) on the same batch;
+* evaluation of one clip (``uhc.evaluate.evaluate_clip``), in frames/s and as a multiple of real time.
+
+The original release's ~25 samples/s per thread is printed beside them. Medians of ``--repeats``.
+Run: ``python benchmarks/uhc_throughput.py [--envs 64] [--steps 64] [--threads 2] [--repeats 3] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinpoly.humanoid.fk import rest_qpos
+from kinpoly.motion.clip import MotionClip
+from kinpoly.motion.io import load_motion
+from kinpoly.rl.ppo import PPO
+from kinpoly.rl.rollout import collect
+from kinpoly.sim.batched import BatchedHumanoidSim
+from kinpoly.uhc.env import ACT_DIM, NU, EnvConfig, VecImitationEnv
+from kinpoly.uhc.evaluate import evaluate_clip
+from kinpoly.uhc.train import PolicyConfig, build_networks
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+ORIGINAL_SAMPLES_PER_S_PER_THREAD = 25.0
+
+
+def _clip() -> MotionClip:
+    path = DATA / "bandai" / "dataset-1" / "dataset-1_walk_normal_001.bvh"
+    if path.is_file():
+        return load_motion(path)
+    q = np.repeat(rest_qpos()[None], 200, axis=0)  # no shared data: a standing clip
+    return MotionClip(q)
+
+
+def _median_rate(fn, count: int, repeats: int) -> float:
+    rates = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        rates.append(count / (time.perf_counter() - t))
+    return float(np.median(rates))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--envs", type=int, default=64)
+    ap.add_argument("--steps", type=int, default=64, help="control steps per environment per measurement")
+    ap.add_argument("--threads", type=int, default=2, help="physics threads")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    clip = _clip()
+    n, steps = args.envs, args.steps
+    samples = n * steps
+
+    sim = BatchedHumanoidSim(n, nthread=args.threads)
+    q = np.repeat(clip.qpos[:1], n, axis=0)
+    zero = np.zeros((n, NU))
+
+    def raw():
+        sim.reset(q)
+        for _ in range(steps):
+            sim.step(zero)
+
+    raw_rate = _median_rate(raw, samples, args.repeats)
+    sim.close()
+
+    env = VecImitationEnv([clip], n, EnvConfig(nthread=args.threads))
+    env.reset(seed=0)
+    actions = np.zeros((n, ACT_DIM))
+
+    def env_steps():
+        for _ in range(steps):
+            env.step(actions)
+
+    env_rate = _median_rate(env_steps, samples, args.repeats)
+
+    policy, value, norm = build_networks(PolicyConfig(kind="mcp"))
+    ppo = PPO(policy, value)
+    state = {"s": None, "batch": None}
+
+    def rollout():
+        state["batch"], _, state["s"] = collect(env.step, lambda: env.reset()[0], policy, value, steps,
+                                                state=state["s"], obs_norm=norm)
+
+    collect_rate = _median_rate(rollout, samples, args.repeats)
+    t = time.perf_counter()
+    ppo.update(state["batch"])
+    update_s = time.perf_counter() - t
+    end_to_end = samples / (samples / collect_rate + update_s)
+    env.close()
+
+    t = time.perf_counter()
+    evaluate_clip(policy, clip)
+    eval_fps = clip.num_frames / (time.perf_counter() - t)
+
+    out = {"envs": n, "steps": steps, "physics_threads": args.threads, "torch_threads": 1,
+           "raw_physics_samples_per_s": round(raw_rate, 1), "env_samples_per_s": round(env_rate, 1),
+           "env_to_raw_ratio": round(env_rate / raw_rate, 3), "collect_samples_per_s": round(collect_rate, 1),
+           "ppo_update_s": round(update_s, 2), "ppo_update_ms_per_sample": round(1000 * update_s / samples, 3),
+           "end_to_end_samples_per_s": round(end_to_end, 1), "eval_frames_per_s": round(eval_fps, 1),
+           "eval_x_real_time": round(eval_fps / clip.fps, 1),
+           "original_samples_per_s_per_thread": ORIGINAL_SAMPLES_PER_S_PER_THREAD}
+    if not args.json:
+        print(f"UHC throughput: {n} envs x {steps} steps, physics threads {args.threads}, torch threads 1, "
+              f"MCP policy (8 x (512, 256) primitives), medians of {args.repeats}")
+        for key in ("raw_physics_samples_per_s", "env_samples_per_s", "env_to_raw_ratio", "collect_samples_per_s",
+                    "ppo_update_ms_per_sample", "end_to_end_samples_per_s", "eval_frames_per_s",
+                    "eval_x_real_time", "original_samples_per_s_per_thread"):
+            print(f"  {key:<36} {out[key]}")
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,99 @@
+"""Evaluate a trained controller: imitate each clip from its first frame with the mean action.
+
+No early termination: every clip runs to its end. A clip fails if at any frame the humanoid's mean joint
+position deviation from the reference exceeds 0.5 m or the simulation diverges (a fall). Per clip and in
+summary: success, E_root, E_mpjpe (mm), E_acc (mm/frame^2) and the mean residual root force (N).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinpoly.errors import KinpolyError
+from kinpoly.metrics import accel_error_mm, mpjpe_mm, root_error
+from kinpoly.motion.clip import MotionClip
+from kinpoly.sim.simulator import HumanoidSim, joint_deviation
+from kinpoly.uhc.env import NU, RESIDUAL_SCALE
+from kinpoly.uhc.observation import observation
+from kinpoly.uhc.train import build_networks, config_from_dict
+
+FAIL_DEVIATION_M = 0.5
+
+
+def load_policy(checkpoint: str | Path):
+    """The Gaussian policy of a training checkpoint (``checkpoint.pt`` or its run folder)."""
+    path = Path(checkpoint)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    if not path.is_file():
+        raise KinpolyError("checkpoint not found", path)
+    try:
+        saved = torch.load(path, weights_only=False, map_location="cpu")
+        config = config_from_dict(saved["config"])
+        policy, _, _ = build_networks(config.policy)
+        policy.load_state_dict(saved["policy"])
+    except (KeyError, RuntimeError, EOFError, TypeError) as exc:
+        raise KinpolyError(f"not a kinpoly UHC checkpoint ({type(exc).__name__}: {exc})", path) from None
+    policy.eval()
+    return policy
+
+
+@dataclass
+class ClipResult:
+    name: str
+    frames: int
+    success: bool
+    e_root: float
+    mpjpe_mm: float
+    e_acc: float
+    residual_force_mean: float
+    simulated: MotionClip
+
+    def row(self) -> dict:
+        return {"clip": self.name, "frames": self.frames, "success": self.success,
+                "e_root": round(self.e_root, 4), "mpjpe_mm": round(self.mpjpe_mm, 2),
+                "e_acc": round(self.e_acc, 3), "residual_force_mean": round(self.residual_force_mean, 2)}
+
+
+@torch.no_grad()
+def evaluate_clip(policy, clip: MotionClip) -> ClipResult:
+    """Run one clip through the controller in the simulator (see the module docstring)."""
+    sim = HumanoidSim()
+    ref, ref_vel = clip.qpos, clip.qvel()
+    sim.reset(ref[0], ref_vel[0])
+    qpos, qvel = sim.qpos, sim.qvel
+    sim_qpos = [qpos]
+    force = []
+    failed = False
+    for t in range(1, clip.num_frames):
+        obs = observation(torch.as_tensor(qpos[None]), torch.as_tensor(qvel[None]), torch.as_tensor(ref[t][None]))
+        action = policy.mean(obs.float()).double().numpy()[0]
+        residual = action[NU:] * RESIDUAL_SCALE
+        qpos, qvel = sim.step(ref[t, 7:] + action[:NU], residual)
+        force.append(float(np.linalg.norm(residual[:3])))
+        if sim.diverged or not np.all(np.isfinite(qpos)):
+            failed = True
+            qpos = sim_qpos[-1]  # keep the last good pose so the metrics stay defined
+        elif joint_deviation(qpos[None], ref[t][None])[0] > FAIL_DEVIATION_M:
+            failed = True
+        sim_qpos.append(qpos)
+    simulated = MotionClip(np.array(sim_qpos), fps=clip.fps, name=f"{clip.name} (simulated)",
+                           source_format="simulated")
+    pj, gj = simulated.joint_positions(), clip.joint_positions()
+    return ClipResult(name=clip.name, frames=clip.num_frames, success=not failed,
+                      e_root=root_error(simulated.qpos, ref), mpjpe_mm=mpjpe_mm(pj, gj),
+                      e_acc=accel_error_mm(pj, gj) if clip.num_frames >= 3 else float("nan"),
+                      residual_force_mean=float(np.mean(force)) if force else 0.0, simulated=simulated)
+
+
+def summarize(results: list[ClipResult]) -> dict:
+    if not results:
+        raise KinpolyError("no clips to evaluate")
+    mean = lambda key: round(float(np.nanmean([getattr(r, key) for r in results])), 4)  # noqa: E731
+    return {"clips": len(results), "success_rate": round(float(np.mean([r.success for r in results])), 4),
+            "e_root": mean("e_root"), "mpjpe_mm": mean("mpjpe_mm"), "e_acc": mean("e_acc"),
+            "residual_force_mean": mean("residual_force_mean")}
