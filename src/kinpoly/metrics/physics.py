@@ -43,7 +43,7 @@ def foot_sliding_mm(foot_pos: np.ndarray, H: float = FOOT_HEIGHT_THRESHOLD) -> f
     H = positive(H, "H")
     d = np.linalg.norm(p[1:, :, :2] - p[:-1, :, :2], axis=-1)  # (T-1, F)
     h = np.maximum(np.maximum(p[1:, :, 2], p[:-1, :, 2]), 0.0)
-    weight = np.where(h < H, 2.0 - np.exp2(h / H), 0.0)
+    weight = np.where(h < H, 2.0 - np.exp2(np.minimum(h / H, 1.0)), 0.0)  # min: no overflow far above
     return float((d * weight).sum(axis=1).mean() * M_TO_MM)
 
 
