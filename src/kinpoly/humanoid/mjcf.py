@@ -71,6 +71,8 @@ JOINT_GAINS: dict[str, float] = {
     "L_Elbow": 300, "R_Elbow": 300, "L_Wrist": 100, "R_Wrist": 100, "L_Hand": 100, "R_Hand": 100,
 }
 DAMPING_RATIO = 0.1  # kv = DAMPING_RATIO * kp
+#: the head-mounted camera's position in the head body's frame (m): 8 cm forward, 5 cm up
+HEAD_CAMERA_OFFSET = (0.08, 0.0, 0.05)
 
 
 @dataclass(frozen=True)
@@ -145,7 +147,7 @@ def _add_humanoid(worldbody: ET.Element, actuator: ET.Element, cfg: HumanoidConf
             geom.set("pos", _fmt(spec.geom_pos))
         if spec.name == "Head":
             ET.SubElement(body, "site", name="head_mount", pos="0.08 0 0.05", size="0.01")
-            ET.SubElement(body, "camera", name="egocentric", pos="0.08 0 0.05",
+            ET.SubElement(body, "camera", name="egocentric", pos=_fmt(HEAD_CAMERA_OFFSET),
                           xyaxes="0 -1 0 0 0 1", fovy="90")
         if spec.parent is None:
             ET.SubElement(body, "camera", name="track", mode="trackcom", pos="3.0 -3.0 0.6",

@@ -2,6 +2,7 @@
 
 from kinpoly.scene.objects import (
     OBJECT_CLASSES,
+    OBJECT_SIZES,
     chair,
     make_object,
     obstacle,
@@ -9,4 +10,4 @@ from kinpoly.scene.objects import (
     step_box,
 )
 
-__all__ = ["OBJECT_CLASSES", "chair", "make_object", "obstacle", "push_box", "step_box"]
+__all__ = ["OBJECT_CLASSES", "OBJECT_SIZES", "chair", "make_object", "obstacle", "push_box", "step_box"]

@@ -69,36 +69,44 @@ def _pose(pos, quat) -> tuple[Vec3, Quat]:
 
 
 def chair(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "chair",
-          mass: float = CHAIR_MASS) -> SceneObject:
-    """A chair: seat box on the floor plus a back box tilted 14 degrees backward; free joint."""
+          mass: float = CHAIR_MASS, seat_half=CHAIR_SEAT_HALF,
+          back_half_height: float = CHAIR_BACK_HALF[2]) -> SceneObject:
+    """A chair: seat box on the floor plus a back box tilted 14 degrees backward; free joint.
+
+    ``seat_half`` (hx, hy, hz) sizes the seat (its top at ``2 hz``); ``back_half_height`` 0 leaves the
+    back out (a stool, a step, a table edge). Defaults: the original release's chair.
+    """
     p, q = _pose(pos, quat)
-    sx, sy, sz = CHAIR_SEAT_HALF
-    bx, by, bz = CHAIR_BACK_HALF
+    sx, sy, sz = (float(v) for v in seat_half)
+    bx, by, bz = sx, CHAIR_BACK_HALF[1], float(back_half_height)
+    if min(sx, sy, sz) <= 0 or bz < 0:
+        raise KinpolyError(f"chair sizes must be positive: seat {seat_half}, back {back_half_height}")
     tilt = math.radians(CHAIR_BACK_TILT_DEG)
     # the back's bottom edge rests on the seat's top rear edge; rotating about +x tilts its top to -y
     pivot_y, pivot_z = -sy + by, 2.0 * sz
     back_pos = (0.0, pivot_y - bz * math.sin(tilt), pivot_z + bz * math.cos(tilt))
     back_quat = (math.cos(tilt / 2.0), math.sin(tilt / 2.0), 0.0, 0.0)
-    geoms = (
-        GeomSpec("box", (sx, sy, sz), pos=(0.0, 0.0, sz), rgba=_WOOD),
-        GeomSpec("box", (bx, by, bz), pos=back_pos, quat=back_quat, rgba=_WOOD),
-    )
-    return SceneObject(name=name, geoms=geoms, pos=p, quat=q, mass=float(mass), free=True)
+    geoms = [GeomSpec("box", (sx, sy, sz), pos=(0.0, 0.0, sz), rgba=_WOOD)]
+    if bz > 0:
+        geoms.append(GeomSpec("box", (bx, by, bz), pos=back_pos, quat=back_quat, rgba=_WOOD))
+    return SceneObject(name=name, geoms=tuple(geoms), pos=p, quat=q, mass=float(mass), free=True)
 
 
 def push_box(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "push_box",
-             mass: float = PUSH_BOX_MASS) -> SceneObject:
+             mass: float = PUSH_BOX_MASS, half=PUSH_BOX_HALF) -> SceneObject:
     """The 1 kg box to push (half-sizes 0.15 x 0.19 x 0.12), resting on the floor; free joint."""
     p, q = _pose(pos, quat)
-    geoms = (GeomSpec("box", PUSH_BOX_HALF, pos=(0.0, 0.0, PUSH_BOX_HALF[2]), rgba=_CARDBOARD),)
+    half = tuple(float(v) for v in half)
+    geoms = (GeomSpec("box", half, pos=(0.0, 0.0, half[2]), rgba=_CARDBOARD),)
     return SceneObject(name=name, geoms=geoms, pos=p, quat=q, mass=float(mass), free=True)
 
 
 def step_box(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "step_box",
-             mass: float = STEP_BOX_MASS) -> SceneObject:
+             mass: float = STEP_BOX_MASS, half=STEP_BOX_HALF) -> SceneObject:
     """The 40 kg box to step onto (half-sizes 0.4 x 0.4 x 0.17, top at 0.34 m); free joint."""
     p, q = _pose(pos, quat)
-    geoms = (GeomSpec("box", STEP_BOX_HALF, pos=(0.0, 0.0, STEP_BOX_HALF[2]), rgba=_STEP),)
+    half = tuple(float(v) for v in half)
+    geoms = (GeomSpec("box", half, pos=(0.0, 0.0, half[2]), rgba=_STEP),)
     return SceneObject(name=name, geoms=geoms, pos=p, quat=q, mass=float(mass), free=True)
 
 
@@ -120,10 +128,36 @@ OBJECT_CLASSES: dict[str, Callable[..., SceneObject]] = {
 }
 
 
+#: object class -> its default size vector (the meaning of ``size`` in ``make_object``)
+OBJECT_SIZES: dict[str, tuple[float, ...]] = {
+    "chair": (*CHAIR_SEAT_HALF, CHAIR_BACK_HALF[2]),  # seat half-sizes, back half-height (0: none)
+    "push_box": PUSH_BOX_HALF,  # half-sizes
+    "step_box": STEP_BOX_HALF,  # half-sizes
+    "obstacle": (OBSTACLE_RADIUS, OBSTACLE_HALF_HEIGHT),  # radius, half-height
+}
+
+
 def make_object(cls: str, pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0),
-                name: str | None = None) -> SceneObject:
-    """Build a scene object by class name (``OBJECT_CLASSES``); ``name`` defaults to the class name."""
+                name: str | None = None, size=None) -> SceneObject:
+    """Build a scene object by class name (``OBJECT_CLASSES``); ``name`` defaults to the class name.
+
+    ``size`` (optional) is the class's size vector, as ``OBJECT_SIZES`` lists it: chair ``(hx, hy, hz,
+    back_half_height)``, boxes ``(hx, hy, hz)``, obstacle ``(radius, half_height)``.
+    """
     factory = OBJECT_CLASSES.get(cls)
     if factory is None:
         raise KinpolyError(f"unknown scene object class {cls!r} (known: {', '.join(OBJECT_CLASSES)})")
-    return factory(pos, quat, name=cls if name is None else name)
+    name = cls if name is None else name
+    if size is None:
+        return factory(pos, quat, name=name)
+    try:
+        size = tuple(float(v) for v in size)
+    except (TypeError, ValueError) as exc:
+        raise KinpolyError(f"object size must be numbers, got {size!r}") from exc
+    if len(size) != len(OBJECT_SIZES[cls]) or not all(math.isfinite(v) and v >= 0 for v in size):
+        raise KinpolyError(f"a {cls} size is {len(OBJECT_SIZES[cls])} non-negative numbers, got {size}")
+    if cls == "chair":
+        return chair(pos, quat, name=name, seat_half=size[:3], back_half_height=size[3])
+    if cls == "obstacle":
+        return obstacle(pos, quat, name=name, radius=size[0], half_height=size[1])
+    return factory(pos, quat, name=name, half=size)
