@@ -165,6 +165,70 @@ def cmd_uhc_eval(args) -> None:
         _print(summary, False)
 
 
+# -- data --------------------------------------------------------------------------------------
+def cmd_data_import_kinpoly(args) -> None:
+    from kinpoly.scene.kinpoly_dataset import import_kinpoly_dataset
+
+    result = import_kinpoly_dataset(args.pkl, args.meta, args.out)
+    _print(result if args.json else {k: v for k, v in result.items() if not isinstance(v, (list, dict))},
+           args.json)
+
+
+def cmd_data_synth(args) -> None:
+    from kinpoly.scene.sequence import ACTIONS
+    from kinpoly.synth.build import SynthConfig, build_dataset
+
+    actions = tuple(args.actions.split(",")) if args.actions else ACTIONS
+    cfg = SynthConfig(per_action=args.per_action, seed=args.seed, actions=actions, clean=args.clean,
+                      test_styles=tuple(args.test_styles.split(",")))
+    index = build_dataset(args.source, args.out, cfg, overwrite=args.overwrite, progress=not args.json)
+    counts = {}
+    for row in index["rows"]:
+        key = f"{row['action']}/{row['split']}"
+        counts[key] = counts.get(key, 0) + 1
+    _print({"out": str(args.out), "sequences": index["sequences"], "counts": counts,
+            "shortfall": index["shortfall"], "skipped_sources": len(index["skipped_sources"])}, args.json)
+
+
+def cmd_data_stats(args) -> None:
+    from kinpoly.scene.sequence import load_sequence, sequence_files
+    from kinpoly.scene.stats import dataset_stats, object_centred_camera_paths
+
+    seqs = [load_sequence(p) for p in sequence_files(args.dir)]
+    stats = dataset_stats(seqs)
+    if args.plot:
+        from kinpoly.viz.plots import plot_trajectory_overview
+
+        paths: dict = {}
+        for s in seqs:
+            paths.setdefault(s.action, []).append(object_centred_camera_paths(s))
+        stats["plot"] = str(plot_trajectory_overview(paths, args.plot))
+    if args.json:
+        print(json.dumps(stats))
+        return
+    print(f"{'action':>8} {'count':>6} {'synthetic':>9} {'speed mean':>10} {'min':>6} {'max':>6} {'std':>6}")
+    for action, row in stats["per_action"].items():
+        print(f"{action:>8} {row['count']:>6} {row['synthetic']:>9} {row['speed_mean']:>10.3f} "
+              f"{row['speed_min']:>6.3f} {row['speed_max']:>6.3f} {row['speed_std']:>6.3f}")
+    if args.plot:
+        print(f"plot: {stats['plot']}")
+
+
+def cmd_data_validate(args) -> None:
+    if not args.checkpoint:
+        raise KinpolyError("no controller checkpoint: pass --checkpoint RUN_OR_CKPT (train one with "
+                           "`kinpoly uhc train`); without a controller the physics check cannot run")
+    from kinpoly.uhc.validate import validate_dataset
+
+    result = validate_dataset(args.dir, args.checkpoint, progress=not args.json)
+    if args.json:
+        print(json.dumps(result))
+        return
+    for row in result["rows"]:
+        print(json.dumps(row))
+    _print({k: v for k, v in result.items() if k != "rows"}, False)
+
+
 # -- render / demo -----------------------------------------------------------------------------
 def cmd_render(args) -> None:
     from kinpoly.motion.io import load_motion
@@ -291,6 +355,28 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--checkpoint", required=True, help="checkpoint.pt or its run folder")
     sp.add_argument("--data", required=True, nargs="+", help="motion files or folders")
     sp.add_argument("--render", metavar="OUT.mp4", help="reference vs simulated video of the first clip")
+
+    dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
+                         ).add_subparsers(dest="sub", required=True)
+    sp = add(dat, "import-kinpoly", cmd_data_import_kinpoly, "convert the Kin_poly MoCap dataset (pickle + meta YAML)")
+    sp.add_argument("pkl", help="the dataset's joblib pickle")
+    sp.add_argument("meta", help="its meta YAML (train/test takes)")
+    sp.add_argument("out", help="output folder (train/, test/, index.json)")
+    sp = add(dat, "synth", cmd_data_synth, "build egocentric sequences of all actions from real motion")
+    sp.add_argument("--source", required=True, help="folder of motion files (Bandai BVH, SAMP npz, ...)")
+    sp.add_argument("--out", required=True, help="output folder")
+    sp.add_argument("--per-action", type=int, default=50, help="sequences per action")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--actions", help="comma-separated subset of sit,push,step,avoid,loco")
+    sp.add_argument("--test-styles", default="happy,youthful", help="Bandai styles held out for test")
+    sp.add_argument("--clean", action="store_true", help="no VIO / detection noise on the inputs")
+    sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    sp = add(dat, "stats", cmd_data_stats, "per-action counts and walking speeds; camera-path plot")
+    sp.add_argument("dir", help="folder of sequences (or one file)")
+    sp.add_argument("--plot", metavar="OUT.png", help="top view of all camera paths, centred on the object")
+    sp = add(dat, "validate", cmd_data_validate, "run each sequence through the controller (S_inter)")
+    sp.add_argument("dir", help="folder of sequences")
+    sp.add_argument("--checkpoint", help="controller checkpoint.pt or its run folder")
 
     sp = add(sub, "render", cmd_render, "render one or two motions side by side to an MP4")
     sp.add_argument("clips", nargs="+", metavar="CLIP")

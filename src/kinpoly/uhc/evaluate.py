@@ -7,13 +7,14 @@ summary: success, E_root, E_mpjpe (mm), E_acc (mm/frame^2) and the mean residual
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from kinpoly.errors import KinpolyError
+from kinpoly.humanoid.mjcf import SceneObject
 from kinpoly.metrics import accel_error_mm, mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
 from kinpoly.sim.simulator import HumanoidSim, joint_deviation
@@ -52,6 +53,10 @@ class ClipResult:
     e_acc: float
     residual_force_mean: float
     simulated: MotionClip
+    #: object name -> (T, 3) world position of each scene object per frame
+    object_pos: dict[str, np.ndarray] = field(default_factory=dict)
+    #: object name -> (T, 24) bool: which humanoid bodies (MuJoCo order) touch it per frame
+    object_contact: dict[str, np.ndarray] = field(default_factory=dict)
 
     def row(self) -> dict:
         return {"clip": self.name, "frames": self.frames, "success": self.success,
@@ -60,13 +65,17 @@ class ClipResult:
 
 
 @torch.no_grad()
-def evaluate_clip(policy, clip: MotionClip) -> ClipResult:
-    """Run one clip through the controller in the simulator (see the module docstring)."""
-    sim = HumanoidSim()
+def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = ()) -> ClipResult:
+    """Run one clip through the controller in the simulator (see the module docstring), in a scene with
+    ``objects`` (their positions and contacts with the humanoid are recorded per frame)."""
+    sim = HumanoidSim(objects=objects)
     ref, ref_vel = clip.qpos, clip.qvel()
     sim.reset(ref[0], ref_vel[0])
     qpos, qvel = sim.qpos, sim.qvel
     sim_qpos = [qpos]
+    names = sim.layout.object_names
+    obj_pos = [sim.object_positions()]
+    contact = [sim.contacts().objects]
     force = []
     failed = False
     for t in range(1, clip.num_frames):
@@ -81,13 +90,17 @@ def evaluate_clip(policy, clip: MotionClip) -> ClipResult:
         elif joint_deviation(qpos[None], ref[t][None])[0] > FAIL_DEVIATION_M:
             failed = True
         sim_qpos.append(qpos)
+        obj_pos.append(sim.object_positions())
+        contact.append(sim.contacts().objects)
     simulated = MotionClip(np.array(sim_qpos), fps=clip.fps, name=f"{clip.name} (simulated)",
                            source_format="simulated")
     pj, gj = simulated.joint_positions(), clip.joint_positions()
     return ClipResult(name=clip.name, frames=clip.num_frames, success=not failed,
                       e_root=root_error(simulated.qpos, ref), mpjpe_mm=mpjpe_mm(pj, gj),
                       e_acc=accel_error_mm(pj, gj) if clip.num_frames >= 3 else float("nan"),
-                      residual_force_mean=float(np.mean(force)) if force else 0.0, simulated=simulated)
+                      residual_force_mean=float(np.mean(force)) if force else 0.0, simulated=simulated,
+                      object_pos={n: np.array([p[i] for p in obj_pos]) for i, n in enumerate(names)},
+                      object_contact={n: np.array([c[n] for c in contact]) for n in names})
 
 
 def summarize(results: list[ClipResult]) -> dict:

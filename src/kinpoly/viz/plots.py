@@ -106,3 +106,22 @@ def plot_comparison(pred: MotionClip, gt: MotionClip, out_dir: str | Path) -> li
             plot_joint_error({"estimate": err}, out_dir / "joint_error.png", fps=pred.fps),
             plot_contacts(contacts, out_dir / "contacts.png", fps=pred.fps,
                           penetration_mm=replay.penetration * 1000.0)]
+
+
+def plot_trajectory_overview(paths: dict[str, list[np.ndarray]], out: str | Path) -> Path:
+    """Top view of all camera paths per action ``{action: [(T, 2), ...]}``, each recentred on its
+    object (the paper's Fig. 5): one panel per action, the object at the origin, start dots."""
+    n = len(paths)
+    fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.8), squeeze=False)
+    for ax, (action, group) in zip(axes[0], paths.items()):
+        for xy in group:
+            ax.plot(xy[:, 0], xy[:, 1], lw=0.7, alpha=0.6)
+            ax.plot(xy[0, 0], xy[0, 1], "k.", ms=2)
+        ax.plot(0.0, 0.0, "s", color="tab:red", ms=7)
+        ax.set_title(f"{action} ({len(group)})")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x (m)")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("y (m)")
+    fig.suptitle("camera paths, object at the origin (red)", fontsize=10)
+    return _save(fig, out)

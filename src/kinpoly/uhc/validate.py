@@ -1,0 +1,73 @@
+"""Physics check of egocentric sequences: can the trained controller perform them in the simulator?
+
+Each sequence's ground-truth motion is imitated from its first frame with the controller's mean action
+(``evaluate.evaluate_clip``) in a scene holding the sequence's object at its first-frame pose, and the
+interaction is judged by the paper's S_inter rules (``metrics.interaction``) on what the simulator
+measured: seat contact of the pelvis/hips (sit), the box's displacement (push), the root's rise and a
+foot on the box (step), no obstacle contact and the end within 0.5 m of the sequence's target (avoid),
+no fall (all). Sequences the controller cannot perform are kept and marked: their ``meta["physics"]``
+records the outcome.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from kinpoly.humanoid.skeleton import MUJOCO_NAMES
+from kinpoly.metrics.interaction import interaction_success
+from kinpoly.scene.sequence import EgoSequence, load_sequence, save_sequence, sequence_files
+from kinpoly.uhc.evaluate import evaluate_clip, load_policy
+
+_BODY = {n: MUJOCO_NAMES.index(n) for n in ("Pelvis", "L_Hip", "R_Hip")}
+_FEET = [MUJOCO_NAMES.index(n) for n in ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")]
+
+
+def validate_sequence(policy, seq: EgoSequence) -> dict:
+    """``{"success", "tracked", "mpjpe_mm", "residual_force_mean", ...}`` of one sequence (module doc)."""
+    obj = seq.scene_object()
+    result = evaluate_clip(policy, seq.clip(), objects=() if obj is None else (obj,))
+    fell = not result.success
+    measured: dict = {"fell": fell}
+    if obj is not None:
+        touch = result.object_contact[obj.name]
+        pos = result.object_pos[obj.name]
+        measured.update(
+            pelvis_contact=touch[:, _BODY["Pelvis"]], left_hip_contact=touch[:, _BODY["L_Hip"]],
+            right_hip_contact=touch[:, _BODY["R_Hip"]], object_pos=pos,
+            root_z=result.simulated.qpos[:, 2], foot_on_box=touch[:, _FEET].any(axis=1),
+            obstacle_contact=touch.any(axis=1), end_pos=result.simulated.qpos[-1, :3],
+            gt_end_pos=np.asarray(seq.meta.get("end_pos", seq.qpos[-1, :3]), dtype=np.float64))
+        displacement = float(np.linalg.norm(pos - pos[0], axis=1).max())
+    else:
+        displacement = 0.0
+    return {"success": interaction_success(seq.action, **measured), "tracked": not fell,
+            "mpjpe_mm": round(result.mpjpe_mm, 2), "e_root": round(result.e_root, 4),
+            "residual_force_mean": round(result.residual_force_mean, 2),
+            "object_displacement_m": round(displacement, 4)}
+
+
+def validate_dataset(folder: str | Path, checkpoint: str | Path, progress: bool = False) -> dict:
+    """Validate every sequence under ``folder`` and record the outcome in each file's
+    ``meta["physics"]`` (rewritten atomically). Returns per-sequence rows and per-action success rates."""
+    policy = load_policy(checkpoint)
+    files = sequence_files(folder)
+    rows = []
+    iterator = files
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(files, desc="validate", unit="seq")
+    for path in iterator:
+        seq = load_sequence(path)
+        outcome = validate_sequence(policy, seq)
+        seq.meta["physics"] = {**outcome, "checkpoint": str(checkpoint)}
+        save_sequence(seq, path)
+        rows.append({"file": str(path), "action": seq.action, **outcome})
+    per_action = {}
+    for action in sorted({r["action"] for r in rows}):
+        ok = [r["success"] for r in rows if r["action"] == action]
+        per_action[action] = {"count": len(ok), "success_rate": round(float(np.mean(ok)), 4)}
+    return {"sequences": len(rows), "success_rate": round(float(np.mean([r["success"] for r in rows])), 4),
+            "per_action": per_action, "rows": rows}
