@@ -93,3 +93,28 @@ def test_start_frames_follow_exp_minus_value_over_tau():
     assert abs(np.mean(starts == refs.start_frames[0]) - expected[0]) < 0.03
     with pytest.raises(KinpolyError):
         refs.set_values(np.zeros(3))
+
+
+def test_cached_reference_fk_gives_the_observation_and_reward_computed_from_scratch():
+    """The env runs FK once per step (reference FK precomputed): same numbers as the plain functions."""
+    import torch
+
+    from kinpoly.uhc.env import RESIDUAL_SCALE
+    from kinpoly.uhc.observation import observation
+    from kinpoly.uhc.reward import imitation_reward
+
+    env = VecImitationEnv([_swaying_clip(50), _swaying_clip(30, amplitude=0.4)], 6, EnvConfig(nthread=1))
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(35):  # long enough for some episodes to end and restart
+        a = rng.normal(0, 0.1, (6, ACT_DIM))
+        frame = env.frame + 1
+        obs, reward, term, trunc, info = env.step(a)
+        t = lambda x: torch.as_tensor(x)  # noqa: E731
+        ref_r, _ = imitation_reward(t(env._qpos), t(env._qvel), t(env.refs.qpos[frame]), t(env.refs.qvel[frame]),
+                                    t(a[:, 69:] * RESIDUAL_SCALE))
+        keep = ~(term | trunc)
+        np.testing.assert_allclose(reward[keep], ref_r.numpy()[keep], atol=1e-12)
+        ref_obs = observation(t(env._qpos), t(env._qvel), t(env.refs.qpos[env.frame + 1])).numpy()
+        np.testing.assert_allclose(obs, ref_obs, atol=1e-9)
+    env.close()

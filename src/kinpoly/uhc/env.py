@@ -23,10 +23,11 @@ import numpy as np
 import torch
 
 from kinpoly.errors import KinpolyError
+from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.humanoid.skeleton import NQ, NUM_JOINTS
 from kinpoly.motion.clip import MotionClip
 from kinpoly.sim.batched import BatchedHumanoidSim
-from kinpoly.sim.simulator import compose_state, joint_deviation
+from kinpoly.sim.simulator import compose_state
 from kinpoly.uhc.observation import OBS_DIM, observation
 from kinpoly.uhc.reward import ResidualNormalization, imitation_reward
 
@@ -61,6 +62,13 @@ class ReferenceMotions:
         self.start_frames = np.concatenate([np.arange(s, e - 1) for s, e in zip(self.clip_start, self.clip_end)])
         self.tau = tau
         self.probabilities = np.full(len(self.start_frames), 1.0 / len(self.start_frames))
+        # FK of every reference frame, once: positions (F, 24, 3) and quaternions (F, 24, 4)
+        self.jpos, self.jquat = reference_fk(self.qpos)
+
+    def fk(self, frames: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """FK (positions (n, 24, 3), quaternions (n, 24, 4)) of the reference frames ``frames`` (n,)."""
+        idx = torch.as_tensor(frames)
+        return self.jpos[idx], self.jquat[idx]
 
     def set_values(self, values: np.ndarray) -> None:
         """Value estimates (one per start frame) -> sampling probabilities ``softmax(-v / tau)``."""
@@ -73,6 +81,17 @@ class ReferenceMotions:
 
     def sample_starts(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return rng.choice(self.start_frames, size=n, p=self.probabilities)
+
+
+def reference_fk(qpos: np.ndarray, chunk: int = 4096) -> tuple[torch.Tensor, torch.Tensor]:
+    """FK of many frames (F, 76) in chunks: positions (F, 24, 3), quaternions (F, 24, 4), float64."""
+    parts = [forward_kinematics(torch.as_tensor(qpos[i:i + chunk])) for i in range(0, len(qpos), chunk)]
+    return torch.cat([p for p, _ in parts]), torch.cat([q for _, q in parts])
+
+
+def _mean_joint_distance(a: torch.Tensor, b: torch.Tensor) -> np.ndarray:
+    """(N,) mean over joints of the distance between joint positions a, b (N, 24, 3)."""
+    return torch.linalg.norm(a - b, dim=-1).mean(dim=-1).numpy()
 
 
 @dataclass(frozen=True)
@@ -94,6 +113,7 @@ class VecImitationEnv:
         self.steps = np.zeros(n, dtype=np.int64)
         self._qpos = np.zeros((n, NQ))
         self._qvel = np.zeros((n, NQ - 1))
+        self._fk = self.refs.fk(np.zeros(n, dtype=np.int64))  # FK of the current simulated poses
 
     def close(self) -> None:
         self.sim.close()
@@ -106,13 +126,16 @@ class VecImitationEnv:
         starts = self.refs.sample_starts(self.rng, len(idx))
         self.frame[idx], self.steps[idx] = starts, 0
         self._qpos[idx], self._qvel[idx] = self.refs.qpos[starts], self.refs.qvel[starts]
+        start_fk = self.refs.fk(starts)
+        self._fk[0][idx], self._fk[1][idx] = start_fk
         state = self.sim.get_state()
         state[idx] = compose_state(self.sim.layout, self.sim.model, self._qpos[idx], self._qvel[idx])
         self.sim.set_state(state)
 
     def _observe(self) -> np.ndarray:
-        target = self.refs.qpos[self.frame + 1]
-        obs = observation(torch.as_tensor(self._qpos), torch.as_tensor(self._qvel), torch.as_tensor(target))
+        nxt = self.frame + 1
+        obs = observation(torch.as_tensor(self._qpos), torch.as_tensor(self._qvel),
+                          torch.as_tensor(self.refs.qpos[nxt]), sim_fk=self._fk, target_fk=self.refs.fk(nxt))
         return obs.numpy()
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict]:
@@ -130,15 +153,16 @@ class VecImitationEnv:
         target = self.refs.qpos[nxt]
         residual = a[:, NU:] * RESIDUAL_SCALE
         self._qpos, self._qvel = self.sim.step(target[:, 7:] + a[:, :NU], residual)
-        reward, terms = imitation_reward(torch.as_tensor(self._qpos), torch.as_tensor(self._qvel),
-                                         torch.as_tensor(target), torch.as_tensor(self.refs.qvel[nxt]),
-                                         torch.as_tensor(residual))
-        self.frame, self.steps = nxt, self.steps + 1
         bad = self.sim.diverged | ~np.all(np.isfinite(self._qpos), axis=1)
-        deviation = np.full(self.n, np.inf)
-        ok = ~bad
-        if np.any(ok):
-            deviation[ok] = joint_deviation(self._qpos[ok], target[ok])
+        qpos = torch.as_tensor(self._qpos)
+        self._fk = forward_kinematics(qpos)
+        target_fk = self.refs.fk(nxt)
+        reward, terms = imitation_reward(qpos, torch.as_tensor(self._qvel), torch.as_tensor(target),
+                                         torch.as_tensor(self.refs.qvel[nxt]), torch.as_tensor(residual),
+                                         sim_fk=self._fk, target_fk=target_fk)
+        self.frame, self.steps = nxt, self.steps + 1
+        deviation = _mean_joint_distance(self._fk[0], target_fk[0])
+        deviation[bad] = np.inf
         terminated = bad | (deviation > self.config.termination_m)
         clip_end = self.refs.clip_end[self.refs.clip_of_frame[self.frame]]
         truncated = ~terminated & ((self.frame + 1 >= clip_end) | (self.steps >= self.config.episode_len))
@@ -160,9 +184,12 @@ class VecImitationEnv:
         idx = np.flatnonzero(done & np.all(np.isfinite(self._qpos), axis=1))
         if len(idx):
             last = self.refs.clip_end[self.refs.clip_of_frame[self.frame[idx]]] - 1
-            target = self.refs.qpos[np.minimum(self.frame[idx] + 1, last)]
+            nxt = np.minimum(self.frame[idx] + 1, last)
+            tidx = torch.as_tensor(idx)
             out[idx] = observation(torch.as_tensor(self._qpos[idx]), torch.as_tensor(self._qvel[idx]),
-                                   torch.as_tensor(target)).numpy()
+                                   torch.as_tensor(self.refs.qpos[nxt]),
+                                   sim_fk=(self._fk[0][tidx], self._fk[1][tidx]),
+                                   target_fk=self.refs.fk(nxt)).numpy()
         return out
 
 

@@ -74,8 +74,8 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     qpos, qvel = sim.qpos, sim.qvel
     sim_qpos = [qpos]
     names = sim.layout.object_names
-    obj_pos = [sim.object_positions()]
-    contact = [sim.contacts().objects]
+    obj_pos = [sim.object_positions()] if names else []
+    contact = [sim.contacts().objects] if names else []
     force = []
     failed = False
     for t in range(1, clip.num_frames):
@@ -90,8 +90,9 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
         elif joint_deviation(qpos[None], ref[t][None])[0] > FAIL_DEVIATION_M:
             failed = True
         sim_qpos.append(qpos)
-        obj_pos.append(sim.object_positions())
-        contact.append(sim.contacts().objects)
+        if names:
+            obj_pos.append(sim.object_positions())
+            contact.append(sim.contacts().objects)
     simulated = MotionClip(np.array(sim_qpos), fps=clip.fps, name=f"{clip.name} (simulated)",
                            source_format="simulated")
     pj, gj = simulated.joint_positions(), clip.joint_positions()

@@ -102,8 +102,17 @@ def _check(x: torch.Tensor, n: int, name: str) -> None:
         raise ValueError(f"{name} must have shape (N, {n}), got {tuple(x.shape)}")
 
 
-def prepare_inputs(qpos: torch.Tensor, qvel: torch.Tensor, target_qpos: torch.Tensor) -> ObsInputs:
-    """qpos (N, 76), qvel (N, 75), target_qpos (N, 76) -> :class:`ObsInputs` (FK of both poses, heading)."""
+FK = tuple[torch.Tensor, torch.Tensor]  # world positions (N, 24, 3), quaternions (N, 24, 4)
+
+
+def prepare_inputs(qpos: torch.Tensor, qvel: torch.Tensor, target_qpos: torch.Tensor,
+                   sim_fk: FK | None = None, target_fk: FK | None = None) -> ObsInputs:
+    """qpos (N, 76), qvel (N, 75), target_qpos (N, 76) -> :class:`ObsInputs` (FK of both poses, heading).
+
+    ``sim_fk`` / ``target_fk``: the poses' FK ``(positions (N, 24, 3), quaternions (N, 24, 4))`` when the
+    caller has it already (the environment keeps the reference clips' FK and the simulated state's, so
+    each control step runs FK once); computed here otherwise.
+    """
     qpos, qvel, target_qpos = (torch.as_tensor(x) for x in (qpos, qvel, target_qpos))
     _check(qpos, NQ, "qpos")
     _check(qvel, NV, "qvel")
@@ -116,12 +125,11 @@ def prepare_inputs(qpos: torch.Tensor, qvel: torch.Tensor, target_qpos: torch.Te
     qpos = torch.cat([qpos[:, :3], rot.quat_normalize(qpos[:, 3:7]), qpos[:, 7:]], dim=-1)
     target_qpos = torch.cat([target_qpos[:, :3], rot.quat_normalize(target_qpos[:, 3:7]),
                              target_qpos[:, 7:]], dim=-1)
-    n = qpos.shape[0]
-    # one FK call for both poses
-    pos, quat = forward_kinematics(torch.cat([qpos, target_qpos], dim=0))
+    sim_fk = forward_kinematics(qpos) if sim_fk is None else sim_fk
+    target_fk = forward_kinematics(target_qpos) if target_fk is None else target_fk
     return ObsInputs(
         qpos=qpos, qvel=qvel, target_qpos=target_qpos,
-        sim_jpos=pos[:n], sim_jquat=quat[:n], target_jpos=pos[n:], target_jquat=quat[n:],
+        sim_jpos=sim_fk[0], sim_jquat=sim_fk[1], target_jpos=target_fk[0], target_jquat=target_fk[1],
         heading=rot.yaw_quat(qpos[:, 3:7]),
     )
 
@@ -234,13 +242,15 @@ def observation_slices() -> dict[str, slice]:
     return out
 
 
-def observation(qpos: torch.Tensor, qvel: torch.Tensor, target_qpos: torch.Tensor) -> torch.Tensor:
+def observation(qpos: torch.Tensor, qvel: torch.Tensor, target_qpos: torch.Tensor,
+                sim_fk: FK | None = None, target_fk: FK | None = None) -> torch.Tensor:
     """``T_AC``: qpos (N, 76), qvel (N, 75), next-frame target qpos (N, 76) -> observation (N, 640).
 
     The terms of :data:`OBS_TERMS` concatenated in order (see the module docstring for frames).
-    Root quaternions are normalized first (MuJoCo keeps them unit anyway).
+    Root quaternions are normalized first (MuJoCo keeps them unit anyway). ``sim_fk`` / ``target_fk``:
+    precomputed FK of the two poses, as in :func:`prepare_inputs`.
     """
-    x = prepare_inputs(qpos, qvel, target_qpos)
+    x = prepare_inputs(qpos, qvel, target_qpos, sim_fk, target_fk)
     parts = []
     for name, (fn, size) in OBS_TERMS.items():
         p = fn(x)

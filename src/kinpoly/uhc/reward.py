@@ -107,8 +107,10 @@ def _check(x: torch.Tensor, n: int, name: str) -> None:
 
 
 def prepare_reward_inputs(qpos, qvel, target_qpos, target_qvel, residual,
-                          residual_norm: ResidualNormalization = ResidualNormalization()) -> RewardInputs:
-    """Check shapes, run FK on both poses (one call) and normalize the residual -> :class:`RewardInputs`."""
+                          residual_norm: ResidualNormalization = ResidualNormalization(),
+                          sim_fk=None, target_fk=None) -> RewardInputs:
+    """Check shapes, run FK on both poses (unless given: ``sim_fk`` / ``target_fk`` = (positions
+    (N, 24, 3), quaternions (N, 24, 4))) and normalize the residual -> :class:`RewardInputs`."""
     qpos = torch.as_tensor(qpos)
     qvel, target_qpos, target_qvel, residual = (torch.as_tensor(v).to(qpos.dtype)
                                                  for v in (qvel, target_qpos, target_qvel, residual))
@@ -118,9 +120,10 @@ def prepare_reward_inputs(qpos, qvel, target_qpos, target_qvel, residual,
     n = qpos.shape[0]
     if any(v.shape[0] != n for v in (qvel, target_qpos, target_qvel, residual)):
         raise ValueError("all reward inputs must have the same batch size N")
-    pos, quat = forward_kinematics(torch.cat([qpos, target_qpos], dim=0))
-    return RewardInputs(qvel=qvel, target_qvel=target_qvel, sim_jpos=pos[:n], sim_jquat=quat[:n],
-                        target_jpos=pos[n:], target_jquat=quat[n:],
+    sim_fk = forward_kinematics(qpos) if sim_fk is None else sim_fk
+    target_fk = forward_kinematics(target_qpos) if target_fk is None else target_fk
+    return RewardInputs(qvel=qvel, target_qvel=target_qvel, sim_jpos=sim_fk[0], sim_jquat=sim_fk[1],
+                        target_jpos=target_fk[0], target_jquat=target_fk[1],
                         residual=residual / residual_norm.vector(residual))
 
 
@@ -161,7 +164,7 @@ assert tuple(REWARD_TERMS) == tuple(f.name for f in fields(RewardWeights)) == \
 def imitation_reward(qpos, qvel, target_qpos, target_qvel, residual, *,
                      weights: RewardWeights = RewardWeights(), scales: RewardScales = RewardScales(),
                      residual_norm: ResidualNormalization = ResidualNormalization(),
-                     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+                     sim_fk=None, target_fk=None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Imitation reward of N environments.
 
     qpos (N, 76), qvel (N, 75): simulated state; target_qpos (N, 76), target_qvel (N, 75): the reference
@@ -169,9 +172,10 @@ def imitation_reward(qpos, qvel, target_qpos, target_qvel, residual, *,
     residual root force (world, N) and torque (pelvis frame, N m) applied this step.
 
     Returns ``(total (N,), terms)``: ``terms[name]`` (N,) is the unweighted ``r_name`` in (0, 1] for each
-    name of :data:`REWARD_TERMS`, and ``total = sum_name weights.name * terms[name]``.
+    name of :data:`REWARD_TERMS`, and ``total = sum_name weights.name * terms[name]``. ``sim_fk`` /
+    ``target_fk``: precomputed FK of the two poses (see :func:`prepare_reward_inputs`).
     """
-    x = prepare_reward_inputs(qpos, qvel, target_qpos, target_qvel, residual, residual_norm)
+    x = prepare_reward_inputs(qpos, qvel, target_qpos, target_qvel, residual, residual_norm, sim_fk, target_fk)
     terms = {name: torch.exp(-getattr(scales, name) * err_fn(x)) for name, err_fn in REWARD_TERMS.items()}
     total = sum(getattr(weights, name) * r for name, r in terms.items())
     return total, terms
