@@ -17,8 +17,8 @@ from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.mjcf import SceneObject
 from kinpoly.metrics import accel_error_mm, mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
-from kinpoly.sim.simulator import HumanoidSim, joint_deviation
-from kinpoly.uhc.env import NU, RESIDUAL_SCALE
+from kinpoly.sim.simulator import HumanoidSim
+from kinpoly.uhc.env import NU, RESIDUAL_SCALE, reference_fk
 from kinpoly.uhc.observation import observation
 from kinpoly.uhc.train import build_networks, config_from_dict
 
@@ -78,16 +78,24 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     contact = [sim.contacts().objects] if names else []
     force = []
     failed = False
+    ref_fk = reference_fk(ref)
+    sim_fk = (ref_fk[0][:1], ref_fk[1][:1])  # the simulation starts in the reference pose
     for t in range(1, clip.num_frames):
-        obs = observation(torch.as_tensor(qpos[None]), torch.as_tensor(qvel[None]), torch.as_tensor(ref[t][None]))
+        obs = observation(torch.as_tensor(qpos[None]), torch.as_tensor(qvel[None]), torch.as_tensor(ref[t][None]),
+                          sim_fk=sim_fk, target_fk=(ref_fk[0][t:t + 1], ref_fk[1][t:t + 1]))
         action = policy.mean(obs.float()).double().numpy()[0]
         residual = action[NU:] * RESIDUAL_SCALE
         qpos, qvel = sim.step(ref[t, 7:] + action[:NU], residual)
         force.append(float(np.linalg.norm(residual[:3])))
         if sim.diverged or not np.all(np.isfinite(qpos)):
-            failed = True
-            qpos = sim_qpos[-1]  # keep the last good pose so the metrics stay defined
-        elif joint_deviation(qpos[None], ref[t][None])[0] > FAIL_DEVIATION_M:
+            failed = True  # the rest of the clip keeps the last good pose, so the metrics stay defined
+            sim_qpos += [sim_qpos[-1]] * (clip.num_frames - t)
+            obj_pos += obj_pos[-1:] * (clip.num_frames - t)
+            contact += contact[-1:] * (clip.num_frames - t)
+            break
+        # MuJoCo's own kinematics of the new state (the same FK as ours, to 1e-15 m; tested)
+        sim_fk = (torch.as_tensor(sim.body_positions()[None]), torch.as_tensor(sim.body_quaternions()[None]))
+        if torch.linalg.norm(sim_fk[0][0] - ref_fk[0][t], dim=-1).mean() > FAIL_DEVIATION_M:
             failed = True
         sim_qpos.append(qpos)
         if names:
