@@ -4,11 +4,15 @@
 * environment stepping: ``VecImitationEnv.step`` (physics + 640-D observation + reward + resets);
 * rollout collection: ``rl.rollout.collect`` with the paper's MCP policy (physics + observation + batched
   policy and value inference);
+* with ``--workers W``: the same collection on W Ray actors of envs / W environments and threads / W
+  physics threads each (``rl.ray_workers.RayCollector``: weights out, batches back, merged, normalizer
+  updated), after one warm-up call;
 * end to end: collection + one PPO update (10 epochs of 2048-sample minibatches) on the same batch;
 * evaluation of one clip (``uhc.evaluate.evaluate_clip``), in frames/s and as a multiple of real time.
 
 The original release's ~25 samples/s per thread is printed beside them. Medians of ``--repeats``.
-Run: ``python benchmarks/uhc_throughput.py [--envs 64] [--steps 64] [--threads 2] [--repeats 3] [--json]``.
+Run: ``python benchmarks/uhc_throughput.py [--envs 64] [--steps 64] [--threads 2] [--repeats 3] [--workers W]
+[--json]``.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import argparse
 import json
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +64,7 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=64, help="control steps per environment per measurement")
     ap.add_argument("--threads", type=int, default=2, help="physics threads")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--workers", type=int, default=0, help="also time collection on this many Ray actors")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -97,6 +103,20 @@ def main() -> int:
                                                 state=state["s"], obs_norm=norm)
 
     collect_rate = _median_rate(rollout, samples, args.repeats)
+    ray_out = {}
+    if args.workers:
+        from kinpoly.rl.ray_workers import RayCollector, import_ray
+
+        per_worker, threads = max(1, n // args.workers), max(1, args.threads // args.workers)
+        collector = RayCollector(partial(VecImitationEnv, [clip], per_worker, EnvConfig(nthread=threads)), policy,
+                                 value, args.workers, cpus_per_worker=threads)
+        collector.collect(policy, value, 1, obs_norm=norm)  # first weights transfer and episode starts
+        ray_rate = _median_rate(lambda: collector.collect(policy, value, steps, obs_norm=norm),
+                                per_worker * args.workers * steps, args.repeats)
+        collector.close()
+        ray_out = {"ray_version": import_ray().__version__, "ray_workers": args.workers,
+                   "ray_envs_per_worker": per_worker, "ray_physics_threads_per_worker": threads,
+                   "ray_collect_samples_per_s": round(ray_rate, 1)}
     t = time.perf_counter()
     ppo.update(state["batch"])
     update_s = time.perf_counter() - t
@@ -113,13 +133,13 @@ def main() -> int:
            "ppo_update_s": round(update_s, 2), "ppo_update_ms_per_sample": round(1000 * update_s / samples, 3),
            "end_to_end_samples_per_s": round(end_to_end, 1), "eval_frames_per_s": round(eval_fps, 1),
            "eval_x_real_time": round(eval_fps / clip.fps, 1),
-           "original_samples_per_s_per_thread": ORIGINAL_SAMPLES_PER_S_PER_THREAD}
+           "original_samples_per_s_per_thread": ORIGINAL_SAMPLES_PER_S_PER_THREAD, **ray_out}
     if not args.json:
         print(f"UHC throughput: {n} envs x {steps} steps, physics threads {args.threads}, torch threads 1, "
               f"MCP policy (8 x (512, 256) primitives), medians of {args.repeats}")
         for key in ("raw_physics_samples_per_s", "env_samples_per_s", "env_to_raw_ratio", "collect_samples_per_s",
                     "ppo_update_ms_per_sample", "end_to_end_samples_per_s", "eval_frames_per_s",
-                    "eval_x_real_time", "original_samples_per_s_per_thread"):
+                    "eval_x_real_time", "original_samples_per_s_per_thread", *ray_out):
             print(f"  {key:<36} {out[key]}")
     print(json.dumps(out))
     return 0

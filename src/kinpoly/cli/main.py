@@ -129,13 +129,17 @@ def cmd_uhc_train(args) -> None:
                              policy=PolicyConfig(kind=args.policy))
         config = replace(config, env=replace(config.env, nthread=args.threads),
                          ppo=replace(config.ppo, batch_size=args.batch))
-    trainer = Trainer(clips, args.run, config, resume=args.resume, progress=not args.json)
+    trainer = Trainer(clips, args.run, config, resume=args.resume, progress=not args.json, workers=args.workers,
+                      ray_address=args.ray_address)
     if args.resume and args.iterations:
         trainer.config.iterations = args.iterations  # a resumed run may be given a new total
-    history = trainer.train(max_minutes=args.minutes)
+    try:
+        history = trainer.train(max_minutes=args.minutes)
+    finally:
+        trainer.close()
     last = history[-1] if history else {}
     _print({"run": str(args.run), "train_clips": len(clips), "test_clips": len(test),
-            "iteration": trainer.iteration, "mean_reward": last.get("mean_reward"),
+            "iteration": trainer.iteration, "workers": trainer.config.workers, "mean_reward": last.get("mean_reward"),
             "samples_per_s": last.get("samples_per_s")}, args.json)
 
 
@@ -346,6 +350,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--threads", type=int, default=None, help="physics threads (default: all cores)")
     sp.add_argument("--policy", choices=["mcp", "mlp"], default="mcp")
     sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--workers", type=int, default=None,
+                    help="collect rollouts on this many Ray actors of --envs environments each (default 0: in "
+                         "this process; needs pip install 'kinpoly[ray]'; with --resume: a new count)")
+    sp.add_argument("--ray-address", default=None,
+                    help="run the workers on this Ray cluster (e.g. auto, ray://head:10001; without --workers: "
+                         "one per cluster CPU); default: a local Ray")
     sp.add_argument("--cache", help="motion cache folder")
     sp.add_argument("--split-by", default="style")
     sp.add_argument("--test", default="happy,youthful", help="held-out values of --split-by")

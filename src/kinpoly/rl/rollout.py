@@ -7,7 +7,8 @@ The environment contract (N envs, auto-reset):
   (N, obs_dim), reward/terminated/truncated (N,). Envs whose episode ended are reset inside the step,
   so ``obs`` is already the first observation of the next episode there; ``info["final_obs"]``
   (N, obs_dim), when present, holds the last observation before that reset (read only where
-  ``truncated``), so that time-limit truncation bootstraps from its value.
+  ``truncated``), so that time-limit truncation bootstraps from its value; ``info["reward_terms"]``, when
+  present, maps term names to (N,) arrays (the parts the reward is made of), reported as their means.
 """
 
 from __future__ import annotations
@@ -51,14 +52,16 @@ def collect(env_step_fn: StepFn, reset_fn: Callable[[], np.ndarray], policy, val
     for every sample of the batch.
 
     Returns the PPO batch (see ``kinpoly.rl.ppo``; S = n_steps * N samples, time-major), stats
-    (``mean_reward`` per step; ``mean_episode_return``, ``mean_episode_length`` and ``episodes`` of the
-    episodes that ended during this rollout, NaN when none did) and the state to continue from.
+    (``mean_reward`` and ``reward_<term>`` per step; ``mean_episode_return``, ``mean_episode_length`` and
+    ``episodes`` of the episodes that ended during this rollout, NaN when none did) and the state to
+    continue from.
     """
     if state is None:
         obs = np.asarray(reset_fn())
         state = EnvState(obs, np.zeros(len(obs)), np.zeros(len(obs), dtype=np.int64))
     obs_buf, act_buf, logp_buf, val_buf, rew_buf, term_buf, trunc_buf, final_val_buf = ([] for _ in range(8))
     ended_returns, ended_lengths = [], []
+    term_sums: dict[str, float] = {}
     obs = state.obs
     for _ in range(n_steps):
         obs_t = _tensor(obs)
@@ -66,6 +69,8 @@ def collect(env_step_fn: StepFn, reset_fn: Callable[[], np.ndarray], policy, val
         value = value_fn(obs_t)
         next_obs, reward, terminated, truncated, info = env_step_fn(action.numpy())
         terminated, truncated = np.asarray(terminated, bool), np.asarray(truncated, bool)
+        for name, term in info.get("reward_terms", {}).items():
+            term_sums[name] = term_sums.get(name, 0.0) + float(np.sum(term))
         final_value = torch.zeros(len(obs))
         if "final_obs" in info and truncated.any():
             final_value[truncated] = value_fn(_tensor(info["final_obs"][truncated]))
@@ -100,5 +105,6 @@ def collect(env_step_fn: StepFn, reset_fn: Callable[[], np.ndarray], policy, val
     stats = dict(mean_reward=float(torch.stack(rew_buf).mean()),
                  mean_episode_return=float(np.mean(ended_returns)) if ended_returns else float("nan"),
                  mean_episode_length=float(np.mean(ended_lengths)) if ended_lengths else float("nan"),
-                 episodes=float(len(ended_returns)))
+                 episodes=float(len(ended_returns)),
+                 **{f"reward_{name}": total / (n_steps * len(obs)) for name, total in term_sums.items()})
     return batch, stats, state

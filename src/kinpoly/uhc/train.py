@@ -5,13 +5,17 @@ observation statistics, iteration, start-frame probabilities; replaced atomicall
 ``checkpoint_minutes`` and at the end) and ``tb/`` (TensorBoard: reward and its terms, approx-KL, clip
 fraction, value loss, episode length, termination rate, samples/s). ``resume`` continues from the saved
 iteration with the saved config; environments start fresh episodes.
+
+Rollouts run in this process by default; with ``workers`` (or ``ray_address``) they run on Ray actors,
+each owning ``n_envs`` environments (``kinpoly.rl.ray_workers``), and PPO gets the same batch layout.
 """
 
 from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +28,7 @@ from kinpoly.motion.fileio import atomic_path
 from kinpoly.rl.networks import GaussianPolicy, MCPMean, MLPMean, RunningNorm, ValueNet
 from kinpoly.rl.ppo import PPO, PPOConfig
 from kinpoly.rl.rollout import collect
-from kinpoly.uhc.env import ACT_DIM, EnvConfig, VecImitationEnv
+from kinpoly.uhc.env import ACT_DIM, EnvConfig, ReferenceMotions, VecImitationEnv
 from kinpoly.uhc.observation import OBS_DIM, observation
 
 
@@ -41,11 +45,13 @@ class PolicyConfig:
 
 @dataclass
 class TrainConfig:
-    n_envs: int = 64  # environments stepped together
+    n_envs: int = 64  # environments stepped together (per Ray worker when there are workers)
     iterations: int = 1000  # PPO updates
     checkpoint_minutes: float = 5.0
     seed: int = 0
     value_refresh_iterations: int = 50  # re-score start frames by value every this many updates (0: uniform)
+    workers: int = 0  # Ray rollout actors (0: in this process; 0 with ray_address: one per cluster CPU)
+    ray_address: str | None = None  # Ray cluster to run the workers on (None: a local Ray)
     env: EnvConfig = field(default_factory=EnvConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -53,7 +59,11 @@ class TrainConfig:
     @property
     def rollout_steps(self) -> int:
         """Steps per environment per update so that one update sees ``ppo.batch_size`` samples."""
-        return max(1, -(-self.ppo.batch_size // self.n_envs))
+        return max(1, -(-self.ppo.batch_size // (self.n_envs * max(1, self.workers))))
+
+    @property
+    def uses_ray(self) -> bool:
+        return self.workers > 0 or self.ray_address is not None
 
 
 def config_from_dict(d: dict) -> TrainConfig:
@@ -75,11 +85,21 @@ def build_networks(cfg: PolicyConfig) -> tuple[GaussianPolicy, ValueNet, Running
     return GaussianPolicy(mean, ACT_DIM, cfg.std, obs_norm=norm), ValueNet(OBS_DIM, cfg.value_hidden, obs_norm=norm), norm
 
 
+def _set_start_probabilities(env: VecImitationEnv, probabilities: np.ndarray) -> None:
+    env.refs.probabilities = probabilities
+
+
 class Trainer:
-    """PPO on ``VecImitationEnv`` with the run folder described in the module docstring."""
+    """PPO on ``VecImitationEnv`` with the run folder described in the module docstring.
+
+    ``workers`` and ``ray_address``, when given, replace the config's (a resumed run may move to
+    another cluster or another number of workers). ``env`` is the in-process environment (None with
+    Ray workers); ``refs`` the reference motions whose start-frame distribution is trained and saved.
+    """
 
     def __init__(self, clips: list[MotionClip], run_dir: str | Path, config: TrainConfig | None = None,
-                 resume: bool = False, progress: bool = True):
+                 resume: bool = False, progress: bool = True, workers: int | None = None,
+                 ray_address: str | None = None):
         self.run_dir = Path(run_dir)
         self.progress = progress
         ckpt = self.run_dir / "checkpoint.pt"
@@ -91,19 +111,33 @@ class Trainer:
         elif ckpt.exists():
             raise KinpolyError("already holds a run; pass --resume to continue it or choose another folder",
                                self.run_dir)
-        self.config = config or TrainConfig()
-        torch.manual_seed(self.config.seed)
-        self.env = VecImitationEnv(clips, self.config.n_envs, self.config.env, seed=self.config.seed)
-        self.policy, self.value, self.norm = build_networks(self.config.policy)
-        self.ppo = PPO(self.policy, self.value, self.config.ppo)
+        overrides = {k: v for k, v in (("workers", workers), ("ray_address", ray_address)) if v is not None}
+        self.config = cfg = replace(config or TrainConfig(), **overrides)
+        torch.manual_seed(cfg.seed)
+        self.policy, self.value, self.norm = build_networks(cfg.policy)
+        self.ppo = PPO(self.policy, self.value, cfg.ppo)
         self.iteration = 0
         if resume:
             self.policy.load_state_dict(saved["policy"])
             self.value.load_state_dict(saved["value"])
             self.ppo.policy_optimizer.load_state_dict(saved["policy_optimizer"])
             self.ppo.value_optimizer.load_state_dict(saved["value_optimizer"])
-            self.env.refs.probabilities = np.asarray(saved["start_probabilities"])
             self.iteration = int(saved["iteration"])
+        self.env, self.collector = None, None
+        if cfg.uses_ray:
+            from kinpoly.rl.ray_workers import RayCollector
+
+            # "one physics thread per core" means the actor's own core here, not every core of its node
+            env_cfg = replace(cfg.env, nthread=cfg.env.nthread or 1)
+            self.refs = ReferenceMotions(clips)
+            self.collector = RayCollector(partial(VecImitationEnv, clips, cfg.n_envs, env_cfg), self.policy,
+                                          self.value, cfg.workers, cfg.seed, cfg.ray_address, env_cfg.nthread)
+            cfg.workers = self.collector.workers
+        else:
+            self.env = VecImitationEnv(clips, cfg.n_envs, cfg.env, seed=cfg.seed)
+            self.refs = self.env.refs
+        if resume:
+            self._set_start_probabilities(np.asarray(saved["start_probabilities"]))
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(self.run_dir / "config.json") as tmp:
             tmp.write_text(json.dumps(asdict(self.config), indent=1))
@@ -114,14 +148,26 @@ class Trainer:
                    "policy": self.policy.state_dict(), "value": self.value.state_dict(),
                    "policy_optimizer": self.ppo.policy_optimizer.state_dict(),
                    "value_optimizer": self.ppo.value_optimizer.state_dict(),
-                   "start_probabilities": self.env.refs.probabilities}
+                   "start_probabilities": self.refs.probabilities}
         with atomic_path(ckpt) as tmp:
             torch.save(payload, tmp)
         return ckpt
 
+    def close(self) -> None:
+        """Release the simulator or the Ray workers."""
+        if self.collector is not None:
+            self.collector.close()
+        else:
+            self.env.close()
+
+    def _set_start_probabilities(self, probabilities: np.ndarray) -> None:
+        self.refs.probabilities = probabilities
+        if self.collector is not None:
+            self.collector.call_envs(_set_start_probabilities, probabilities)
+
     def refresh_start_values(self) -> None:
         """Score every start frame (reference pose, zero velocity) with the value net: ``p ∝ exp(-v/τ)``."""
-        refs = self.env.refs
+        refs = self.refs
         qpos = refs.qpos[refs.start_frames]
         obs = []
         for i in range(0, len(qpos), 4096):
@@ -131,6 +177,7 @@ class Trainer:
         with torch.no_grad():
             values = self.value(torch.cat(obs).float()).numpy()
         refs.set_values(values)
+        self._set_start_probabilities(refs.probabilities)
 
     def train(self, iterations: int | None = None, max_minutes: float | None = None) -> list[dict]:
         """Run until ``config.iterations`` updates in all (or ``iterations`` more, or ``max_minutes``);
@@ -146,9 +193,13 @@ class Trainer:
         try:
             while self.iteration < stop:
                 t0 = time.perf_counter()
-                batch, stats, state = collect(self.env.step, lambda: self.env.reset()[0], self.policy, self.value,
-                                              cfg.rollout_steps, cfg.ppo.gamma, cfg.ppo.gae_lambda, state,
-                                              obs_norm=self.norm)
+                if self.collector is None:
+                    batch, stats, state = collect(self.env.step, lambda: self.env.reset()[0], self.policy,
+                                                  self.value, cfg.rollout_steps, cfg.ppo.gamma, cfg.ppo.gae_lambda,
+                                                  state, obs_norm=self.norm)
+                else:
+                    batch, stats = self.collector.collect(self.policy, self.value, cfg.rollout_steps, cfg.ppo.gamma,
+                                                          cfg.ppo.gae_lambda, obs_norm=self.norm)
                 t1 = time.perf_counter()
                 update = self.ppo.update(batch)
                 t2 = time.perf_counter()
