@@ -118,3 +118,30 @@ def test_eval_cli_reports_per_clip_and_summary(capsys, tmp_path):
     assert video.stat().st_size > 1000
     assert main(["uhc", "eval", "--checkpoint", str(tmp_path / "none"), "--data", str(clip)]) == 2
     assert "checkpoint not found" in capsys.readouterr().err
+
+
+def test_exported_weights_are_small_evaluate_alike_and_start_a_new_run(tmp_path, capsys):
+    from kinpoly.cli.main import main
+    from kinpoly.uhc.evaluate import evaluate_clip, load_policy
+
+    torch.set_num_threads(1)
+    trainer = Trainer([_swaying_clip(40)], tmp_path / "run", _tiny_config(2), progress=False)
+    trainer.train()
+    trainer.close()
+    out = tmp_path / "weights.pt"
+    (tmp_path / "m.json").write_text('{"success_rate": 0.5}')
+    assert main(["uhc", "export", str(tmp_path / "run"), str(out), "--metrics", str(tmp_path / "m.json"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["bytes"] < (tmp_path / "run" / "checkpoint.pt").stat().st_size / 4
+    saved = torch.load(out, weights_only=False)
+    assert saved["metrics"] == {"success_rate": 0.5} and saved["iteration"] == 2
+    assert saved["policy"]["obs_norm.count"].dtype == torch.float64  # statistics are not rounded
+    clip = _swaying_clip(30)
+    full, small = evaluate_clip(load_policy(tmp_path / "run"), clip), evaluate_clip(load_policy(out), clip)
+    assert small.mpjpe_mm == pytest.approx(full.mpjpe_mm, abs=2.0)
+    warm = Trainer([_swaying_clip(40)], tmp_path / "run2", init=out, progress=False)
+    assert warm.iteration == 2 and warm.config == trainer.config
+    warm.config.iterations = 3
+    assert [h["iteration"] for h in warm.train()] == [3]
+    warm.close()
+    with pytest.raises(KinpolyError, match="pick one"):
+        Trainer([_swaying_clip(40)], tmp_path / "run2", init=out, resume=True, progress=False)

@@ -129,9 +129,11 @@ def cmd_uhc_train(args) -> None:
                              policy=PolicyConfig(kind=args.policy))
         config = replace(config, env=replace(config.env, nthread=args.threads),
                          ppo=replace(config.ppo, batch_size=args.batch))
+    if args.init:
+        config = None  # the weights' own config (their network shapes)
     trainer = Trainer(clips, args.run, config, resume=args.resume, progress=not args.json, workers=args.workers,
-                      ray_address=args.ray_address)
-    if args.resume and args.iterations:
+                      ray_address=args.ray_address, init=args.init)
+    if (args.resume or args.init) and args.iterations:
         trainer.config.iterations = args.iterations  # a resumed run may be given a new total
     try:
         history = trainer.train(max_minutes=args.minutes)
@@ -141,6 +143,20 @@ def cmd_uhc_train(args) -> None:
     _print({"run": str(args.run), "train_clips": len(clips), "test_clips": len(test),
             "iteration": trainer.iteration, "workers": trainer.config.workers, "mean_reward": last.get("mean_reward"),
             "samples_per_s": last.get("samples_per_s")}, args.json)
+
+
+def cmd_uhc_export(args) -> None:
+    """The networks of a run as a small fp16 file (for shipping in checkpoints/ and evaluation)."""
+    from kinpoly.uhc.train import export_weights
+
+    extra = {}
+    if args.metrics:
+        try:
+            extra["metrics"] = json.loads(Path(args.metrics).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise KinpolyError(f"cannot read metrics JSON ({exc})", args.metrics) from None
+    out = export_weights(args.checkpoint, args.out, **extra)
+    _print({"output": str(out), "bytes": out.stat().st_size}, args.json)
 
 
 def cmd_uhc_eval(args) -> None:
@@ -348,6 +364,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--envs", type=int, default=64)
     sp.add_argument("--batch", type=int, default=50000, help="samples per PPO update (the paper's 50000)")
     sp.add_argument("--threads", type=int, default=None, help="physics threads (default: all cores)")
+    sp.add_argument("--init", metavar="WEIGHTS", help="start a new run from shipped weights (e.g. "
+                    "checkpoints/uhc/uhc_mcp.pt): their config and iteration, fresh optimizers")
     sp.add_argument("--policy", choices=["mcp", "mlp"], default="mcp")
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--workers", type=int, default=None,
@@ -360,6 +378,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--split-by", default="style")
     sp.add_argument("--test", default="happy,youthful", help="held-out values of --split-by")
     sp.add_argument("--test-fraction", type=float, default=0.2)
+
+    sp = add(uhc, "export", cmd_uhc_export, "write a run's networks as a small fp16 weights file")
+    sp.add_argument("checkpoint", help="checkpoint.pt or its run folder")
+    sp.add_argument("out", help="output .pt")
+    sp.add_argument("--metrics", help="a JSON file of the metrics it reached, stored beside the weights")
 
     sp = add(uhc, "eval", cmd_uhc_eval, "evaluate a controller checkpoint on clips (no early termination)")
     sp.add_argument("--checkpoint", required=True, help="checkpoint.pt or its run folder")

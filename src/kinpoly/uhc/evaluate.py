@@ -20,7 +20,7 @@ from kinpoly.motion.clip import MotionClip
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc.env import NU, RESIDUAL_SCALE, reference_fk
 from kinpoly.uhc.observation import observation
-from kinpoly.uhc.train import build_networks, config_from_dict
+from kinpoly.uhc.train import build_networks, config_from_dict, float_state
 
 FAIL_DEVIATION_M = 0.5
 
@@ -36,7 +36,7 @@ def load_policy(checkpoint: str | Path):
         saved = torch.load(path, weights_only=False, map_location="cpu")
         config = config_from_dict(saved["config"])
         policy, _, _ = build_networks(config.policy)
-        policy.load_state_dict(saved["policy"])
+        policy.load_state_dict(float_state(saved["policy"]))
     except (KeyError, RuntimeError, EOFError, TypeError) as exc:
         raise KinpolyError(f"not a kinpoly UHC checkpoint ({type(exc).__name__}: {exc})", path) from None
     policy.eval()

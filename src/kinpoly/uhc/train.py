@@ -85,6 +85,36 @@ def build_networks(cfg: PolicyConfig) -> tuple[GaussianPolicy, ValueNet, Running
     return GaussianPolicy(mean, ACT_DIM, cfg.std, obs_norm=norm), ValueNet(OBS_DIM, cfg.value_hidden, obs_norm=norm), norm
 
 
+def _half(state: dict, params: set[str]) -> dict:
+    """A state dict with its parameters (not its buffers: normalizer counts overflow fp16) in fp16."""
+    return {k: v.half() if k in params else v for k, v in state.items()}
+
+
+def export_weights(checkpoint: str | Path, out: str | Path, **extra) -> Path:
+    """Write the networks of a training checkpoint (or run folder) as a small file for shipping and
+    evaluation: config, iteration, policy and value parameters in fp16 (normalizer statistics kept in
+    float64), no optimizer state, plus ``extra`` (e.g. the metrics it reached). ``load_policy`` reads it
+    and ``Trainer(init=...)`` starts a new run from it."""
+    path = Path(checkpoint)
+    path = path / "checkpoint.pt" if path.is_dir() else path
+    if not path.is_file():
+        raise KinpolyError("checkpoint not found", path)
+    saved = torch.load(path, weights_only=False, map_location="cpu")
+    config = config_from_dict(saved["config"])
+    policy, value, _ = build_networks(config.policy)
+    payload = {"config": saved["config"], "iteration": saved["iteration"], "format": "kinpoly-uhc-weights",
+               "policy": _half(saved["policy"], {k for k, _ in policy.named_parameters()}),
+               "value": _half(saved["value"], {k for k, _ in value.named_parameters()}), **extra}
+    with atomic_path(out) as tmp:
+        torch.save(payload, tmp)
+    return Path(out)
+
+
+def float_state(state: dict) -> dict:
+    """fp16 tensors of a state dict back to fp32 (shipped weights are stored in fp16)."""
+    return {k: v.float() if v.dtype == torch.float16 else v for k, v in state.items()}
+
+
 def _set_start_probabilities(env: VecImitationEnv, probabilities: np.ndarray) -> None:
     env.refs.probabilities = probabilities
 
@@ -99,10 +129,20 @@ class Trainer:
 
     def __init__(self, clips: list[MotionClip], run_dir: str | Path, config: TrainConfig | None = None,
                  resume: bool = False, progress: bool = True, workers: int | None = None,
-                 ray_address: str | None = None):
+                 ray_address: str | None = None, init: str | Path | None = None):
         self.run_dir = Path(run_dir)
         self.progress = progress
         ckpt = self.run_dir / "checkpoint.pt"
+        warm = None
+        if init is not None:  # a new run from shipped weights: their config and iteration, fresh optimizers
+            if resume:
+                raise KinpolyError("--init starts a new run from weights; --resume continues a run: pick one")
+            if not Path(init).is_file():
+                raise KinpolyError("weights to start from not found", init)
+            warm = torch.load(init, weights_only=False, map_location="cpu")
+            if "policy" not in warm or "config" not in warm:
+                raise KinpolyError("not a kinpoly UHC checkpoint or weights file", init)
+            config = config or config_from_dict(warm["config"])
         if resume:
             if not ckpt.is_file():
                 raise KinpolyError("no checkpoint.pt to resume from", self.run_dir)
@@ -123,6 +163,10 @@ class Trainer:
             self.ppo.policy_optimizer.load_state_dict(saved["policy_optimizer"])
             self.ppo.value_optimizer.load_state_dict(saved["value_optimizer"])
             self.iteration = int(saved["iteration"])
+        if warm is not None:
+            self.policy.load_state_dict(float_state(warm["policy"]))
+            self.value.load_state_dict(float_state(warm["value"]))
+            self.iteration = int(warm["iteration"])
         self.env, self.collector = None, None
         if cfg.uses_ray:
             from kinpoly.rl.ray_workers import RayCollector
