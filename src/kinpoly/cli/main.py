@@ -189,7 +189,7 @@ def cmd_uhc_eval(args) -> None:
 def cmd_data_import_kinpoly(args) -> None:
     from kinpoly.scene.kinpoly_dataset import import_kinpoly_dataset
 
-    result = import_kinpoly_dataset(args.pkl, args.meta, args.out)
+    result = import_kinpoly_dataset(args.pkl, args.meta, args.out, overwrite=args.overwrite)
     _print(result if args.json else {k: v for k, v in result.items() if not isinstance(v, (list, dict))},
            args.json)
 
@@ -395,6 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("pkl", help="the dataset's joblib pickle")
     sp.add_argument("meta", help="its meta YAML (train/test takes)")
     sp.add_argument("out", help="output folder (train/, test/, index.json)")
+    sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     sp = add(dat, "synth", cmd_data_synth, "build egocentric sequences of all actions from real motion")
     sp.add_argument("--source", required=True, help="folder of motion files (Bandai BVH, SAMP npz, ...)")
     sp.add_argument("--out", required=True, help="output folder")
