@@ -67,8 +67,9 @@ def mirror_quat(q: np.ndarray) -> np.ndarray:
 def mirror_clip(clip: MotionClip) -> MotionClip:
     """``clip`` reflected about the world xz-plane with left and right swapped (see the module doc).
 
-    The recorded object placement is reflected along: ``object_pos`` ``y -> -y``, ``object_quat`` as ``mirror_quat``: the reflected pose of an object symmetric about
-    its own xz-plane. ``meta["mirrored"]`` toggles.
+    The recorded object placement is reflected along: ``object_pos`` ``y -> -y``, ``object_quat`` as
+    ``mirror_quat`` (the reflected pose of an object symmetric about its own xz-plane).
+    ``meta["mirrored"]`` toggles.
     """
     pos, mats = clip.body_transforms()
     world_rot = MIRROR @ mats[:, MIRROR_BODIES] @ MIRROR  # (T, 24, 3, 3)
@@ -100,3 +101,14 @@ def placed_clip(clip: MotionClip, yaw: float = 0.0, offset=(0.0, 0.0)) -> Motion
         out.meta["object_quat"] = rot.quat_standardize(
             rot.quat_mul(qz, np.asarray(clip.meta["object_quat"], dtype=np.float64))).tolist()
     return out
+
+
+def draw_placement(rng: np.random.Generator, yaw: float | None = None, offset=None,
+                   max_offset: float = 1.0) -> tuple[float, np.ndarray]:
+    """A re-placement for ``placed_clip``: ``yaw`` (rad) and ``offset`` (2,) m as given, each drawn from
+    ``rng`` when None (yaw uniform over the circle, offset uniform in ``[-max_offset, max_offset]`` per
+    axis)."""
+    yaw = float(rng.uniform(-np.pi, np.pi)) if yaw is None else float(yaw)
+    offset = (rng.uniform(-max_offset, max_offset, size=2) if offset is None
+              else np.asarray(offset, dtype=np.float64).ravel()[:2])
+    return yaw, offset

@@ -31,6 +31,7 @@ motion exactly.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -40,9 +41,11 @@ from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.skeleton import BODIES, MUJOCO_NAMES
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.objects import CHAIR_BACK_HALF, CHAIR_BACK_TILT_DEG
+from kinpoly.metrics.interaction import sit_success
 from kinpoly.scene.sequence import EgoSequence
+from kinpoly.sim.replay import kinematic_replay
 from kinpoly.synth.common import SynthSkip, make_sequence, physics_checks
-from kinpoly.synth.mirror import mirror_clip, placed_clip
+from kinpoly.synth.mirror import draw_placement, mirror_clip, placed_clip
 
 #: furniture classes whose fitted seat gets a back
 BACKED_CLASSES = ("armchair", "chair", "sofa")
@@ -95,7 +98,7 @@ def _geom_points(names: tuple[str, ...] = MUJOCO_NAMES, per_capsule: int = 9
         elif spec.geom_type == "sphere":
             pts, r = np.asarray(spec.geom_pos, dtype=np.float64)[None], spec.geom_size[0]
         else:
-            signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+            signs = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))
             pts, r = np.asarray(spec.geom_pos, dtype=np.float64) + signs * np.asarray(spec.geom_size), 0.0
         body += [k] * len(pts)
         local.append(pts)
@@ -174,8 +177,9 @@ def cut_to_sit(clip: MotionClip, params: SitParams = SitParams()) -> tuple[Motio
 class Seat:
     """A fitted seat: chair pivot ``pos`` (3,) on the floor, ``yaw`` (rad, of the chair frame; the
     person faces the chair's +y), ``size`` = (hx, hy, hz, back_half_height) as ``make_object("chair")``
-    takes it (seat top at ``2 hz``), and the per-sitting-frame gap (m, (S,)) between the lowest seated
-    point over the seat and the seat top (negative: sunk into it)."""
+    takes it (seat top at ``2 hz``), the per-sitting-frame gap (m, (S,)) between the lowest seated
+    point over the seat and the seat top (negative: sunk into it), and how many body points (over all
+    frames) no edge could clear (each less than ``max_uncleared_depth`` into the seat)."""
 
     pos: np.ndarray
     yaw: float
@@ -299,8 +303,8 @@ def fit_seat(clip: MotionClip, span: SitSpan, backed: bool, params: SitParams = 
     pts = pos[:, _POINT_BODY] + np.einsum("tpij,pj->tpi", mats[:, _POINT_BODY], _POINT_LOCAL)  # (T, P, 3)
     u, v, z = (pts[..., :2] - origin) @ right, (pts[..., :2] - origin) @ forward, pts[..., 2]
     r = _POINT_RADIUS
-    seat_u, seat_v, seat_z, seat_r = u[sit][:, _POINT_SEATED], v[sit][:, _POINT_SEATED], z[sit][:, _POINT_SEATED], \
-        r[_POINT_SEATED]
+    seat_u, seat_v, seat_z = (x[sit][:, _POINT_SEATED] for x in (u, v, z))
+    seat_r = r[_POINT_SEATED]
     joint_u, joint_v = (pos[sit, :, :2] - origin) @ right, (pos[sit, :, :2] - origin) @ forward  # (S, 24)
     pelvis_v, hips_u, knees_v = joint_v[:, 0], joint_u[:, _HIPS], joint_v[:, _KNEES]
 
@@ -318,17 +322,18 @@ def fit_seat(clip: MotionClip, span: SitSpan, backed: bool, params: SitParams = 
     frames = np.arange(clip.num_frames)[:, None]
     in_sit = (frames >= span.down) & (frames <= span.up)
     exempt = _POINT_SEATED[None] & in_sit
-    deepest = box[2] - params.max_back_setback
+    rearmost = box[2] - params.max_back_setback
     sitting = slice(span.down, span.up + 1)
+
+    def back_edge(top: float) -> float:  # where the back must stand, for the sit-down ... stand-up frames
+        return max(_back_rear_edge(u[sitting], v[sitting], z[sitting], r, box, top, params), rearmost)
+
     top = top_of(box)
     for _ in range(4):  # the back's place depends on the seat top, which the clearing may move
         if backed:
-            box[2] = max(min(box[2], _back_rear_edge(u[sitting], v[sitting], z[sitting], r, box, top, params)),
-                         deepest)
-            core[2] = box[2]  # the back stays where the person leans on it
+            box[2] = core[2] = min(box[2], back_edge(top))  # the back stays where the person leans on it
         box, top, stuck = _clear_seat(u, v, z, r, exempt, box, core, top_of, params)
-        if not backed or _back_rear_edge(u[sitting], v[sitting], z[sitting], r, box, top, params) >= box[2] \
-                or box[2] <= deepest:
+        if not backed or back_edge(top) >= box[2]:
             break
     if stuck.any():
         depth = np.where(stuck, top - _bottom_over(u, v, z, r, box), 0.0)
@@ -344,21 +349,13 @@ def fit_seat(clip: MotionClip, span: SitSpan, backed: bool, params: SitParams = 
                 size=tuple(float(x) for x in size), gap=gap, uncleared_points=int(stuck.sum()))
 
 
-def _draw_placement(rng: np.random.Generator, yaw, offset) -> tuple[float, np.ndarray]:
-    """A yaw (rad) and offset (2,) m: the given ones, or drawn (yaw uniform over the circle, offset
-    uniform in a 2 m square) when None."""
-    yaw = float(rng.uniform(-math.pi, math.pi)) if yaw is None else float(yaw)
-    offset = rng.uniform(-1.0, 1.0, size=2) if offset is None else np.asarray(offset, dtype=np.float64).ravel()[:2]
-    return yaw, offset
-
-
 def synth_sit(clip: MotionClip, rng: np.random.Generator, mirror: bool = False, yaw: float | None = None,
               offset=None, params: SitParams = SitParams()) -> EgoSequence:
     """A ``sit`` sequence from a real SAMP capture ``clip`` (module doc).
 
     ``mirror`` mirrors the capture left-right first; the whole scene is then rotated by ``yaw`` (rad)
-    about z through the origin and moved by ``offset`` (2,) m; each drawn from ``rng`` when None (yaw
-    uniform, offset in [-1, 1] m per axis). ``SynthSkip`` when the clip has no usable sit-down.
+    about z through the origin and moved by ``offset`` (2,) m; each drawn from ``rng`` when None
+    (``draw_placement``). ``SynthSkip`` when the clip has no usable sit-down.
 
     ``meta``: ``synthetic`` False (the motion is captured; ``object_fitted`` True: the seat is fitted),
     ``augmentation`` {yaw, offset, mirror}, ``source_frames`` [a, b) of the source, ``sit_frames``
@@ -366,11 +363,14 @@ def synth_sit(clip: MotionClip, rng: np.random.Generator, mirror: bool = False, 
     ``seat_size``, ``furniture_class``, ``recorded_object_distance_m`` (fitted pivot to the capture's
     furniture pivot, horizontal) and ``checks`` = ``physics_checks`` (against the cut source) plus
     ``seat_contact_gap_mm`` {median, max, min, contact_fraction} over the sitting frames (the fraction
-    within ``[-contact_sink, contact_float]``).
+    within ``[-contact_sink, contact_float]``), ``seat_uncleared_points``, and from a kinematic replay with the seat
+    ``replay_seat_touch_fraction`` (sitting frames where the pelvis or a thigh touches it) and
+    ``replay_sit_success`` (the S_inter rule: the pelvis, or both thighs at once, touch it at some frame;
+    the sitter's thighs often differ in height by 1-3 cm, so only the lower one touches).
     """
     furniture = clip.meta.get("object_class", "")
     cut, span, (a, b) = cut_to_sit(clip, params)
-    yaw, offset = _draw_placement(rng, yaw, offset)
+    yaw, offset = draw_placement(rng, yaw, offset)
     moved = placed_clip(mirror_clip(cut) if mirror else cut, yaw, offset)
     seat = fit_seat(moved, span, backed=furniture in BACKED_CLASSES, params=params)
     pose = np.concatenate([seat.pos, seat.quat])
@@ -386,9 +386,15 @@ def synth_sit(clip: MotionClip, rng: np.random.Generator, mirror: bool = False, 
             float(np.linalg.norm(np.asarray(moved.meta["object_pos"])[:2] - seat.pos[:2])), 3)
     checks = physics_checks(seq, cut)
     gap_mm = seat.gap * 1000.0
-    checks["seat_contact_gap_mm"] = {"median": round(float(np.median(gap_mm)), 2),
-                                     "max": round(float(gap_mm.max()), 2), "min": round(float(gap_mm.min()), 2),
-                                     "contact_fraction": round(float(np.mean(
-                                         (seat.gap >= -params.contact_sink) & (seat.gap <= params.contact_float))), 3)}
+    in_contact = (seat.gap >= -params.contact_sink) & (seat.gap <= params.contact_float)
+    checks["seat_contact_gap_mm"] = {
+        "median": round(float(np.median(gap_mm)), 2), "max": round(float(gap_mm.max()), 2),
+        "min": round(float(gap_mm.min()), 2), "contact_fraction": round(float(in_contact.mean()), 3)}
+    touch = kinematic_replay(seq.clip(), (seq.scene_object(),)).object_contact[seq.scene_object().name]
+    seated = touch[span.sit_start:span.sit_stop][:, list(_SEATED)]  # pelvis, left thigh, right thigh
+    checks["seat_uncleared_points"] = seat.uncleared_points
+    checks["replay_seat_touch_fraction"] = round(float(seated.any(axis=1).mean()), 3)
+    checks["replay_sit_success"] = sit_success(touch[:, _SEATED[0]], touch[:, _SEATED[1]], touch[:, _SEATED[2]],
+                                               fell=False)
     seq.meta["checks"] = checks
     return seq
