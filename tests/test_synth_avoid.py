@@ -15,6 +15,7 @@ from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.synth.avoid import body_clearance, find_bend, synth_avoid
 from kinpoly.synth.common import SynthSkip
 from kinpoly.synth.loco import synth_loco
+from kinpoly.synth.mirror import mirror_clip
 
 TURN_LEFT = "dataset-2_walk-turn-left_normal_006"
 TURN_RIGHT = "dataset-2_walk-turn-right_masculine_001"
@@ -121,5 +122,8 @@ def test_loco_is_the_real_clip_without_an_object(bandai):
     mirrored = synth_loco(clip, np.random.default_rng(0), mirror=True)
     assert mirrored.meta["augmentation"]["mirror"] is True and mirrored.meta["augmentation"]["yaw"] != 0.0
     assert mirrored.meta["checks"]["max_accel"] <= 1.05 * mirrored.meta["checks"]["source_max_accel"]
+    # a clip mirrored before (as the dataset builder does) is recorded as mirrored too, twice as not
+    assert synth_loco(mirror_clip(clip), np.random.default_rng(0)).meta["augmentation"]["mirror"] is True
+    assert synth_loco(mirror_clip(clip), np.random.default_rng(0), mirror=True).meta["augmentation"]["mirror"] is False
     with pytest.raises(SynthSkip, match="shorter than 4 s"):
         synth_loco(clip.trimmed(0, 100), np.random.default_rng(0))

@@ -5,12 +5,14 @@ synthesized. The path is the root's horizontal track smoothed over about a step 
 the point farthest from the chord (start to end of the longest stretch of walking without a stop),
 and the obstacle - the project's static cylinder (radius 0.25 m) - goes on the inside of the bend, on
 the line from that point towards the chord, as close to the path as ``clearance`` allows: its surface
-stays at least ``clearance`` (plus a random slack) from every body geom at every frame. So the
-shortcut from start to end runs near or through it, and the real path bends around it; the success
-target is the real end position.
+stays at least ``clearance`` (plus a random slack) from every body geom at every frame. So it stands
+between the real path, which bends around it, and the straight shortcut from start to end, which
+passes it at ``chord_gap_m`` (on the Bandai walk-turns 0.01-1.1 m from its surface, median 0.56 m:
+their legs are ~3 m long). The success target is the real end position.
 
 Clearance is the horizontal distance between the obstacle's surface and each geom (spheres, capsules as
-segments, boxes as the hull of their corners: exact for a vertical cylinder taller than the body).
+segments, boxes as the hull of their corners): exact for a vertical cylinder taller than the body, an
+underestimate (so still a safe bound) for a geom above the cylinder's top.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.objects import OBSTACLE_HALF_HEIGHT, OBSTACLE_RADIUS
 from kinpoly.scene.sequence import EgoSequence
 from kinpoly.synth.common import SynthSkip, make_sequence, physics_checks
-from kinpoly.synth.mirror import draw_placement, mirror_clip, placed_clip
+from kinpoly.synth.mirror import augmentation_record, draw_placement, mirror_clip, placed_clip
 
 
 @dataclass(frozen=True)
@@ -212,8 +214,7 @@ def synth_avoid(clip: MotionClip, rng: np.random.Generator, clearance: float = 0
     seq = make_sequence(f"avoid-{clip.name}", "avoid", moved.qpos, clip,
                         object_size=np.array([params.radius, params.half_height]), object_pose=pose,
                         synthetic=True,
-                        augmentation={"yaw": round(yaw, 6), "offset": [round(float(v), 6) for v in offset],
-                                      "mirror": bool(mirror)},
+                        augmentation=augmentation_record(clip, yaw, offset, mirror),
                         end_pos=[round(float(v), 6) for v in moved.qpos[-1, :3]],
                         turn_deg=round(math.degrees(bend.turn), 2), bend_frame=bend.frame)
     checks = physics_checks(seq, clip)

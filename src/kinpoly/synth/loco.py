@@ -7,7 +7,7 @@ import numpy as np
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.sequence import EgoSequence
 from kinpoly.synth.common import SynthSkip, make_sequence, physics_checks
-from kinpoly.synth.mirror import draw_placement, mirror_clip, placed_clip
+from kinpoly.synth.mirror import augmentation_record, draw_placement, mirror_clip, placed_clip
 
 MIN_SECONDS = 4.0
 
@@ -31,8 +31,7 @@ def synth_loco(clip: MotionClip, rng: np.random.Generator, yaw: float | None = N
     yaw, offset = draw_placement(rng, yaw, offset)
     moved = placed_clip(mirror_clip(source) if mirror else source, yaw, offset)
     seq = make_sequence(f"loco-{clip.name}", "loco", moved.qpos, source, synthetic=False,
-                        augmentation={"yaw": round(yaw, 6), "offset": [round(float(v), 6) for v in offset],
-                                      "mirror": bool(mirror)},
+                        augmentation=augmentation_record(clip, yaw, offset, mirror),
                         source_frames=[lo, hi])
     seq.meta["checks"] = physics_checks(seq, source)
     return seq

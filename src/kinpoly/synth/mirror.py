@@ -8,7 +8,8 @@ Both act on a whole ``MotionClip`` and on the object placement its ``meta`` reco
   body's world position becomes ``M p`` and its world rotation ``M R M`` (a proper rotation again),
   and each left body takes the place of its right twin. Qpos is rebuilt from those world rotations, so
   mirroring twice gives the clip back exactly; the mirrored joint *positions* equal the reflected
-  originals up to the asymmetry of the mean-shape skeleton (``skeleton_asymmetry``, a few mm per bone).
+  originals up to the asymmetry of the mean-shape skeleton (``skeleton_asymmetry``: at most 1.1 cm per
+  bone; measured on real clips, 2 cm at most per joint and 7-8 mm on average).
 * ``placed_clip`` rotates the whole scene by a yaw about the world z axis through the origin, then
   translates it horizontally.
 """
@@ -112,3 +113,10 @@ def draw_placement(rng: np.random.Generator, yaw: float | None = None, offset=No
     offset = (rng.uniform(-max_offset, max_offset, size=2) if offset is None
               else np.asarray(offset, dtype=np.float64).ravel()[:2])
     return yaw, offset
+
+
+def augmentation_record(clip: MotionClip, yaw: float, offset, mirror: bool) -> dict:
+    """``{"yaw", "offset", "mirror"}`` for a sequence's meta: the re-placement applied, and whether the
+    result is mirrored relative to the capture (``mirror`` here, or ``clip`` was mirrored before)."""
+    return {"yaw": round(float(yaw), 6), "offset": [round(float(v), 6) for v in np.asarray(offset).ravel()[:2]],
+            "mirror": bool(mirror) != bool(clip.meta.get("mirrored", False))}

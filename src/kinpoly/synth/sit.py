@@ -45,7 +45,7 @@ from kinpoly.metrics.interaction import sit_success
 from kinpoly.scene.sequence import EgoSequence
 from kinpoly.sim.replay import kinematic_replay
 from kinpoly.synth.common import SynthSkip, make_sequence, physics_checks
-from kinpoly.synth.mirror import draw_placement, mirror_clip, placed_clip
+from kinpoly.synth.mirror import augmentation_record, draw_placement, mirror_clip, placed_clip
 
 #: furniture classes whose fitted seat gets a back
 BACKED_CLASSES = ("armchair", "chair", "sofa")
@@ -376,8 +376,7 @@ def synth_sit(clip: MotionClip, rng: np.random.Generator, mirror: bool = False, 
     pose = np.concatenate([seat.pos, seat.quat])
     seq = make_sequence(f"sit-{clip.name}", "sit", moved.qpos, cut, object_size=np.array(seat.size),
                         object_pose=pose, synthetic=False, object_fitted=True,
-                        augmentation={"yaw": round(yaw, 6), "offset": [round(float(v), 6) for v in offset],
-                                      "mirror": bool(mirror)},
+                        augmentation=augmentation_record(clip, yaw, offset, mirror),
                         source_frames=[a, b], sit_frames=[span.sit_start, span.sit_stop],
                         sit_span=[span.down, span.up], seat_size=[round(s, 4) for s in seat.size],
                         furniture_class=furniture)
