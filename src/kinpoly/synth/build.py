@@ -3,7 +3,7 @@
 Sources (any mix under ``--source``, read through the cached ``MotionLibrary``):
 
 * sit clips (SAMP world-joint npz with ``action = "sit"``) -> ``sit`` sequences (real motion, fitted seat);
-* Bandai locomotion, by content: ``walk-turn-*`` / ``walk`` -> ``avoid``; ``walk`` -> ``push`` and ``step``;
+* Bandai locomotion, by content: ``walk-turn-*`` -> ``avoid``; ``walk`` -> ``push`` and ``step``;
   walking, turning and running -> ``loco``;
 * other clips whose root moves at >= 0.3 m/s on average (e.g. CMU or AMASS walks) count as locomotion.
 
@@ -50,7 +50,7 @@ SYNTHESIZERS: dict[str, Callable[..., EgoSequence]] = {
 }
 #: Bandai contents each action draws on
 CONTENTS = {
-    "avoid": ("walk-turn-left", "walk-turn-right", "walk"),
+    "avoid": ("walk-turn-left", "walk-turn-right"),
     "push": ("walk",),
     "step": ("walk",),
     "loco": ("walk", "walk-turn-left", "walk-turn-right", "walk-left", "walk-right", "walk-back", "run", "dash"),
