@@ -6,19 +6,30 @@ its own checks in ``meta["checks"]``. It raises ``SynthSkip`` when a source clip
 no turn, ...); the dataset builder then moves on to the next clip.
 
 This package sits above the simulator: the checks replay the result kinematically in a scene with the
-object (``sim.replay``) to measure foot sliding (FS) and penetration (PT) as the paper does.
+object (``sim.replay``) to measure foot sliding (FS) and penetration (PT) as the paper does; an object
+that moves (a pushed box) is put at each frame's pose for its frame.
+
+Also shared: ``smootherstep`` (the blend weights of every edit), ``walk_path`` (where a walker is
+heading, smoothed over the gait) and ``geom_extent`` (how far the body reaches in a direction).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import mujoco
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from kinpoly.errors import KinpolyError
+from kinpoly.geometry import rotations as rot
+from kinpoly.humanoid.skeleton import BODIES, NQ
 from kinpoly.metrics.physics import foot_sliding_mm, penetration_mm
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.sequence import ACTION_OBJECTS, EgoSequence
 from kinpoly.sim.replay import kinematic_replay
+from kinpoly.sim.simulator import HumanoidSim, penetration_by_body_from_data
 
 
 class SynthSkip(KinpolyError):
@@ -47,13 +58,32 @@ def make_sequence(name: str, action: str, qpos: np.ndarray, source: MotionClip, 
                        meta={"source": source.source_path or source.name, "synthetic": bool(synthetic), **meta})
 
 
+def moving_object_penetration(seq: EgoSequence) -> np.ndarray:
+    """(T,) deepest humanoid-scene penetration (m) with the object put at each frame's pose."""
+    obj = seq.scene_object()
+    sim = HumanoidSim(objects=(obj,))
+    adr = sim.layout.object_qpos_adr[0]
+    if adr is None:
+        raise KinpolyError(f"a {seq.object_class} is static: it cannot move over the sequence")
+    depth = np.zeros(seq.num_frames)
+    for t in range(seq.num_frames):
+        sim.data.qpos[:NQ] = seq.qpos[t]
+        sim.data.qpos[adr:adr + 7] = seq.object_pose[t]
+        mujoco.mj_fwdPosition(sim.model, sim.data)
+        depth[t] = penetration_by_body_from_data(sim.layout, sim.data).max()
+    return depth
+
+
 def physics_checks(seq: EgoSequence, source: MotionClip | None = None) -> dict:
-    """Kinematic-replay checks of a sequence with its object at its first-frame pose:
+    """Kinematic-replay checks of a sequence with its object (at each frame's pose when it moves, at its
+    first-frame pose otherwise):
     ``{"fs_mm", "pt_mm", "max_accel", "source_max_accel", "source_fs_mm", "source_pt_mm"}``
     (the ``source_*`` entries only with ``source``)."""
     objects = () if seq.scene_object() is None else (seq.scene_object(),)
     replay = kinematic_replay(seq.clip(), objects)
-    out = {"fs_mm": round(foot_sliding_mm(replay.toe_pos), 3), "pt_mm": round(penetration_mm(replay.penetration), 3),
+    moves = objects and float(np.abs(seq.object_pose - seq.object_pose[0]).max()) > 1e-9
+    depth = moving_object_penetration(seq) if moves else replay.penetration
+    out = {"fs_mm": round(foot_sliding_mm(replay.toe_pos), 3), "pt_mm": round(penetration_mm(depth), 3),
            "max_accel": round(max_joint_accel(seq.qpos, seq.fps), 2)}
     if source is not None:
         src = kinematic_replay(source)
@@ -61,3 +91,56 @@ def physics_checks(seq: EgoSequence, source: MotionClip | None = None) -> dict:
                    source_pt_mm=round(penetration_mm(src.penetration), 3),
                    source_max_accel=round(max_joint_accel(source.qpos, source.fps), 2))
     return out
+
+
+def smootherstep(u) -> np.ndarray:
+    """Perlin's quintic ramp ``6u^5 - 15u^4 + 10u^3`` of ``u`` clipped to [0, 1]: 0 -> 1 with zero velocity
+    and acceleration at both ends, so a blend weighted by it adds no acceleration jump."""
+    u = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
+    return u * u * u * (u * (6.0 * u - 15.0) + 10.0)
+
+
+@dataclass(frozen=True)
+class WalkPath:
+    """A walker's path with the gait's sway filtered out, per frame."""
+
+    centre: np.ndarray  # (T, 2) smoothed root xy, world
+    heading: np.ndarray  # (T,) direction of travel (rad about z, unwrapped)
+    speed: np.ndarray  # (T,) horizontal speed of the smoothed root, m/s
+    facing: np.ndarray  # (T,) smoothed root yaw (rad, unwrapped): where the pelvis faces
+
+    def direction(self) -> np.ndarray:
+        """(T, 2) unit vectors of ``heading``."""
+        return np.stack([np.cos(self.heading), np.sin(self.heading)], axis=1)
+
+
+def walk_path(qpos: np.ndarray, fps: float, sigma_s: float = 0.4) -> WalkPath:
+    """The smoothed path of the root of qpos (T, 76): a Gaussian filter of ``sigma_s`` seconds (about a
+    stride) on the root's xy and yaw; the heading is the direction of the smoothed velocity."""
+    q = np.asarray(qpos, dtype=np.float64)
+    sigma = max(sigma_s * fps, 1e-6)
+    centre = gaussian_filter1d(q[:, :2], sigma, axis=0, mode="nearest")
+    vel = np.gradient(centre, axis=0) * fps if len(q) > 1 else np.zeros_like(centre)
+    heading = np.unwrap(np.arctan2(vel[:, 1], vel[:, 0]))
+    facing = gaussian_filter1d(np.unwrap(rot.quat_yaw(q[:, 3:7])), sigma, mode="nearest")
+    return WalkPath(centre=centre, heading=heading, speed=np.linalg.norm(vel, axis=1), facing=facing)
+
+
+def geom_extent(body_pos: np.ndarray, body_rot: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """How far (..., 24) each body's geom reaches along unit vectors ``direction`` (..., 3): the largest
+    ``p . u`` over the geom, for body positions (..., 24, 3) and rotations (..., 24, 3, 3) (exact for the
+    humanoid's spheres, capsules and boxes; ``humanoid.fk.geom_lowest_z`` is minus this along -z)."""
+    u = np.asarray(direction, dtype=np.float64)
+    out = []
+    for k, spec in enumerate(BODIES):
+        p, r = body_pos[..., k, :], body_rot[..., k, :, :]
+        local_u = np.einsum("...ji,...j->...i", r, u)  # the direction in the body frame
+        if spec.geom_type == "capsule":
+            ends = np.asarray(spec.fromto, dtype=np.float64).reshape(2, 3)
+            reach = np.maximum(local_u @ ends[0], local_u @ ends[1]) + spec.geom_size[0]
+        elif spec.geom_type == "sphere":
+            reach = local_u @ np.asarray(spec.geom_pos, dtype=np.float64) + spec.geom_size[0]
+        else:  # box: centre plus the half-sizes projected on the direction
+            reach = local_u @ np.asarray(spec.geom_pos, dtype=np.float64) + np.abs(local_u) @ np.asarray(spec.geom_size)
+        out.append(np.einsum("...i,...i->...", p, u) + reach)
+    return np.stack(out, axis=-1)

@@ -52,14 +52,32 @@ def _add_placement_marker(scene: mujoco.MjvScene, meta: dict) -> None:
         scene.ngeom += 1
 
 
+def _object_qpos_addresses(model: mujoco.MjModel, objects, object_poses) -> list[tuple[int, np.ndarray]]:
+    """(qpos address, poses (T, 7)) of each object given per-frame poses (free objects only)."""
+    out = []
+    for obj, poses in zip(objects, object_poses):
+        if poses is None:
+            continue
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, obj.name)
+        poses = np.asarray(poses, dtype=np.float64)
+        if not obj.free or poses.ndim != 2 or poses.shape[1] != 7:
+            raise KinpolyError(f"per-frame poses of {obj.name!r} need a free object and shape (T, 7), "
+                               f"got {poses.shape}")
+        out.append((int(model.jnt_qposadr[model.body_jntadr[body]]), poses))
+    return out
+
+
 def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
                   egocentric: bool = False, progress: bool = True, azimuth: float = 135.0,
-                  smoothing_s: float = 0.5, distance: float = 4.0, objects: tuple[SceneObject, ...] = ()):
+                  smoothing_s: float = 0.5, distance: float = 4.0, objects: tuple[SceneObject, ...] = (),
+                  object_poses: tuple[np.ndarray | None, ...] = ()):
     """Yield RGB frames (height, width * len(clips), 3) uint8 of the clips side by side, in a scene with
-    ``objects`` (shown at their placed poses)."""
+    ``objects`` (shown at their placed poses, or at ``object_poses[i][t]`` (T, 7), pivot position + quat
+    wxyz, in frame t when given for object i: a box being pushed)."""
     if not 1 <= len(clips) <= 2:
         raise KinpolyError(f"render one or two clips, got {len(clips)}")
     model = build_model(HumanoidConfig(objects=tuple(objects)))
+    moving = _object_qpos_addresses(model, objects, object_poses)
     renderer = mujoco.Renderer(model, height=height, width=width)
     datas = [mujoco.MjData(model) for _ in clips]
     cam = mujoco.MjvCamera()
@@ -72,6 +90,8 @@ def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
             panels = []
             for clip, data in zip(clips, datas):
                 data.qpos[:NQ] = clip.qpos[min(t, clip.num_frames - 1)]
+                for adr, poses in moving:
+                    data.qpos[adr:adr + 7] = poses[min(t, len(poses) - 1)]
                 mujoco.mj_forward(model, data)
                 if egocentric:
                     renderer.update_scene(data, camera="egocentric")
@@ -88,7 +108,8 @@ def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
 
 
 def render_mp4(clips: list[MotionClip], out: str | Path, width: int = 640, height: int = 480,
-               egocentric: bool = False, progress: bool = True, objects: tuple[SceneObject, ...] = ()) -> Path:
+               egocentric: bool = False, progress: bool = True, objects: tuple[SceneObject, ...] = (),
+               object_poses: tuple[np.ndarray | None, ...] = ()) -> Path:
     """Render clips (see ``render_frames``) to an H.264 MP4 at the first clip's frame rate, atomically."""
     import imageio.v2 as imageio
 
@@ -98,21 +119,24 @@ def render_mp4(clips: list[MotionClip], out: str | Path, width: int = 640, heigh
     with atomic_path(out) as tmp:
         with imageio.get_writer(tmp, fps=clips[0].fps, codec="libx264", quality=7,
                                 macro_block_size=8, format="FFMPEG") as writer:
-            for frame in render_frames(clips, width, height, egocentric, progress, objects=objects):
+            for frame in render_frames(clips, width, height, egocentric, progress, objects=objects,
+                                       object_poses=object_poses):
                 writer.append_data(frame)
     return out
 
 
 def render_png(clip: MotionClip, out: str | Path, frames: list[int], width: int = 480,
-               height: int = 480, azimuth: float = 135.0, objects: tuple[SceneObject, ...] = ()) -> Path:
-    """A contact sheet: the given frames of one clip side by side, as PNG."""
+               height: int = 480, azimuth: float = 135.0, objects: tuple[SceneObject, ...] = (),
+               object_poses: tuple[np.ndarray | None, ...] = ()) -> Path:
+    """A contact sheet: the given frames of one clip side by side, as PNG (objects as in ``render_frames``)."""
     import imageio.v2 as imageio
 
     frames = [min(max(f, 0), clip.num_frames - 1) for f in frames]
     images = []
     stills = dataclasses.replace(clip, qpos=clip.qpos[frames])
+    poses = tuple(None if p is None else np.asarray(p)[frames] for p in object_poses)
     for img in render_frames([stills], width, height, progress=False, azimuth=azimuth,
-                             smoothing_s=0.0, distance=2.8, objects=objects):
+                             smoothing_s=0.0, distance=2.8, objects=objects, object_poses=poses):
         images.append(img)
     out = Path(out)
     with atomic_path(out) as tmp:
