@@ -13,9 +13,9 @@ come from the torch forward kinematics (``humanoid.fk``); the Jacobian of a poin
 hinge is ``axis x (p - joint)``, with the hinge's world axis read off the FK rotations, so it is exact
 for MuJoCo's nested hinges. The smoothness term couples neighbouring frames, so each step solves one
 block-pentadiagonal system over all T x n variables (by conjugate gradients preconditioned with the
-per-frame blocks).
-Joint limits are kept by projection: a variable at a limit that the step pushes outward is frozen for
-that step (an active set).
+per-frame blocks). Joint limits are kept by an active set: a variable at a limit that the step pushes
+outward is held, and a step that would cross a limit is cut there and re-solved with that variable
+held. Each frame's step is capped at half a radian (a trust region on top of the damping).
 
 The regularization resolves redundancy (which of the allowed joints move): it biases a reachable target
 only by about ``reg / |J|^2`` times the joint change, well under a millimetre at the defaults.
@@ -36,9 +36,8 @@ from kinpoly.humanoid.mjcf import JOINT_LIMITS_DEG
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES, MUJOCO_PARENTS, NQ
 from kinpoly.motion.clip import MotionClip, qpos_from_quaternions
 
-_DEBUG = False
-__all__ = ["ARMS", "KNEE_LIMITS", "KNEE_REG", "LEGS", "SPINE", "blend_poses", "foot_points", "hinge_limits", "point_positions", "solve_ik",
-           "target_errors"]
+__all__ = ["ARMS", "KNEE_LIMITS", "KNEE_REG", "LEGS", "SPINE", "blend_poses", "foot_points", "hinge_limits",
+           "point_positions", "solve_ik", "target_errors"]
 
 #: body groups whose hinges an edit typically moves
 ARMS = ("L_Thorax", "L_Shoulder", "L_Elbow", "L_Wrist", "R_Thorax", "R_Shoulder", "R_Elbow", "R_Wrist")
@@ -361,7 +360,6 @@ def solve_ik(qpos: np.ndarray, targets: Mapping,
             damping = max(damping / 10.0, 1e-4)
         err = np.linalg.norm(r.numpy(), axis=-1)
         reached = not active.any() or err[active].max() < tol
-        if _DEBUG: print("it", _, round(cost,7), damping, round(moved,4), round(float(err[active].max()),4), accepted)
         # done: on target and settled, or stalled (no useful step left: unreachable or at the limits)
         if (reached and moved < 5e-3) or moved < 1e-6 or gain < 1e-12 * max(cost, 1e-12):
             break
