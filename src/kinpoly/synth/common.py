@@ -10,15 +10,18 @@ object (``sim.replay``) to measure foot sliding (FS) and penetration (PT) as the
 that moves (a pushed box) is put at each frame's pose for its frame.
 
 Also shared: ``smootherstep`` (the blend weights of every edit), ``walk_path`` (where a walker is
-heading, smoothed over the gait) and ``geom_extent`` (how far the body reaches in a direction).
+heading, smoothed over the gait), ``geom_extent`` (how far the body reaches in a direction) and
+``one_torch_thread`` (synthesis runs torch single-threaded).
 """
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+import torch
 from scipy.ndimage import gaussian_filter1d
 
 from kinpoly.errors import KinpolyError
@@ -93,6 +96,19 @@ def physics_checks(seq: EgoSequence, source: MotionClip | None = None) -> dict:
     return out
 
 
+@contextmanager
+def one_torch_thread():
+    """Run torch on one thread inside (the caller's setting is restored after): synthesis is many small
+    batched products (forward kinematics, IK steps), which intra-op threads only slow down, by 4 to 10x
+    on two busy cores."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def smootherstep(u) -> np.ndarray:
     """Perlin's quintic ramp ``6u^5 - 15u^4 + 10u^3`` of ``u`` clipped to [0, 1]: 0 -> 1 with zero velocity
     and acceleration at both ends, so a blend weighted by it adds no acceleration jump."""
@@ -113,17 +129,34 @@ class WalkPath:
         """(T, 2) unit vectors of ``heading``."""
         return np.stack([np.cos(self.heading), np.sin(self.heading)], axis=1)
 
+    def facing_offset_deg(self) -> float:
+        """How far (degrees, 0..180) the pelvis faces from the direction of travel, on average (a
+        circular mean: about 0 walking forward, 180 walking backwards, 90 sideways)."""
+        d = self.facing - self.heading
+        return float(np.degrees(np.abs(np.arctan2(np.sin(d).mean(), np.cos(d).mean()))))
+
 
 def walk_path(qpos: np.ndarray, fps: float, sigma_s: float = 0.4) -> WalkPath:
     """The smoothed path of the root of qpos (T, 76): a Gaussian filter of ``sigma_s`` seconds (about a
     stride) on the root's xy and yaw; the heading is the direction of the smoothed velocity."""
     q = np.asarray(qpos, dtype=np.float64)
     sigma = max(sigma_s * fps, 1e-6)
-    centre = gaussian_filter1d(q[:, :2], sigma, axis=0, mode="nearest")
+    centre = _smooth_trend(q[:, :2], sigma)
     vel = np.gradient(centre, axis=0) * fps if len(q) > 1 else np.zeros_like(centre)
     heading = np.unwrap(np.arctan2(vel[:, 1], vel[:, 0]))
-    facing = gaussian_filter1d(np.unwrap(rot.quat_yaw(q[:, 3:7])), sigma, mode="nearest")
+    facing = _smooth_trend(np.unwrap(rot.quat_yaw(q[:, 3:7]))[:, None], sigma)[:, 0]
     return WalkPath(centre=centre, heading=heading, speed=np.linalg.norm(vel, axis=1), facing=facing)
+
+
+def _smooth_trend(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian filter of x (T, D) over time that keeps a linear trend up to both ends: the signal is
+    extended by point reflection about its end values (a clip cut mid-walk would otherwise seem to
+    slow down at its ends)."""
+    n = min(int(4.0 * sigma) + 1, len(x) - 1)
+    if n < 1:
+        return x.copy()
+    padded = np.concatenate([2.0 * x[:1] - x[n:0:-1], x, 2.0 * x[-1:] - x[-2:-n - 2:-1]])
+    return gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[n:n + len(x)]
 
 
 def geom_extent(body_pos: np.ndarray, body_rot: np.ndarray, direction: np.ndarray) -> np.ndarray:

@@ -35,6 +35,7 @@ from kinpoly.humanoid.hinges import HINGE_ORDERS
 from kinpoly.humanoid.mjcf import JOINT_LIMITS_DEG
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES, MUJOCO_PARENTS, NQ
 from kinpoly.motion.clip import MotionClip, qpos_from_quaternions
+from kinpoly.synth.common import one_torch_thread
 
 __all__ = ["ARMS", "KNEE_LIMITS", "KNEE_REG", "LEGS", "SPINE", "blend_poses", "foot_points", "hinge_limits",
            "point_positions", "solve_ik", "target_errors"]
@@ -332,7 +333,12 @@ def solve_ik(qpos: np.ndarray, targets: Mapping,
     Moved hinges always end inside the model's joint limits (and ``limits``; angles of the original
     that lie outside are first clamped). Unreachable targets end as close as the limits and regularization allow.
     """
-    prob = _Problem(qpos, targets, weights, list(joints), root, reg, smooth, limits)
+    with one_torch_thread():
+        return _solve(_Problem(qpos, targets, weights, list(joints), root, reg, smooth, limits), iters, tol)
+
+
+def _solve(prob: _Problem, iters: int, tol: float) -> np.ndarray:
+    """Levenberg-Marquardt iterations of ``solve_ik`` on one problem."""
     x = np.clip(prob.x0, prob.lo, prob.hi)
     r, pos, mats = prob.residual(x)
     cost = prob.cost(x, r)
