@@ -44,6 +44,11 @@ class SkeletonMap:
     #: quarter turns about the bone, per SMPL body, fixed for the rig (see ``_resolve_twist``); bodies
     #: not listed are resolved per clip
     twists: dict[str, int] = field(default_factory=dict)
+    #: SMPL bodies calibrated with their nearest mapped ancestor's rotation instead of by their bone: where
+    #: the rig's bone and SMPL's mean-shape bone point different ways on the same person (Bandai's
+    #: neck -> head bone is upright, SMPL's leans ~38 degrees forward; its chest -> neck bone leans
+    #: forward), aligning the bones tilts the chest and head by that much (a walker looking at the sky)
+    with_parent: tuple[str, ...] = ()
 
     def matches(self, bvh_names: list[str]) -> bool:
         return all(j in bvh_names for j in self.joints.values())
@@ -60,9 +65,9 @@ BANDAI = SkeletonMap("bandai", {
     # majority (>= 75%) for neck/head and arms, whose twist a clip with raised or twisted arms blurs.
     # The pattern is the rig's: its right side is its left turned half a turn about the bone.
     "L_Hip": 0, "L_Knee": 0, "L_Ankle": 1, "L_Toe": 1, "R_Hip": 2, "R_Knee": 2, "R_Ankle": 1,
-    "R_Toe": 1, "Torso": 3, "Neck": 3, "Head": 3, "L_Thorax": 0, "L_Shoulder": 0, "L_Elbow": 0,
+    "R_Toe": 1, "Torso": 3, "L_Thorax": 0, "L_Shoulder": 0, "L_Elbow": 0,
     "L_Wrist": 0, "R_Thorax": 2, "R_Shoulder": 2, "R_Elbow": 2, "R_Wrist": 2,
-})
+}, with_parent=("Chest", "Neck", "Head"))
 
 # The CMU mocap skeleton as commonly distributed in BVH (Hips, LowerBack, Spine, Spine1, ...).
 CMU = SkeletonMap("cmu", {
@@ -175,9 +180,9 @@ def calibrate(motion: BvhMotion, smap: SkeletonMap) -> dict[str, np.ndarray]:
         if name not in bvh:
             continue
         child = next((c for c in _PRIMARY_CHILD.get(name, ()) if c in bvh), None)
-        if child is None:  # leaf: keep the parent's calibration
-            parent = MUJOCO_NAMES[MUJOCO_PARENTS[idx[name]]]
-            calib[name] = calib.get(parent, np.eye(3))
+        if child is None or name in smap.with_parent:  # leaf: keep the nearest mapped ancestor's
+            ancestor = _mapped_ancestor(name, bvh)
+            calib[name] = calib[ancestor] if ancestor else np.eye(3)
             continue
         d_bvh = zero[bvh[child]] - zero[bvh[name]]
         d_smpl = smpl[idx[child]] - smpl[idx[name]]
@@ -191,6 +196,14 @@ def calibrate(motion: BvhMotion, smap: SkeletonMap) -> dict[str, np.ndarray]:
         else:
             calib[name] = _minimal_rotation(d_bvh, d_smpl)
     return calib
+
+
+def _mapped_ancestor(name: str, mapped) -> str | None:
+    """The nearest ancestor of SMPL body ``name`` that the rig maps (None for the root)."""
+    k = MUJOCO_PARENTS[MUJOCO_NAMES.index(name)]
+    while k >= 0 and MUJOCO_NAMES[k] not in mapped:
+        k = MUJOCO_PARENTS[k]
+    return MUJOCO_NAMES[k] if k >= 0 else None
 
 
 def _zero_pose_world(sk) -> np.ndarray:
@@ -225,15 +238,20 @@ def retarget_bvh(motion: BvhMotion, smap: SkeletonMap | None = None, path=None,
     sk = motion.skeleton
     T = world_pos.shape[0]
     rot_out = np.empty((T, len(BODIES), 3, 3))
+    twist: dict[str, np.ndarray] = {}  # the quarter turn applied to each mapped body
     for k, name in enumerate(MUJOCO_NAMES):
         if name in smap.joints:
             b = sk.names.index(smap.joints[name])
             rot_out[:, k] = axes @ world_rot[:, b] @ calib[name].T @ axes.T
-            if k > 0 and name not in _ACROSS:
+            twist[name] = np.eye(3)
+            if name in smap.with_parent:  # the ancestor's calibration, so its twist too
+                twist[name] = twist[_mapped_ancestor(name, smap.joints)]
+            elif k > 0 and name not in _ACROSS:
                 quarter = smap.twists.get(name)
                 if quarter is None:
                     quarter = _resolve_twist(rot_out[:, MUJOCO_PARENTS[k]], rot_out[:, k], k)
-                rot_out[:, k] = rot_out[:, k] @ _quarter_twists(k)[quarter]
+                twist[name] = _quarter_twists(k)[quarter]
+            rot_out[:, k] = rot_out[:, k] @ twist[name]
         else:
             rot_out[:, k] = rot_out[:, MUJOCO_PARENTS[k]]
     scale = _leg_length_smpl() / _leg_length_bvh(sk, smap)

@@ -135,7 +135,7 @@ def _make_one(library: MotionLibrary, action: str, entry: LibraryEntry, variant:
 
 
 def build_dataset(source: str | Path, out: str | Path, config: SynthConfig | None = None,
-                  overwrite: bool = False, progress: bool = True) -> dict:
+                  overwrite: bool = False, progress: bool = True, cache_dir: str | Path | None = None) -> dict:
     """Build the dataset (module doc); returns the index written to ``out/index.json``."""
     cfg = config or SynthConfig()
     out = Path(out)
@@ -144,7 +144,7 @@ def build_dataset(source: str | Path, out: str | Path, config: SynthConfig | Non
         raise KinpolyError(f"unknown action(s) {sorted(unknown)}; expected some of {', '.join(ACTIONS)}")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise KinpolyError("output folder exists and is not empty (pass --overwrite to replace it)", out)
-    library = MotionLibrary(source).index(progress=progress)
+    library = MotionLibrary(source, cache_dir=cache_dir).index(progress=progress)
     if not library.entries:
         raise KinpolyError("no readable motion files", source)
     out.parent.mkdir(parents=True, exist_ok=True)
