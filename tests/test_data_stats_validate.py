@@ -93,3 +93,15 @@ def test_validate_runs_each_sequence_through_the_controller_and_marks_it(tmp_pat
     assert rows["loco"]["success"] == rows["loco"]["tracked"]
     marked = load_sequence(tmp_path / "seqs" / "push.npz")
     assert marked.meta["physics"]["success"] is False and marked.meta["synthetic"] is True
+
+
+def test_render_a_sequence_with_its_moving_object(tmp_path, capsys):
+    from kinpoly.cli.main import main
+
+    seq = _walk(0.5, seconds=0.4, action="push", obj=("push_box", [0.6, 0, 0, 1, 0, 0, 0]))
+    seq.object_pose[:, 0] += np.linspace(0.0, 0.2, seq.num_frames)  # the box slides 20 cm
+    save_sequence(seq, tmp_path / "push.npz")
+    out = tmp_path / "push.mp4"
+    assert main(["render", str(tmp_path / "push.npz"), "-o", str(out), "--width", "160", "--height", "120",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["frames"] == seq.num_frames and out.stat().st_size > 1000

@@ -252,13 +252,31 @@ def cmd_data_validate(args) -> None:
 # -- render / demo -----------------------------------------------------------------------------
 def cmd_render(args) -> None:
     from kinpoly.motion.io import load_motion
+    from kinpoly.scene.sequence import FORMAT, load_sequence
     from kinpoly.viz.render import render_mp4
 
-    clips = [load_motion(p) for p in args.clips]
-    objects = tuple(_parse_object(spec, i) for i, spec in enumerate(args.object or ()))
-    out = render_mp4(clips, args.output, width=args.width, height=args.height,
-                     egocentric=args.egocentric, progress=not args.json, objects=objects)
+    clips, objects, object_poses = [], [], []
+    for path in args.clips:
+        if path.endswith(".npz") and _npz_format(path) == FORMAT:  # an egocentric sequence: with its object
+            seq = load_sequence(path)
+            clips.append(seq.clip())
+            if seq.object_class and not objects:
+                objects.append(seq.scene_object())
+                object_poses.append(seq.object_pose)
+        else:
+            clips.append(load_motion(path))
+    extra = [_parse_object(spec, i) for i, spec in enumerate(args.object or ())]
+    out = render_mp4(clips, args.output, width=args.width, height=args.height, egocentric=args.egocentric,
+                     progress=not args.json, objects=tuple(objects + extra),
+                     object_poses=tuple(object_poses + [None] * len(extra)))
     _print({"output": str(out), "frames": max(c.num_frames for c in clips)}, args.json)
+
+
+def _npz_format(path: str) -> str:
+    from kinpoly.motion.fileio import load_npz
+
+    data = load_npz(path)
+    return str(data["format"]) if "format" in data else ""
 
 
 def _parse_object(spec: str, index: int = 0):
@@ -412,8 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("dir", help="folder of sequences")
     sp.add_argument("--checkpoint", help="controller checkpoint.pt or its run folder")
 
-    sp = add(sub, "render", cmd_render, "render one or two motions side by side to an MP4")
-    sp.add_argument("clips", nargs="+", metavar="CLIP")
+    sp = add(sub, "render", cmd_render, "render one or two motions (or egocentric sequences, with their "
+             "object) side by side to an MP4")
+    sp.add_argument("clips", nargs="+", metavar="CLIP_OR_SEQUENCE")
     sp.add_argument("-o", "--output", required=True)
     sp.add_argument("--egocentric", action="store_true", help="view from the head-mounted camera")
     sp.add_argument("--object", action="append", metavar="CLASS:x,y[,yaw]",
