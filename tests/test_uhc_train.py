@@ -128,6 +128,9 @@ def test_exported_weights_are_small_evaluate_alike_and_start_a_new_run(tmp_path,
     trainer = Trainer([_swaying_clip(40)], tmp_path / "run", _tiny_config(2), progress=False)
     trainer.train()
     trainer.close()
+    assert main(["uhc", "curve", str(tmp_path / "run"), str(tmp_path / "curve.png")]) == 0
+    assert (tmp_path / "curve.png").stat().st_size > 5000
+    capsys.readouterr()
     out = tmp_path / "weights.pt"
     (tmp_path / "m.json").write_text('{"success_rate": 0.5}')
     assert main(["uhc", "export", str(tmp_path / "run"), str(out), "--metrics", str(tmp_path / "m.json"), "--json"]) == 0

@@ -159,6 +159,12 @@ def cmd_uhc_export(args) -> None:
     _print({"output": str(out), "bytes": out.stat().st_size}, args.json)
 
 
+def cmd_uhc_curve(args) -> None:
+    from kinpoly.viz.plots import plot_training_curve
+
+    _print({"output": str(plot_training_curve(args.run, args.out))}, args.json)
+
+
 def cmd_uhc_eval(args) -> None:
     """Each clip from its first frame with the mean action; per-clip rows and the summary."""
     from kinpoly.motion.io import MOTION_SUFFIXES, load_motion
@@ -401,6 +407,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("checkpoint", help="checkpoint.pt or its run folder")
     sp.add_argument("out", help="output .pt")
     sp.add_argument("--metrics", help="a JSON file of the metrics it reached, stored beside the weights")
+
+    sp = add(uhc, "curve", cmd_uhc_curve, "plot a run's training curve (from its TensorBoard log) to PNG")
+    sp.add_argument("run", help="the run folder")
+    sp.add_argument("out", help="output .png")
 
     sp = add(uhc, "eval", cmd_uhc_eval, "evaluate a controller checkpoint on clips (no early termination)")
     sp.add_argument("--checkpoint", required=True, help="checkpoint.pt or its run folder")

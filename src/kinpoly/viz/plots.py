@@ -125,3 +125,32 @@ def plot_trajectory_overview(paths: dict[str, list[np.ndarray]], out: str | Path
     axes[0][0].set_ylabel("y (m)")
     fig.suptitle("camera paths, object at the origin (red)", fontsize=10)
     return _save(fig, out)
+
+
+def plot_training_curve(run_dir: str | Path, out: str | Path,
+                        tags: tuple[str, ...] = ("mean_reward", "mean_episode_length", "reward_jp", "approx_kl")) -> Path:
+    """The training curve of a controller run from its TensorBoard log (``RUN/tb``): one panel per
+    scalar ``uhc/<tag>`` against samples seen."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from kinpoly.errors import KinpolyError
+
+    log = Path(run_dir) / "tb"
+    if not log.is_dir():
+        raise KinpolyError("no TensorBoard log (tb/) in the run folder", run_dir)
+    events = EventAccumulator(str(log), size_guidance={"scalars": 0})
+    events.Reload()
+    have = set(events.Tags()["scalars"])
+    if "uhc/samples" not in have:
+        raise KinpolyError("the log has no training iterations yet", log)
+    samples = np.cumsum([e.value for e in events.Scalars("uhc/samples")])
+    tags = [t for t in tags if f"uhc/{t}" in have]
+    fig, axes = plt.subplots(1, len(tags), figsize=(3.6 * len(tags), 3.2), squeeze=False)
+    for ax, tag in zip(axes[0], tags):
+        values = [e.value for e in events.Scalars(f"uhc/{tag}")]
+        ax.plot(samples[:len(values)] / 1e6, values, lw=1.2)
+        ax.set_title(tag, fontsize=10)
+        ax.set_xlabel("samples (millions)")
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"UHC training: {Path(run_dir).name}", fontsize=10)
+    return _save(fig, out)
