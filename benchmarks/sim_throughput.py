@@ -229,7 +229,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--json", action="store_true", help="print only the JSON line")
     args = ap.parse_args(argv)
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0 = time.perf_counter()
     res = run(args.repeats, args.env_episodes, [int(x) for x in args.sizes.split(",") if x],
               [int(x) for x in args.threads.split(",") if x])
     res["wall_s"] = time.perf_counter() - t0

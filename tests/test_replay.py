@@ -13,7 +13,7 @@ from kinpoly.humanoid.fk import rest_qpos
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.metrics.plausibility import compare_motions, replay_plausibility
 from kinpoly.motion.clip import MotionClip
-from kinpoly.motion.io import load_motion, save_motion
+from kinpoly.motion.io import save_motion
 from kinpoly.sim.replay import kinematic_replay, toe_positions
 
 

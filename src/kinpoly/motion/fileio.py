@@ -31,6 +31,19 @@ def load_npz(path: str | Path, required: tuple[str, ...] = ()) -> dict:
     return data
 
 
+def load_joblib(path: str | Path):
+    """A joblib pickle's object; a missing or unreadable file is a ``KinpolyError`` naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise KinpolyError("file not found", path)
+    try:
+        import joblib
+
+        return joblib.load(path)
+    except Exception as exc:  # a corrupt or foreign pickle can raise almost anything
+        raise KinpolyError(f"not a readable pickle ({type(exc).__name__}: {exc})", path) from None
+
+
 def require_frames_and_finite(path: str | Path, **arrays: np.ndarray) -> None:
     """A motion's arrays (frames first) must have at least one frame and only finite values."""
     for key, arr in arrays.items():

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from kinpoly.errors import KinpolyError
+from kinpoly.motion.fileio import load_joblib
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.skeleton import NQ, NUM_JOINTS
 from kinpoly.motion.amass import C_SMPL_TO_OURS, PELVIS_REST, smpl_pose_to_qpos
@@ -36,14 +37,7 @@ def original_qpos_to_ours(qpos: np.ndarray) -> np.ndarray:
 
 def read_kinpoly_pkl(path: str | Path, fps: float = DEFAULT_FPS) -> MotionClip:
     path = Path(path)
-    if not path.is_file():
-        raise KinpolyError("file not found", path)
-    try:
-        import joblib
-
-        data = joblib.load(path)
-    except Exception as exc:  # a corrupt or foreign pickle can raise almost anything
-        raise KinpolyError(f"not a readable pickle ({type(exc).__name__}: {exc})", path) from None
+    data = load_joblib(path)
     if not isinstance(data, dict):
         raise KinpolyError(f"expected a dict, got {type(data).__name__}", path)
     if "qpos" not in data and data and all(isinstance(v, dict) and "qpos" in v for v in data.values()):

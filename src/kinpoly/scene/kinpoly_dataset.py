@@ -58,6 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from kinpoly.errors import KinpolyError
+from kinpoly.motion.fileio import load_joblib
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.mjcf import HEAD_CAMERA_OFFSET
 from kinpoly.humanoid.skeleton import NQ
@@ -86,14 +87,7 @@ HEAD_POSE_TOLERANCE_DEG = 10.0
 def load_takes(pkl_path: str | Path) -> dict:
     """The dataset pickle: ``{take_name: {key: array}}`` (a ``KinpolyError`` naming the file otherwise)."""
     path = Path(pkl_path)
-    if not path.is_file():
-        raise KinpolyError("file not found", path)
-    try:
-        import joblib
-
-        data = joblib.load(path)
-    except Exception as exc:  # a corrupt or foreign pickle can raise almost anything
-        raise KinpolyError(f"not a readable pickle ({type(exc).__name__}: {exc})", path) from None
+    data = load_joblib(path)
     if not isinstance(data, dict) or not data:
         raise KinpolyError(f"expected a non-empty dict of takes, got {type(data).__name__}", path)
     bad = [str(k) for k, v in data.items() if not isinstance(v, dict)]
