@@ -268,7 +268,8 @@ def cmd_render(args) -> None:
             clips.append(seq.clip())
             if seq.object_class and not objects:
                 objects.append(seq.scene_object())
-                object_poses.append(seq.object_pose)
+                moves = np.ptp(seq.object_pose, axis=0).max() > 1e-9  # static objects keep their pose
+                object_poses.append(seq.object_pose if moves else None)
         else:
             clips.append(load_motion(path))
     extra = [_parse_object(spec, i) for i, spec in enumerate(args.object or ())]
