@@ -7,9 +7,9 @@
 * with ``--workers W``: the same collection on W Ray actors of envs / W environments and threads / W
   physics threads each (``rl.ray_workers.RayCollector``: weights out, batches back, merged, normalizer
   updated), after one warm-up call;
-* end to end: collection + one PPO update (10 epochs of 2048-sample minibatches) on the same batch, the
-  update with ``--update-threads`` torch threads (default: the physics threads, as ``kinpoly uhc train``
-  runs it: torch's default is every core, and the physics is idle during the update);
+* end to end: collection + one PPO update (10 epochs of 2048-sample minibatches) on the same batch;
+* torch runs with ``--torch-threads`` (default: the physics threads, as ``kinpoly uhc train`` runs it:
+  torch's default is every core, and physics and network alternate, never overlap);
 * evaluation of one clip (``uhc.evaluate.evaluate_clip``), in frames/s and as a multiple of real time.
 
 The original release's ~25 samples/s per thread is printed beside them. Medians of ``--repeats``.
@@ -67,10 +67,13 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=2, help="physics threads")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=0, help="also time collection on this many Ray actors")
-    ap.add_argument("--update-threads", type=int, default=None, help="torch threads of the PPO update")
+    ap.add_argument("--torch-threads", type=int, default=None,
+                    help="torch threads of stepping, collection and update (default: the physics threads, as "
+                         "`kinpoly uhc train` runs; evaluation always uses one core)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    torch_threads = args.torch_threads or args.threads
+    torch.set_num_threads(torch_threads)
     clip = _clip()
     n, steps = args.envs, args.steps
     samples = n * steps
@@ -120,12 +123,10 @@ def main() -> int:
         ray_out = {"ray_version": import_ray().__version__, "ray_workers": args.workers,
                    "ray_envs_per_worker": per_worker, "ray_physics_threads_per_worker": threads,
                    "ray_collect_samples_per_s": round(ray_rate, 1)}
-    update_threads = args.update_threads or args.threads
-    torch.set_num_threads(update_threads)
     t = time.perf_counter()
     ppo.update(state["batch"])
     update_s = time.perf_counter() - t
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # evaluation of one clip on one core
     end_to_end = samples / (samples / collect_rate + update_s)
     env.close()
 
@@ -133,16 +134,16 @@ def main() -> int:
     evaluate_clip(policy, clip)
     eval_fps = clip.num_frames / (time.perf_counter() - t)
 
-    out = {"envs": n, "steps": steps, "physics_threads": args.threads, "torch_threads": 1,
+    out = {"envs": n, "steps": steps, "physics_threads": args.threads, "torch_threads": torch_threads,
            "raw_physics_samples_per_s": round(raw_rate, 1), "env_samples_per_s": round(env_rate, 1),
            "env_to_raw_ratio": round(env_rate / raw_rate, 3), "collect_samples_per_s": round(collect_rate, 1),
-           "ppo_update_s": round(update_s, 2), "ppo_update_threads": update_threads, "ppo_update_ms_per_sample": round(1000 * update_s / samples, 3),
+           "ppo_update_s": round(update_s, 2), "ppo_update_ms_per_sample": round(1000 * update_s / samples, 3),
            "end_to_end_samples_per_s": round(end_to_end, 1), "eval_frames_per_s": round(eval_fps, 1),
            "eval_x_real_time": round(eval_fps / clip.fps, 1),
            "original_samples_per_s_per_thread": ORIGINAL_SAMPLES_PER_S_PER_THREAD, **ray_out}
     if not args.json:
-        print(f"UHC throughput: {n} envs x {steps} steps, physics threads {args.threads}, torch threads 1 "
-              f"({update_threads} in the PPO update), "
+        print(f"UHC throughput: {n} envs x {steps} steps, physics threads {args.threads}, torch threads "
+              f"{torch_threads} (1 in the evaluation), "
               f"MCP policy (8 x (512, 256) primitives), medians of {args.repeats}")
         for key in ("raw_physics_samples_per_s", "env_samples_per_s", "env_to_raw_ratio", "collect_samples_per_s",
                     "ppo_update_ms_per_sample", "end_to_end_samples_per_s", "eval_frames_per_s",
