@@ -63,8 +63,11 @@ def test_stats_cli_json_and_plot(tmp_path, capsys):
     assert "no such folder" in capsys.readouterr().err
 
 
-def test_validate_without_a_controller_says_so(tmp_path, capsys):
+def test_validate_without_a_controller_says_so(tmp_path, capsys, monkeypatch):
+    from kinpoly.cli import main as cli
     from kinpoly.cli.main import main
+
+    monkeypatch.setattr(cli, "SHIPPED_UHC", tmp_path / "none.pt")
 
     save_sequence(_walk(0.5), tmp_path / "a.npz")
     assert main(["data", "validate", str(tmp_path)]) == 2

@@ -240,13 +240,18 @@ def cmd_data_stats(args) -> None:
         print(f"plot: {stats['plot']}")
 
 
+#: the controller shipped in this checkout (absent from an installed wheel)
+SHIPPED_UHC = Path(__file__).resolve().parents[3] / "checkpoints" / "uhc" / "uhc_mcp.pt"
+
+
 def cmd_data_validate(args) -> None:
-    if not args.checkpoint:
+    checkpoint = args.checkpoint or (SHIPPED_UHC if SHIPPED_UHC.is_file() else None)
+    if checkpoint is None:
         raise KinpolyError("no controller checkpoint: pass --checkpoint RUN_OR_CKPT (train one with "
                            "`kinpoly uhc train`); without a controller the physics check cannot run")
     from kinpoly.uhc.validate import validate_dataset
 
-    result = validate_dataset(args.dir, args.checkpoint, progress=not args.json)
+    result = validate_dataset(args.dir, checkpoint, progress=not args.json)
     if args.json:
         print(json.dumps(result))
         return
@@ -439,7 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--plot", metavar="OUT.png", help="top view of all camera paths, centred on the object")
     sp = add(dat, "validate", cmd_data_validate, "run each sequence through the controller (S_inter)")
     sp.add_argument("dir", help="folder of sequences")
-    sp.add_argument("--checkpoint", help="controller checkpoint.pt or its run folder")
+    sp.add_argument("--checkpoint", help="controller checkpoint.pt or its run folder (default: the "
+                    "shipped checkpoints/uhc/uhc_mcp.pt)")
 
     sp = add(sub, "render", cmd_render, "render one or two motions (or egocentric sequences, with their "
              "object) side by side to an MP4")
