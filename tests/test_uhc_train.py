@@ -148,3 +148,32 @@ def test_exported_weights_are_small_evaluate_alike_and_start_a_new_run(tmp_path,
     warm.close()
     with pytest.raises(KinpolyError, match="pick one"):
         Trainer([_swaying_clip(40)], tmp_path / "run2", init=out, resume=True, progress=False)
+
+
+def test_sigterm_ends_a_cli_run_with_a_checkpoint(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from kinpoly.motion.io import save_motion
+
+    data = tmp_path / "clips"
+    save_motion(_swaying_clip(60), data / "sway.npz", fmt="clip")
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "kinpoly.cli.main", "uhc", "train", "--data", str(data), "--run", str(run),
+           "--envs", "4", "--batch", "64", "--policy", "mlp", "--iterations", "100000", "--threads", "1",
+           "--split-by", "name", "--test", "", "--test-fraction", "0", "--cache", str(tmp_path / "cache"), "--json"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+    deadline = time.time() + 120
+    while not (run / "tb").is_dir() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.5)
+    time.sleep(4.0)  # a few updates
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err.decode()[-2000:]
+    done = json.loads(out.decode().strip().splitlines()[-1])
+    saved = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert saved["iteration"] == done["iteration"] > 0

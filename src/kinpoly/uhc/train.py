@@ -2,7 +2,7 @@
 
 A run lives in one folder: ``config.json`` (the full config), ``checkpoint.pt`` (networks, optimizers,
 observation statistics, iteration, start-frame probabilities; replaced atomically every
-``checkpoint_minutes`` and at the end) and ``tb/`` (TensorBoard: reward and its terms, approx-KL, clip
+``checkpoint_minutes``, at the end and on SIGTERM) and ``tb/`` (TensorBoard: reward and its terms, approx-KL, clip
 fraction, value loss, episode length, termination rate, samples/s). ``resume`` continues from the saved
 iteration with the saved config; environments start fresh episodes.
 
@@ -13,6 +13,8 @@ each owning ``n_envs`` environments (``kinpoly.rl.ray_workers``), and PPO gets t
 from __future__ import annotations
 
 import json
+import signal
+import threading
 import time
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
@@ -234,8 +236,9 @@ class Trainer:
         history, state = [], None
         start = last_save = time.perf_counter()
         bar = tqdm(total=stop - self.iteration, desc="uhc train", unit="it", disable=not self.progress)
+        stop_requested = _StopOnTerm()
         try:
-            while self.iteration < stop:
+            while self.iteration < stop and not stop_requested:
                 t0 = time.perf_counter()
                 if self.collector is None:
                     batch, stats, state = collect(self.env.step, lambda: self.env.reset()[0], self.policy,
@@ -266,7 +269,29 @@ class Trainer:
                 if max_minutes is not None and now - start > 60.0 * max_minutes:
                     break
         finally:
+            stop_requested.restore()
             bar.close()
             writer.close()
             self.save()
         return history
+
+
+class _StopOnTerm:
+    """While training: SIGTERM (a scheduler's or ``kill``'s stop) ends the run after the current update,
+    which then saves its checkpoint like a normal end. Only the main thread can install handlers."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGTERM, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        self.requested = True
+
+    def __bool__(self) -> bool:
+        return self.requested
+
+    def restore(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGTERM, self._previous)
