@@ -46,25 +46,29 @@ def forward_kinematics_np(qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pos.numpy(), mats.numpy()
 
 
-def geom_lowest_z(body_pos: np.ndarray, body_rot: np.ndarray) -> np.ndarray:
-    """Lowest point (..., 24) of each body's geom given body positions (..., 24, 3) and rotations.
-
-    Exact for the humanoid's spheres, capsules (``fromto``) and axis-aligned boxes.
-    """
+def geom_extent(body_pos: np.ndarray, body_rot: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """How far (..., 24) each body's geom reaches along unit vectors ``direction`` (..., 3): the largest
+    ``p . u`` over the geom, for body positions (..., 24, 3) and rotations (..., 24, 3, 3) (exact for the
+    humanoid's spheres, capsules and boxes)."""
+    u = np.asarray(direction, dtype=np.float64)
     out = []
     for k, spec in enumerate(BODIES):
         p, r = body_pos[..., k, :], body_rot[..., k, :, :]
+        local_u = np.einsum("...ji,...j->...i", r, u)  # the direction in the body frame
         if spec.geom_type == "capsule":
             ends = np.asarray(spec.fromto, dtype=np.float64).reshape(2, 3)
-            z = np.minimum(*(p[..., 2] + r[..., 2, :] @ e for e in ends)) - spec.geom_size[0]
-        else:
-            centre = p[..., 2] + r[..., 2, :] @ np.asarray(spec.geom_pos, dtype=np.float64)
-            if spec.geom_type == "sphere":
-                z = centre - spec.geom_size[0]
-            else:  # box: half-sizes along the body axes
-                z = centre - np.abs(r[..., 2, :]) @ np.asarray(spec.geom_size, dtype=np.float64)
-        out.append(z)
+            reach = np.maximum(local_u @ ends[0], local_u @ ends[1]) + spec.geom_size[0]
+        elif spec.geom_type == "sphere":
+            reach = local_u @ np.asarray(spec.geom_pos, dtype=np.float64) + spec.geom_size[0]
+        else:  # box: centre plus the half-sizes projected on the direction
+            reach = local_u @ np.asarray(spec.geom_pos, dtype=np.float64) + np.abs(local_u) @ np.asarray(spec.geom_size)
+        out.append(np.einsum("...i,...i->...", p, u) + reach)
     return np.stack(out, axis=-1)
+
+
+def geom_lowest_z(body_pos: np.ndarray, body_rot: np.ndarray) -> np.ndarray:
+    """Lowest point (..., 24) of each body's geom given body positions (..., 24, 3) and rotations."""
+    return -geom_extent(body_pos, body_rot, np.array([0.0, 0.0, -1.0]))
 
 
 def lowest_point(qpos: np.ndarray) -> np.ndarray:

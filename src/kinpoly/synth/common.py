@@ -26,7 +26,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
-from kinpoly.humanoid.skeleton import BODIES, NQ
+from kinpoly.humanoid.skeleton import NQ
 from kinpoly.metrics.physics import foot_sliding_mm, penetration_mm
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.camera import head_camera_pose
@@ -159,21 +159,3 @@ def _smooth_trend(x: np.ndarray, sigma: float) -> np.ndarray:
     return gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[n:n + len(x)]
 
 
-def geom_extent(body_pos: np.ndarray, body_rot: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    """How far (..., 24) each body's geom reaches along unit vectors ``direction`` (..., 3): the largest
-    ``p . u`` over the geom, for body positions (..., 24, 3) and rotations (..., 24, 3, 3) (exact for the
-    humanoid's spheres, capsules and boxes; ``humanoid.fk.geom_lowest_z`` is minus this along -z)."""
-    u = np.asarray(direction, dtype=np.float64)
-    out = []
-    for k, spec in enumerate(BODIES):
-        p, r = body_pos[..., k, :], body_rot[..., k, :, :]
-        local_u = np.einsum("...ji,...j->...i", r, u)  # the direction in the body frame
-        if spec.geom_type == "capsule":
-            ends = np.asarray(spec.fromto, dtype=np.float64).reshape(2, 3)
-            reach = np.maximum(local_u @ ends[0], local_u @ ends[1]) + spec.geom_size[0]
-        elif spec.geom_type == "sphere":
-            reach = local_u @ np.asarray(spec.geom_pos, dtype=np.float64) + spec.geom_size[0]
-        else:  # box: centre plus the half-sizes projected on the direction
-            reach = local_u @ np.asarray(spec.geom_pos, dtype=np.float64) + np.abs(local_u) @ np.asarray(spec.geom_size)
-        out.append(np.einsum("...i,...i->...", p, u) + reach)
-    return np.stack(out, axis=-1)

@@ -43,13 +43,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from kinpoly.geometry import rotations as rot
-from kinpoly.humanoid.fk import forward_kinematics_np
+from kinpoly.humanoid.fk import forward_kinematics_np, geom_extent
 from kinpoly.humanoid.hinges import HINGE_ORDERS
 from kinpoly.humanoid.skeleton import BODIES, MUJOCO_NAMES, MUJOCO_PARENTS
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.objects import PUSH_BOX_HALF
 from kinpoly.scene.sequence import EgoSequence
-from kinpoly.synth.common import (SynthSkip, WalkPath, geom_extent, make_sequence, max_joint_accel,
+from kinpoly.synth.common import (SynthSkip, WalkPath, make_sequence, max_joint_accel,
                                   one_torch_thread, physics_checks, smootherstep, walk_path)
 from kinpoly.synth.ik import (ARMS, KNEE_LIMITS, KNEE_REG, LEGS, SPINE, blend_poses, foot_points, hinge_limits,
                               point_positions, solve_ik)
