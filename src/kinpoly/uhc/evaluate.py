@@ -19,6 +19,7 @@ from kinpoly.metrics import accel_error_mm, mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc.env import NU, RESIDUAL_SCALE, reference_fk
+from kinpoly.uhc.expert import ComputedTorqueExpert
 from kinpoly.uhc.observation import observation
 from kinpoly.uhc.train import build_networks, config_from_dict, float_state
 
@@ -67,7 +68,9 @@ class ClipResult:
 @torch.no_grad()
 def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = ()) -> ClipResult:
     """Run one clip through the controller in the simulator (see the module docstring), in a scene with
-    ``objects`` (their positions and contacts with the humanoid are recorded per frame)."""
+    ``objects`` (their positions and contacts with the humanoid are recorded per frame). ``policy`` is a
+    learned Gaussian policy (its mean acts) or the model-based ``ComputedTorqueExpert`` (built for the
+    same ``objects``)."""
     sim = HumanoidSim(objects=objects)
     ref, ref_vel = clip.qpos, clip.qvel()
     sim.reset(ref[0], ref_vel[0])
@@ -81,10 +84,15 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     ref_fk = reference_fk(ref)
     sim_fk = (ref_fk[0][:1], ref_fk[1][:1])  # the simulation starts in the reference pose
     for t in range(1, clip.num_frames):
-        obs = observation(torch.as_tensor(qpos[None]), torch.as_tensor(qvel[None]), torch.as_tensor(ref[t][None]),
-                          sim_fk=sim_fk, target_fk=(ref_fk[0][t:t + 1], ref_fk[1][t:t + 1]))
-        action = policy.mean(obs.float()).double().numpy()[0]
-        residual = action[NU:] * RESIDUAL_SCALE
+        if isinstance(policy, ComputedTorqueExpert):
+            action = policy.action(qpos, qvel, ref[t], 0.5 * (ref_vel[t - 1] + ref_vel[t]))[0]
+            residual = action[NU:]
+        else:
+            obs = observation(torch.as_tensor(qpos[None]), torch.as_tensor(qvel[None]),
+                              torch.as_tensor(ref[t][None]), sim_fk=sim_fk,
+                              target_fk=(ref_fk[0][t:t + 1], ref_fk[1][t:t + 1]))
+            action = policy.mean(obs.float()).double().numpy()[0]
+            residual = action[NU:] * RESIDUAL_SCALE
         qpos, qvel = sim.step(ref[t, 7:] + action[:NU], residual)
         force.append(float(np.linalg.norm(residual[:3])))
         if sim.diverged or not np.all(np.isfinite(qpos)):

@@ -1,0 +1,126 @@
+"""A model-based tracking controller: the teacher the learned controller is distilled from.
+
+For each humanoid state ``(q, v)`` and next reference frame ``(q_ref, v_ref)`` it computes an action in
+the imitation environment's format (PD-target residuals to ``q_ref`` and a residual root force/torque,
+``kinpoly.uhc.env``) by computed-torque control with contact forces chosen to carry the body:
+
+1. Desired acceleration over the 1/30 s control step, in MuJoCo's velocity space: a blend of the
+   constant acceleration that lands exactly on the reference position and the one that lands on the
+   reference velocity, ``a = alpha * 2 (dq - v dt) / dt^2 + (1 - alpha) (v_ref - v) / dt``, where ``dq``
+   is ``mj_differentiatePos(q, q_ref)`` (so the free root is handled on the quaternion manifold).
+2. Generalized force needed for it, ``tau = M(q) a + c(q, v)`` (``mj_mulM`` + ``qfrc_bias``).
+3. Contact forces: every contact between a humanoid geom and the floor or a scene object (detected with
+   a small extra ``margin``, so a foot hovering a few mm above the floor counts) gets a 4-edge friction
+   pyramid; non-negative edge magnitudes are fitted by NNLS so that the contact forces provide the
+   root's 6 rows of ``tau`` (force rows weight 1, torque rows ``torque_weight``). What they cannot
+   provide is the residual root wrench; the hinge torques are ``tau[6:]`` minus the contacts' share.
+4. Hinge torques become PD targets for MuJoCo's position actuators (``kp (target - q) - kv qdot``),
+   evaluated at the predicted mid-step state: ``target = q_mid + (tau_j + kv v_mid) / kp``.
+
+It is a teacher, not the product: it needs the full simulator state and the reference's next velocity,
+does a Python loop over environments (about 1 ms each) and solves a small NNLS per step. The learned
+controller (``kinpoly.uhc.distill``) maps the paper's observation to the same actions in one batched
+network call. Gains were picked on 30 held-out clips (``benchmarks/uhc_expert.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import mujoco
+import numpy as np
+from scipy.optimize import nnls
+
+from kinpoly.errors import KinpolyError
+from kinpoly.humanoid.mjcf import SceneObject
+from kinpoly.sim.simulator import CONTROL_DT, build_sim_model, make_layout
+
+#: friction pyramid edge directions in the contact frame's tangent plane
+_EDGES = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    alpha: float = 0.4  # weight of the position-landing acceleration (the rest lands on the velocity)
+    margin: float = 0.005  # m: extra contact detection distance for the force planning
+    friction: float = 0.8  # pyramid friction coefficient used for the planning (MuJoCo's geoms have 1.0)
+    torque_weight: float = 0.3  # weight of the root torque rows against the force rows in the NNLS
+
+
+class ComputedTorqueExpert:
+    """The controller described in the module docstring, for a scene with ``objects``."""
+
+    def __init__(self, config: ExpertConfig = ExpertConfig(), objects: Sequence[SceneObject] = ()):
+        self.config = config
+        self.model, _ = build_sim_model(objects)
+        self.model.geom_margin[:] = config.margin
+        self.data = mujoco.MjData(self.model)
+        layout = make_layout(self.model, objects)
+        self._geom_humanoid = layout.geom_humanoid >= 0
+        self._geom_body = np.asarray(self.model.geom_bodyid)
+        self.kp = np.array(self.model.actuator_gainprm[:, 0])
+        self.kv = -np.array(self.model.actuator_biasprm[:, 2])
+        self._row_weight = np.array([1.0] * 3 + [config.torque_weight] * 3)
+
+    def action(self, qpos: np.ndarray, qvel: np.ndarray, target_qpos: np.ndarray,
+               target_qvel: np.ndarray) -> np.ndarray:
+        """(N, 76), (N, 75), (N, 76), (N, 75) -> (N, 75) raw action: PD-target residuals (69) to
+        ``target_qpos[:, 7:]`` and the residual root force (N, world) / torque (N m, pelvis frame) (6).
+        Divide the last 6 by ``kinpoly.uhc.env.RESIDUAL_SCALE`` for the environment's action units."""
+        qpos, qvel = np.atleast_2d(qpos), np.atleast_2d(qvel)
+        target_qpos, target_qvel = np.atleast_2d(target_qpos), np.atleast_2d(target_qvel)
+        if qpos.shape[1] != 76 or qvel.shape[1] != 75 or target_qpos.shape != qpos.shape \
+                or target_qvel.shape != qvel.shape:
+            raise KinpolyError(f"expert inputs must be (N, 76) qpos and (N, 75) qvel, got {qpos.shape}, "
+                               f"{qvel.shape}, {target_qpos.shape}, {target_qvel.shape}")
+        out = np.zeros((len(qpos), 75))
+        for i in range(len(qpos)):
+            ctrl, residual = self._one(qpos[i], qvel[i], target_qpos[i], target_qvel[i])
+            out[i, :69] = ctrl - target_qpos[i, 7:]
+            out[i, 69:] = residual
+        return out
+
+    def _one(self, q, v, q_ref, v_ref) -> tuple[np.ndarray, np.ndarray]:
+        m, d, cfg, dt = self.model, self.data, self.config, CONTROL_DT
+        nv = m.nv
+        d.qpos[:76], d.qvel[:75] = q, v
+        if nv > 75:  # scene objects stay at their initial pose in the planning model (humanoid dofs lead)
+            d.qvel[75:] = 0.0
+        dq = np.zeros(nv)
+        full_ref = d.qpos.copy()
+        full_ref[:76] = q_ref
+        mujoco.mj_differentiatePos(m, dq, 1.0, d.qpos, full_ref)
+        a = np.zeros(nv)
+        a[:75] = cfg.alpha * 2.0 * (dq[:75] - v * dt) / dt ** 2 + (1.0 - cfg.alpha) * (v_ref - v) / dt
+        mujoco.mj_forward(m, d)
+        ma = np.zeros(nv)
+        mujoco.mj_mulM(m, d, ma, a)
+        tau = (ma + d.qfrc_bias)[:75]
+        columns = self._contact_columns()
+        if columns is not None:
+            lam, _ = nnls(columns[:6] * self._row_weight[:, None], tau[:6] * self._row_weight)
+            tau = tau - columns @ lam
+        v_mid = v[6:] + a[6:75] * dt / 2
+        q_mid = q[7:] + v[6:] * dt / 2 + a[6:75] * dt ** 2 / 8
+        return q_mid + (tau[6:] + self.kv * v_mid) / self.kp, tau[:6]
+
+    def _contact_columns(self) -> np.ndarray | None:
+        """(75, 4k) generalized forces on the humanoid of each friction-pyramid edge of its k support
+        contacts (humanoid geom against floor or object), or None without contacts."""
+        m, d = self.model, self.data
+        cols = []
+        jac = np.zeros((3, m.nv))
+        for i in range(d.ncon):
+            c = d.contact[i]
+            h1, h2 = self._geom_humanoid[c.geom1], self._geom_humanoid[c.geom2]
+            if h1 == h2:
+                continue  # self-contact (excluded by the model) or object against floor
+            frame = c.frame.reshape(3, 3)
+            normal = frame[0] if h2 else -frame[0]  # frame[0] points from geom1 to geom2
+            body = self._geom_body[c.geom2 if h2 else c.geom1]
+            mujoco.mj_jac(m, d, jac, None, c.pos, body)
+            jt = jac[:, :75].T
+            for s1, s2 in _EDGES:
+                cols.append(jt @ (normal + self.config.friction * (s1 * frame[1] + s2 * frame[2])))
+        return np.array(cols).T if cols else None
