@@ -145,6 +145,35 @@ def cmd_uhc_train(args) -> None:
             "samples_per_s": last.get("samples_per_s")}, args.json)
 
 
+def cmd_uhc_distill(args) -> None:
+    """Train the controller by DAgger from the model-based teacher (checkpoints in --run; --resume)."""
+    from dataclasses import replace
+
+    from kinpoly.motion.library import MotionLibrary
+    from kinpoly.uhc.distill import DistillConfig, Distiller
+    from kinpoly.uhc.train import PolicyConfig
+
+    lib = MotionLibrary(args.data, cache_dir=args.cache).index(progress=not args.json)
+    train, test = lib.split(args.split_by, args.test.split(",") if args.test else None, args.test_fraction)
+    clips = [lib.load(e.path) for e in train]
+    config = None
+    if not args.resume:
+        config = DistillConfig(n_envs=args.envs, iterations=args.iterations or 400, seed=args.seed,
+                               policy=PolicyConfig(kind=args.policy))
+        config = replace(config, env=replace(config.env, nthread=args.threads))
+    distiller = Distiller(clips, args.run, config, resume=args.resume, progress=not args.json)
+    if args.resume and args.iterations:
+        distiller.config.iterations = args.iterations
+    try:
+        history = distiller.train(max_minutes=args.minutes)
+    finally:
+        distiller.close()
+    last = history[-1] if history else {}
+    _print({"run": str(args.run), "train_clips": len(clips), "test_clips": len(test),
+            "iteration": distiller.iteration, "bc_loss": last.get("bc_loss"),
+            "mean_reward": last.get("mean_reward"), "samples_per_s": last.get("samples_per_s")}, args.json)
+
+
 def cmd_uhc_export(args) -> None:
     """The networks of a run as a small fp16 file (for shipping in checkpoints/ and evaluation)."""
     from kinpoly.uhc.train import export_weights
@@ -404,6 +433,22 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--ray-address", default=None,
                     help="run the workers on this Ray cluster (e.g. auto, ray://head:10001; without --workers: "
                          "one per cluster CPU); default: a local Ray")
+    sp.add_argument("--cache", help="motion cache folder")
+    sp.add_argument("--split-by", default="style")
+    sp.add_argument("--test", default="happy,youthful", help="held-out values of --split-by")
+    sp.add_argument("--test-fraction", type=float, default=0.2)
+
+    sp = add(uhc, "distill", cmd_uhc_distill,
+             "train the controller by DAgger from the model-based teacher (checkpoints in --run; --resume)")
+    sp.add_argument("--data", required=True, help="motion folder (its train split is used)")
+    sp.add_argument("--run", required=True, help="run folder: config.json, checkpoint.pt, tb/")
+    sp.add_argument("--resume", action="store_true", help="continue the run in --run")
+    sp.add_argument("--iterations", type=int, default=None, help="total iterations (default 400)")
+    sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")
+    sp.add_argument("--envs", type=int, default=64)
+    sp.add_argument("--threads", type=int, default=None, help="physics threads (default: all cores)")
+    sp.add_argument("--policy", choices=["mcp", "mlp"], default="mcp")
+    sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--cache", help="motion cache folder")
     sp.add_argument("--split-by", default="style")
     sp.add_argument("--test", default="happy,youthful", help="held-out values of --split-by")

@@ -132,6 +132,14 @@ class VecImitationEnv:
         state[idx] = compose_state(self.sim.layout, self.sim.model, self._qpos[idx], self._qvel[idx])
         self.sim.set_state(state)
 
+    def tracking_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What a model-based controller (``kinpoly.uhc.expert``) needs: the simulated qpos (N, 76) and
+        qvel (N, 75), the next reference frame (N, 76) and its velocity (N, 75) (the mean of the
+        forward differences on either side of it)."""
+        nxt = self.frame + 1
+        return (self._qpos, self._qvel, self.refs.qpos[nxt],
+                0.5 * (self.refs.qvel[self.frame] + self.refs.qvel[nxt]))
+
     def _observe(self) -> np.ndarray:
         nxt = self.frame + 1
         obs = observation(torch.as_tensor(self._qpos), torch.as_tensor(self._qvel),

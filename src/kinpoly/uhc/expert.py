@@ -15,7 +15,9 @@ the imitation environment's format (PD-target residuals to ``q_ref`` and a resid
    root's 6 rows of ``tau`` (force rows weight 1, torque rows ``torque_weight``). What they cannot
    provide is the residual root wrench; the hinge torques are ``tau[6:]`` minus the contacts' share.
 4. Hinge torques become PD targets for MuJoCo's position actuators (``kp (target - q) - kv qdot``),
-   evaluated at the predicted mid-step state: ``target = q_mid + (tau_j + kv v_mid) / kp``.
+   evaluated at the predicted mid-step state: ``target = q_mid + (tau_j + kv v_mid) / kp``, at most
+   1 rad from ``q_mid`` and inside the joint range; the residual is clipped per component to
+   ``max_force`` / ``max_torque`` (so that the labels a policy learns from stay bounded).
 
 It is a teacher, not the product: it needs the full simulator state and the reference's next velocity,
 does a Python loop over environments (about 1 ms each) and solves a small NNLS per step. The learned
@@ -46,6 +48,8 @@ class ExpertConfig:
     margin: float = 0.005  # m: extra contact detection distance for the force planning
     friction: float = 0.8  # pyramid friction coefficient used for the planning (MuJoCo's geoms have 1.0)
     torque_weight: float = 0.3  # weight of the root torque rows against the force rows in the NNLS
+    max_force: float = 1500.0  # N per component of the residual root force (clipped)
+    max_torque: float = 600.0  # N m per component of the residual root torque (clipped)
 
 
 class ComputedTorqueExpert:
@@ -62,6 +66,9 @@ class ComputedTorqueExpert:
         self.kp = np.array(self.model.actuator_gainprm[:, 0])
         self.kv = -np.array(self.model.actuator_biasprm[:, 2])
         self._row_weight = np.array([1.0] * 3 + [config.torque_weight] * 3)
+        self._residual_max = np.array([config.max_force] * 3 + [config.max_torque] * 3)
+        self._ctrl_low = np.array(self.model.actuator_ctrlrange[:, 0])
+        self._ctrl_high = np.array(self.model.actuator_ctrlrange[:, 1])
 
     def action(self, qpos: np.ndarray, qvel: np.ndarray, target_qpos: np.ndarray,
                target_qvel: np.ndarray) -> np.ndarray:
@@ -103,7 +110,11 @@ class ComputedTorqueExpert:
             tau = tau - columns @ lam
         v_mid = v[6:] + a[6:75] * dt / 2
         q_mid = q[7:] + v[6:] * dt / 2 + a[6:75] * dt ** 2 / 8
-        return q_mid + (tau[6:] + self.kv * v_mid) / self.kp, tau[:6]
+        # PD targets past 1 rad of error add nothing (the actuators clamp at kp * 1 rad) and targets
+        # outside the joint range are clipped by the simulator: clip both here, so labels stay bounded
+        ctrl = q_mid + np.clip((tau[6:] + self.kv * v_mid) / self.kp, -1.0, 1.0)
+        ctrl = np.clip(ctrl, self._ctrl_low, self._ctrl_high)
+        return ctrl, np.clip(tau[:6], -self._residual_max, self._residual_max)
 
     def _contact_columns(self) -> np.ndarray | None:
         """(75, 4k) generalized forces on the humanoid of each friction-pyramid edge of its k support

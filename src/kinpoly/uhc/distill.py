@@ -1,0 +1,237 @@
+"""Train the learned controller by imitating the model-based teacher (DAgger), resumable like PPO.
+
+The paper trains its controller with PPO alone, which needs far more samples than two CPU cores give in
+a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the same MCP network, the same
+640-D observation and 75-D action) first learns to reproduce ``ComputedTorqueExpert``'s actions:
+
+- Each iteration runs ``steps_per_iteration`` steps in ``n_envs`` imitation environments. Each
+  environment executes the expert's action with probability ``beta`` (1 at the start, falling linearly to
+  0 over ``expert_decay_iterations``) and the policy's mean action (plus ``action_noise``) otherwise;
+  every visited state is labelled with the expert's action (DAgger: the states come more and more from
+  the learner's own mistakes, the labels always from the teacher).
+- Labels go to a ring buffer of ``buffer_size`` samples; ``updates_per_iteration`` Adam steps on
+  minibatches minimise the Huber loss (squared below 1 action unit, linear above: rare large residual
+  forces do not swamp the hinge targets) of the policy mean (normalised observations; the normaliser is
+  updated with each iteration's observations).
+
+The run folder has the PPO trainer's layout (``config.json``, atomic ``checkpoint.pt`` every
+``checkpoint_minutes``, at the end and on SIGTERM, ``tb/``), and its checkpoint carries a PPO
+``TrainConfig`` under ``config`` so that ``kinpoly uhc eval``, ``uhc export`` and ``uhc train --init`` (PPO
+fine-tuning) read it unchanged; this module's own config is under ``distill``. ``resume`` continues at the
+saved iteration with the saved networks, optimizer and config; the buffer is not saved (it refills from
+the resumed policy's own states within a few iterations).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from kinpoly.errors import KinpolyError
+from kinpoly.motion.clip import MotionClip
+from kinpoly.motion.fileio import atomic_path
+from kinpoly.uhc.env import ACT_DIM, RESIDUAL_SCALE, EnvConfig, VecImitationEnv
+from kinpoly.uhc.expert import ComputedTorqueExpert, ExpertConfig
+from kinpoly.uhc.observation import OBS_DIM
+from kinpoly.uhc.train import PolicyConfig, TrainConfig, _StopOnTerm, build_networks
+
+
+@dataclass
+class DistillConfig:
+    n_envs: int = 64
+    steps_per_iteration: int = 32  # env steps per iteration (n_envs * this labelled samples)
+    iterations: int = 400
+    expert_decay_iterations: int = 20  # beta falls from 1 to 0 over these
+    action_noise: float = 0.0  # std of Gaussian noise on the executed policy actions
+    buffer_size: int = 300_000
+    batch_size: int = 512
+    updates_per_iteration: int = 64
+    lr: float = 3e-4
+    checkpoint_minutes: float = 5.0
+    seed: int = 0
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+
+    def beta(self, iteration: int) -> float:
+        """Probability that an environment executes the expert's action at ``iteration`` (0-based)."""
+        if self.expert_decay_iterations <= 0:
+            return 0.0
+        return max(0.0, 1.0 - iteration / self.expert_decay_iterations)
+
+
+def distill_config_from_dict(d: dict) -> DistillConfig:
+    d = dict(d)
+    policy = {k: tuple(v) if isinstance(v, list) else v for k, v in d.pop("policy", {}).items()}
+    return DistillConfig(expert=ExpertConfig(**d.pop("expert", {})), env=EnvConfig(**d.pop("env", {})),
+                         policy=PolicyConfig(**policy), **d)
+
+
+class ReplayBuffer:
+    """A fixed-size ring of (observation, action) pairs in float32."""
+
+    def __init__(self, size: int):
+        self.obs = np.zeros((size, OBS_DIM), dtype=np.float32)
+        self.act = np.zeros((size, ACT_DIM), dtype=np.float32)
+        self.size, self.filled, self.head = size, 0, 0
+
+    def add(self, obs: np.ndarray, act: np.ndarray) -> None:
+        idx = (self.head + np.arange(len(obs))) % self.size
+        self.obs[idx], self.act[idx] = obs, act
+        self.head = int((self.head + len(obs)) % self.size)
+        self.filled = min(self.size, self.filled + len(obs))
+
+    def sample(self, rng: np.random.Generator, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        idx = rng.integers(0, self.filled, size=n)
+        return torch.from_numpy(self.obs[idx]), torch.from_numpy(self.act[idx])
+
+
+class Distiller:
+    """DAgger from ``ComputedTorqueExpert`` into the controller policy (see the module docstring)."""
+
+    def __init__(self, clips: list[MotionClip], run_dir: str | Path, config: DistillConfig | None = None,
+                 resume: bool = False, progress: bool = True):
+        self.run_dir = Path(run_dir)
+        self.progress = progress
+        ckpt = self.run_dir / "checkpoint.pt"
+        saved = None
+        if resume:
+            if not ckpt.is_file():
+                raise KinpolyError("no checkpoint.pt to resume from", self.run_dir)
+            saved = torch.load(ckpt, weights_only=False)
+            if "distill" not in saved:
+                raise KinpolyError("not a distillation run (no 'distill' config in its checkpoint)", ckpt)
+            config = distill_config_from_dict(saved["distill"])
+        elif ckpt.exists():
+            raise KinpolyError("already holds a run; pass --resume to continue it or choose another folder",
+                               self.run_dir)
+        self.config = cfg = config or DistillConfig()
+        torch.manual_seed(cfg.seed)
+        self.policy, self.value, self.norm = build_networks(cfg.policy)
+        self.optimizer = torch.optim.Adam(self.policy.mean_net.parameters(), lr=cfg.lr)
+        self.iteration = 0
+        if saved is not None:
+            self.policy.load_state_dict(saved["policy"])
+            self.value.load_state_dict(saved["value"])
+            self.optimizer.load_state_dict(saved["optimizer"])
+            self.iteration = int(saved["iteration"])
+        self.rng = np.random.default_rng(cfg.seed + self.iteration)
+        self.env = VecImitationEnv(clips, cfg.n_envs, cfg.env, seed=cfg.seed + self.iteration)
+        self.expert = ComputedTorqueExpert(cfg.expert)
+        self.buffer = ReplayBuffer(cfg.buffer_size)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with atomic_path(self.run_dir / "config.json") as tmp:
+            tmp.write_text(json.dumps({"distill": asdict(cfg)}, indent=1))
+
+    def ppo_config(self) -> TrainConfig:
+        """The PPO config a fine-tuning run (``uhc train --init``) starts from: same networks and env."""
+        return TrainConfig(n_envs=self.config.n_envs, seed=self.config.seed, env=self.config.env,
+                           policy=self.config.policy)
+
+    def save(self) -> Path:
+        ckpt = self.run_dir / "checkpoint.pt"
+        payload = {"config": asdict(self.ppo_config()), "distill": asdict(self.config),
+                   "iteration": self.iteration, "policy": self.policy.state_dict(),
+                   "value": self.value.state_dict(), "optimizer": self.optimizer.state_dict()}
+        with atomic_path(ckpt) as tmp:
+            torch.save(payload, tmp)
+        return ckpt
+
+    def close(self) -> None:
+        self.env.close()
+
+    def expert_action(self) -> np.ndarray:
+        """(N, 75) the expert's action for every environment's current state, in action units."""
+        raw = self.expert.action(*self.env.tracking_state())
+        raw[:, 69:] /= RESIDUAL_SCALE
+        return raw
+
+    @torch.no_grad()
+    def collect(self, obs: np.ndarray, beta: float) -> tuple[np.ndarray, dict]:
+        """One iteration's rollout; labels go to the buffer. Returns the next obs and stats."""
+        cfg = self.config
+        obs_list, act_list, rewards, ended, terminated_count, student_steps = [], [], [], 0, 0, 0
+        for _ in range(cfg.steps_per_iteration):
+            label = self.expert_action()
+            student = self.policy.mean(torch.as_tensor(obs, dtype=torch.float32)).double().numpy()
+            if cfg.action_noise > 0:
+                student = student + cfg.action_noise * self.rng.standard_normal(student.shape)
+            use_expert = self.rng.random(len(obs)) < beta
+            action = np.where(use_expert[:, None], label, student)
+            obs_list.append(obs)
+            act_list.append(label)
+            obs, reward, terminated, truncated, _ = self.env.step(action)
+            rewards.append(reward)
+            ended += int(np.sum(terminated | truncated))
+            terminated_count += int(np.sum(terminated & ~use_expert))
+            student_steps += int(np.sum(~use_expert))
+        obs_batch = np.concatenate(obs_list)
+        self.buffer.add(obs_batch, np.concatenate(act_list))
+        self.norm.update(torch.as_tensor(obs_batch))
+        stats = {"mean_reward": float(np.mean(rewards)), "episodes_ended": ended,
+                 # early terminations per 1000 steps the policy acted in (a fall-rate proxy)
+                 "student_terminations_per_1000": 1000.0 * terminated_count / max(student_steps, 1)}
+        return obs, stats
+
+    def fit(self) -> float:
+        """``updates_per_iteration`` Adam steps on buffer minibatches; mean loss."""
+        cfg = self.config
+        losses = []
+        for _ in range(cfg.updates_per_iteration):
+            obs, act = self.buffer.sample(self.rng, cfg.batch_size)
+            loss = torch.nn.functional.huber_loss(self.policy.mean(obs), act, delta=1.0)
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+            losses.append(loss.item())
+        return float(np.mean(losses))
+
+    def train(self, iterations: int | None = None, max_minutes: float | None = None) -> list[dict]:
+        """Run until ``config.iterations`` iterations in all (or ``iterations`` more, or ``max_minutes``);
+        returns one stats dict per iteration."""
+        from torch.utils.tensorboard import SummaryWriter
+
+        cfg = self.config
+        stop = cfg.iterations if iterations is None else min(cfg.iterations, self.iteration + iterations)
+        writer = SummaryWriter(str(self.run_dir / "tb"))
+        history = []
+        start = last_save = time.perf_counter()
+        bar = tqdm(total=max(0, stop - self.iteration), desc="uhc distill", unit="it", disable=not self.progress)
+        stop_requested = _StopOnTerm()
+        obs = self.env.reset()[0]
+        try:
+            while self.iteration < stop and not stop_requested:
+                t0 = time.perf_counter()
+                beta = cfg.beta(self.iteration)
+                obs, stats = self.collect(obs, beta)
+                t1 = time.perf_counter()
+                loss = self.fit()
+                t2 = time.perf_counter()
+                self.iteration += 1
+                samples = cfg.n_envs * cfg.steps_per_iteration
+                row = {"iteration": self.iteration, "beta": beta, "bc_loss": loss, **stats,
+                       "collect_samples_per_s": samples / (t1 - t0), "samples_per_s": samples / (t2 - t0)}
+                history.append(row)
+                for key, value in row.items():
+                    if isinstance(value, (int, float)) and np.isfinite(value):
+                        writer.add_scalar(f"uhc_distill/{key}", value, self.iteration)
+                bar.update(1)
+                bar.set_postfix(loss=f"{loss:.4f}", reward=f"{stats['mean_reward']:.3f}", beta=f"{beta:.2f}")
+                now = time.perf_counter()
+                if now - last_save > 60.0 * cfg.checkpoint_minutes:
+                    self.save()
+                    last_save = now
+                if max_minutes is not None and now - start > 60.0 * max_minutes:
+                    break
+        finally:
+            stop_requested.restore()
+            bar.close()
+            writer.close()
+            self.save()
+        return history

@@ -1,0 +1,98 @@
+"""The model-based teacher tracks motion with contact forces carrying the body, and DAgger distils it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from kinpoly.errors import KinpolyError
+from kinpoly.humanoid.mjcf import default_model
+from kinpoly.motion.io import load_motion
+from kinpoly.uhc.distill import DistillConfig, Distiller, ReplayBuffer, distill_config_from_dict
+from kinpoly.uhc.env import EnvConfig
+from kinpoly.uhc.evaluate import evaluate_clip, load_policy
+from kinpoly.uhc.expert import ComputedTorqueExpert
+from kinpoly.uhc.train import PolicyConfig
+
+from conftest import bandai_files
+from test_uhc_env import _swaying_clip
+
+
+def test_standing_weight_is_carried_by_the_feet_not_the_residual():
+    clip = _swaying_clip(10, amplitude=0.0)
+    q, v = clip.qpos[:2], np.zeros((2, 75))
+    action = ComputedTorqueExpert().action(q[:1], v[:1], q[1:], v[1:])
+    weight = float(np.sum(default_model().body_mass[1:25])) * 9.81
+    assert action.shape == (1, 75)
+    assert np.linalg.norm(action[0, 69:72]) < 0.1 * weight  # the planned foot contacts take the rest
+
+
+def test_expert_tracks_a_swaying_stand():
+    result = evaluate_clip(ComputedTorqueExpert(), _swaying_clip(90))
+    assert result.success and result.mpjpe_mm < 20.0 and result.residual_force_mean < 50.0
+
+
+def test_expert_tracks_a_real_walk(data_dir):
+    walk = next(f for f in bandai_files(data_dir) if "walk_happy_001" in f.name)
+    result = evaluate_clip(ComputedTorqueExpert(), load_motion(walk))
+    # measured: 100% of the 111 held-out clips, MPJPE 10.3 mm (benchmarks/uhc_expert.py)
+    assert result.success and result.mpjpe_mm < 30.0 and result.e_acc < 10.0  # this clip: 21.5 mm, 7.5
+
+
+def test_expert_rejects_bad_shapes():
+    with pytest.raises(KinpolyError, match="expert inputs"):
+        ComputedTorqueExpert().action(np.zeros((2, 76)), np.zeros((2, 75)), np.zeros((1, 76)), np.zeros((2, 75)))
+
+
+def _tiny(iterations: int) -> DistillConfig:
+    return DistillConfig(n_envs=4, steps_per_iteration=6, iterations=iterations, expert_decay_iterations=2,
+                         buffer_size=200, batch_size=16, updates_per_iteration=4, seed=1,
+                         env=EnvConfig(episode_len=30, nthread=1),
+                         policy=PolicyConfig(kind="mlp", mlp_hidden=(32, 32), value_hidden=(32, 32)))
+
+
+def test_beta_schedule_and_config_round_trip():
+    cfg = _tiny(5)
+    assert [cfg.beta(i) for i in range(4)] == [1.0, 0.5, 0.0, 0.0]
+    import dataclasses
+    assert distill_config_from_dict(dataclasses.asdict(cfg)) == cfg
+
+
+def test_replay_buffer_wraps_around():
+    buf = ReplayBuffer(5)
+    buf.add(np.ones((3, 640)), np.ones((3, 75)))
+    buf.add(2 * np.ones((4, 640)), 2 * np.ones((4, 75)))
+    assert buf.filled == 5 and buf.head == 2
+    assert np.sum(buf.obs[:, 0] == 2) == 4 and np.sum(buf.obs[:, 0] == 1) == 1
+
+
+def test_distill_fits_the_expert_checkpoints_and_resumes(tmp_path):
+    torch.set_num_threads(1)
+    clips = [_swaying_clip(40)]
+    run = tmp_path / "run"
+    first = Distiller(clips, run, _tiny(4), progress=False)
+    history = first.train(iterations=2)
+    assert [h["iteration"] for h in history] == [1, 2] and history[0]["beta"] == 1.0
+    assert all(np.isfinite(h["bc_loss"]) for h in history)
+    # more updates on the same labels lower the imitation loss
+    before = first.fit()
+    for _ in range(30):
+        after = first.fit()
+    assert after < 0.5 * before
+    first.save()
+    saved = {k: v.clone() for k, v in first.policy.state_dict().items()}
+    first.close()
+
+    with pytest.raises(KinpolyError, match="--resume"):
+        Distiller(clips, run, _tiny(4), progress=False)
+    resumed = Distiller(clips, run, resume=True, progress=False)
+    assert resumed.iteration == 2 and resumed.config == _tiny(4)
+    for k, v in resumed.policy.state_dict().items():
+        assert torch.equal(v, saved[k])
+    assert [h["iteration"] for h in resumed.train()] == [3, 4]
+    resumed.close()
+    # the checkpoint is read by the controller's evaluation as any UHC checkpoint
+    policy = load_policy(run)
+    result = evaluate_clip(policy, _swaying_clip(20))
+    assert result.frames == 20
