@@ -96,3 +96,28 @@ def test_distill_fits_the_expert_checkpoints_and_resumes(tmp_path):
     policy = load_policy(run)
     result = evaluate_clip(policy, _swaying_clip(20))
     assert result.frames == 20
+
+
+def test_cli_distill_resume_and_eval_with_the_expert(tmp_path, capsys):
+    import json
+
+    from kinpoly.cli.main import main
+    from kinpoly.motion.io import save_motion
+
+    torch.set_num_threads(1)
+    folder = tmp_path / "data"
+    save_motion(_swaying_clip(40), folder / "dataset-1_sway_normal_001.npz", fmt="clip")
+    save_motion(_swaying_clip(30, amplitude=0.1), folder / "dataset-1_sway_happy_001.npz", fmt="clip")
+    common = ["uhc", "distill", "--data", str(folder), "--run", str(tmp_path / "run"), "--cache",
+              str(tmp_path / "cache"), "--test", "happy", "--json"]
+    assert main(common + ["--iterations", "1", "--envs", "2", "--threads", "1", "--policy", "mlp"]) == 0
+    first = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert first["iteration"] == 1 and first["train_clips"] == 1 and first["test_clips"] == 1
+    assert main(common + ["--resume", "--iterations", "2"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["iteration"] == 2
+    for checkpoint in (str(tmp_path / "run"), "expert"):
+        assert main(["uhc", "eval", "--checkpoint", checkpoint, "--data", str(folder / "dataset-1_sway_happy_001.npz"),
+                     "--json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        assert out["clips"] == 1 and out["per_clip"][0]["frames"] == 30
+    assert out["success_rate"] == 1.0 and out["mpjpe_mm"] < 20.0  # the expert's row

@@ -197,7 +197,7 @@ def cmd_uhc_curve(args) -> None:
 def cmd_uhc_eval(args) -> None:
     """Each clip from its first frame with the mean action; per-clip rows and the summary."""
     from kinpoly.motion.io import MOTION_SUFFIXES, load_motion
-    from kinpoly.uhc.evaluate import evaluate_clip, load_policy, summarize
+    from kinpoly.uhc.evaluate import evaluate_clip, load_controller, summarize
     from kinpoly.viz.render import render_mp4
 
     files = []
@@ -206,7 +206,7 @@ def cmd_uhc_eval(args) -> None:
             files += sorted(p for p in item.rglob("*") if p.suffix.lower() in MOTION_SUFFIXES)
         else:
             files.append(item)
-    policy = load_policy(args.checkpoint)
+    policy = load_controller(args.checkpoint)
     results = [evaluate_clip(policy, load_motion(f)) for f in files]
     summary = summarize(results)
     if args.render:
@@ -464,7 +464,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("out", help="output .png")
 
     sp = add(uhc, "eval", cmd_uhc_eval, "evaluate a controller checkpoint on clips (no early termination)")
-    sp.add_argument("--checkpoint", required=True, help="checkpoint.pt or its run folder")
+    sp.add_argument("--checkpoint", required=True,
+                    help="checkpoint.pt, its run folder, a weights file, or 'expert' (the model-based teacher)")
     sp.add_argument("--data", required=True, nargs="+", help="motion files or folders")
     sp.add_argument("--render", metavar="OUT.mp4", help="reference vs simulated video of the first clip")
 
@@ -489,8 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--plot", metavar="OUT.png", help="top view of all camera paths, centred on the object")
     sp = add(dat, "validate", cmd_data_validate, "run each sequence through the controller (S_inter)")
     sp.add_argument("dir", help="folder of sequences")
-    sp.add_argument("--checkpoint", help="controller checkpoint.pt or its run folder (default: the "
-                    "shipped checkpoints/uhc/uhc_mcp.pt)")
+    sp.add_argument("--checkpoint", help="controller checkpoint.pt or its run folder, or 'expert' (the "
+                    "model-based teacher) (default: the shipped checkpoints/uhc/uhc_mcp.pt)")
 
     sp = add(sub, "render", cmd_render, "render one or two motions (or egocentric sequences, with their "
              "object) side by side to an MP4")

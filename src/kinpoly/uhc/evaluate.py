@@ -44,6 +44,15 @@ def load_policy(checkpoint: str | Path):
     return policy
 
 
+#: the ``checkpoint`` name that selects the model-based teacher (``kinpoly.uhc.expert``) instead
+EXPERT = "expert"
+
+
+def load_controller(checkpoint: str | Path):
+    """``load_policy(checkpoint)``, or the model-based teacher when ``checkpoint`` is ``"expert"``."""
+    return ComputedTorqueExpert() if str(checkpoint) == EXPERT else load_policy(checkpoint)
+
+
 @dataclass
 class ClipResult:
     name: str
@@ -69,8 +78,10 @@ class ClipResult:
 def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = ()) -> ClipResult:
     """Run one clip through the controller in the simulator (see the module docstring), in a scene with
     ``objects`` (their positions and contacts with the humanoid are recorded per frame). ``policy`` is a
-    learned Gaussian policy (its mean acts) or the model-based ``ComputedTorqueExpert`` (built for the
-    same ``objects``)."""
+    learned Gaussian policy (its mean acts) or the model-based ``ComputedTorqueExpert`` (its planning
+    scene is rebuilt with ``objects``)."""
+    if isinstance(policy, ComputedTorqueExpert) and objects:
+        policy = ComputedTorqueExpert(policy.config, objects)
     sim = HumanoidSim(objects=objects)
     ref, ref_vel = clip.qpos, clip.qvel()
     sim.reset(ref[0], ref_vel[0])

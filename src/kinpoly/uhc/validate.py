@@ -18,7 +18,7 @@ import numpy as np
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.metrics.interaction import interaction_success
 from kinpoly.scene.sequence import EgoSequence, load_sequence, save_sequence, sequence_files
-from kinpoly.uhc.evaluate import evaluate_clip, load_policy
+from kinpoly.uhc.evaluate import evaluate_clip, load_controller
 
 _BODY = {n: MUJOCO_NAMES.index(n) for n in ("Pelvis", "L_Hip", "R_Hip")}
 _FEET = [MUJOCO_NAMES.index(n) for n in ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")]
@@ -49,9 +49,10 @@ def validate_sequence(policy, seq: EgoSequence) -> dict:
 
 
 def validate_dataset(folder: str | Path, checkpoint: str | Path, progress: bool = False) -> dict:
-    """Validate every sequence under ``folder`` and record the outcome in each file's
+    """Validate every sequence under ``folder`` (with a controller checkpoint, or ``"expert"``: the
+    model-based teacher) and record the outcome in each file's
     ``meta["physics"]`` (rewritten atomically). Returns per-sequence rows and per-action success rates."""
-    policy = load_policy(checkpoint)
+    policy = load_controller(checkpoint)
     files = sequence_files(folder)
     rows = []
     iterator = files
