@@ -121,3 +121,15 @@ def test_cli_distill_resume_and_eval_with_the_expert(tmp_path, capsys):
         out = json.loads(capsys.readouterr().out)
         assert out["clips"] == 1 and out["per_clip"][0]["frames"] == 30
     assert out["success_rate"] == 1.0 and out["mpjpe_mm"] < 20.0  # the expert's row
+
+
+def test_distill_run_has_a_training_curve(tmp_path):
+    from kinpoly.viz.plots import plot_training_curve
+
+    torch.set_num_threads(1)
+    run = tmp_path / "run"
+    d = Distiller([_swaying_clip(30)], run, _tiny(2), progress=False)
+    d.train()
+    d.close()
+    out = plot_training_curve(run, tmp_path / "curve.png")
+    assert out.stat().st_size > 1000

@@ -215,7 +215,7 @@ class Distiller:
                 t2 = time.perf_counter()
                 self.iteration += 1
                 samples = cfg.n_envs * cfg.steps_per_iteration
-                row = {"iteration": self.iteration, "beta": beta, "bc_loss": loss, **stats,
+                row = {"iteration": self.iteration, "beta": beta, "bc_loss": loss, **stats, "samples": samples,
                        "collect_samples_per_s": samples / (t1 - t0), "samples_per_s": samples / (t2 - t0)}
                 history.append(row)
                 for key, value in row.items():

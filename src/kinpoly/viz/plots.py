@@ -127,10 +127,15 @@ def plot_trajectory_overview(paths: dict[str, list[np.ndarray]], out: str | Path
     return _save(fig, out)
 
 
-def plot_training_curve(run_dir: str | Path, out: str | Path,
-                        tags: tuple[str, ...] = ("mean_reward", "mean_episode_length", "reward_jp", "approx_kl")) -> Path:
+#: the panels of a training curve per kind of run (TensorBoard prefix)
+CURVE_TAGS = {"uhc": ("mean_reward", "mean_episode_length", "reward_jp", "approx_kl"),
+              "uhc_distill": ("bc_loss", "mean_reward", "student_terminations_per_1000", "beta")}
+
+
+def plot_training_curve(run_dir: str | Path, out: str | Path, tags: tuple[str, ...] | None = None) -> Path:
     """The training curve of a controller run from its TensorBoard log (``RUN/tb``): one panel per
-    scalar ``uhc/<tag>`` against samples seen."""
+    scalar ``<prefix>/<tag>`` against samples seen, where the prefix is ``uhc`` for a PPO run and
+    ``uhc_distill`` for a DAgger run (``CURVE_TAGS`` gives each one's default panels)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     from kinpoly.errors import KinpolyError
@@ -141,16 +146,22 @@ def plot_training_curve(run_dir: str | Path, out: str | Path,
     events = EventAccumulator(str(log), size_guidance={"scalars": 0})
     events.Reload()
     have = set(events.Tags()["scalars"])
-    if "uhc/samples" not in have:
+    prefix = next((p for p in CURVE_TAGS if f"{p}/samples" in have), None)
+    if prefix is None:
         raise KinpolyError("the log has no training iterations yet", log)
-    samples = np.cumsum([e.value for e in events.Scalars("uhc/samples")])
-    tags = [t for t in tags if f"uhc/{t}" in have]
+    # samples per iteration by step; iterations logged without it (older runs) count the median
+    per_step = {e.step: e.value for e in events.Scalars(f"{prefix}/samples")}
+    typical = float(np.median(list(per_step.values())))
+    last = max(e.step for t in have if t.startswith(prefix + "/") for e in events.Scalars(t))
+    seen = np.cumsum([per_step.get(step, typical if step else 0.0) for step in range(last + 1)])
+    tags = [t for t in (tags or CURVE_TAGS[prefix]) if f"{prefix}/{t}" in have]
     fig, axes = plt.subplots(1, len(tags), figsize=(3.6 * len(tags), 3.2), squeeze=False)
     for ax, tag in zip(axes[0], tags):
-        values = [e.value for e in events.Scalars(f"uhc/{tag}")]
-        ax.plot(samples[:len(values)] / 1e6, values, lw=1.2)
+        scalars = events.Scalars(f"{prefix}/{tag}")
+        ax.plot(seen[[e.step for e in scalars]] / 1e6, [e.value for e in scalars], lw=1.2)
         ax.set_title(tag, fontsize=10)
         ax.set_xlabel("samples (millions)")
         ax.grid(alpha=0.3)
-    fig.suptitle(f"UHC training: {Path(run_dir).name}", fontsize=10)
+    kind = "DAgger from the model-based teacher" if prefix == "uhc_distill" else "PPO"
+    fig.suptitle(f"UHC training ({kind}): {Path(run_dir).name}", fontsize=10)
     return _save(fig, out)
