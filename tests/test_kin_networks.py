@@ -25,8 +25,8 @@ TINY = NetworkConfig(step_hidden=16, step_mlp=(16,), init_hidden=8, init_mlp=(8,
 def _seq_tensors(seq, frames=None):
     f = slice(None, frames)
     static = object_static(seq.object_class, seq.object_size if seq.object_class else None)
-    return (torch.tensor(seq.qpos[f], dtype=torch.float32), torch.tensor(seq.head_pose_input[f], dtype=torch.float32),
-            torch.tensor(seq.object_pose_input[f], dtype=torch.float32), torch.tensor(static[None], dtype=torch.float32))
+    f32 = lambda a: torch.tensor(a, dtype=torch.float32)  # noqa: E731
+    return f32(seq.qpos[f]), f32(seq.head_pose_input[f]), f32(seq.object_pose_input[f]), f32(static[None])
 
 
 def test_defaults_are_the_paper_sizes():

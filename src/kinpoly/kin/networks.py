@@ -118,7 +118,9 @@ class StepPolicy(nn.Module):
 
     forward = mean
 
-    def distribution(self, context: torch.Tensor, hidden: torch.Tensor) -> tuple[torch.distributions.Normal, torch.Tensor]:
+    def distribution(self, context: torch.Tensor,
+                     hidden: torch.Tensor) -> tuple[torch.distributions.Normal, torch.Tensor]:
+        """The action distribution ``N(mean, std^2)`` and the next GRU state."""
         mean, hidden = self.mean(context, hidden)
         return torch.distributions.Normal(mean, self.std.expand_as(mean)), hidden
 

@@ -36,7 +36,7 @@ from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics_matrices
 from kinpoly.humanoid.hinges import hinge_to_matrix
 from kinpoly.humanoid.skeleton import NQ, NUM_JOINTS
-from kinpoly.kin.context import DT, OBJECT_STATIC_DIM, context, init_context, object_static, pose_in_frame
+from kinpoly.kin.context import DT, context, init_context, object_static, pose_in_frame
 from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
 from kinpoly.motion.fileio import atomic_path

@@ -1,0 +1,245 @@
+"""Supervised learning of the kinematic policy (kin/supervised.py): each L_SL term, the Alg. 1 rollout,
+windows, a short training run that lowers the loss, checkpoint and resume, the run folder."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from test_kin_context import make_sequence
+
+from kinpoly.errors import KinpolyError
+from kinpoly.geometry import rotations as rot
+from kinpoly.kin.networks import NetworkConfig, build_policies
+from kinpoly.kin.supervised import (LOSS_TERMS, LossWeights, SequenceBank, SLConfig, SupervisedTrainer,
+                                    config_from_dict, estimate_sequence, fit_normalizers, load_policies, rollout,
+                                    rotation_error_sq, supervised_loss, window_loss)
+from kinpoly.scene.sequence import EgoSequence, load_sequence, save_sequence, sequence_files
+
+torch.set_num_threads(1)
+EGO = Path("/work/ego_v1")
+TINY = NetworkConfig(step_hidden=32, step_mlp=(32,), init_hidden=16, init_mlp=(16,), init_frames=6)
+
+
+def _tiny_config(iterations: int, **kw) -> SLConfig:
+    return SLConfig(window_min=10, window_max=14, batch_size=3, iterations=iterations, lr=3e-3, seed=5,
+                    network=TINY, **kw)
+
+
+def _sequences() -> list[EgoSequence]:
+    return [make_sequence(24, seed=0), make_sequence(20, seed=1, with_object=False)]
+
+
+# ---------------------------------------------------------------------------
+# L_SL
+# ---------------------------------------------------------------------------
+
+
+def _loss_batch():
+    seqs = _sequences()
+    bank = SequenceBank(seqs, dtype=torch.float64)
+    w = bank.window([0, 1], [0, 0], 20)
+    present = w.object_present[:, None].expand(-1, 20)
+    return w, present
+
+
+def test_rotation_error_is_the_squared_angle_for_small_angles():
+    axis = torch.tensor([0.3, -0.5, 0.8], dtype=torch.float64)
+    axis = axis / axis.norm()
+    for angle in (0.0, 1e-3, 0.1, 1.0, 3.0):
+        r = rot.axis_angle_to_matrix(axis * angle)
+        err = rotation_error_sq(torch.eye(3, dtype=torch.float64), r).item()
+        assert err == pytest.approx(2 * (1 - np.cos(angle)), abs=1e-12)
+    assert rotation_error_sq(torch.eye(3), rot.axis_angle_to_matrix(torch.tensor([0.0, 0.0, 0.01]))).item() == \
+        pytest.approx(1e-4, rel=1e-3)
+
+
+def test_each_term_is_zero_at_the_truth_and_positive_when_its_quantity_is_off():
+    w, present = _loss_batch()
+    true = w.qpos
+    total, terms = supervised_loss(true, true, w.object_true, present)
+    assert list(terms) == list(LOSS_TERMS) == ["root_rot", "root_pos", "object_rot", "object_pos", "joint_rot",
+                                                "joint_pos"]
+    assert total.item() == pytest.approx(0.0, abs=1e-12)
+    assert all(v.item() == pytest.approx(0.0, abs=1e-12) for v in terms.values())
+
+    def off(edit):
+        q = true.clone()
+        edit(q)
+        return {k: v.item() for k, v in supervised_loss(q, true, w.object_true, present)[1].items()}
+
+    def turn_root(q, axis):
+        q[..., 3:7] = rot.quat_mul(rot.axis_angle_to_quat(torch.tensor(axis, dtype=q.dtype)), q[..., 3:7])
+
+    shifted = off(lambda q: q[..., 0].add_(0.1))  # root moved sideways: root_pos and the object's position
+    assert shifted["root_pos"] == pytest.approx(0.01) and shifted["object_pos"] == pytest.approx(0.01)
+    assert shifted["root_rot"] == shifted["joint_rot"] == shifted["object_rot"] == 0.0
+    assert shifted["joint_pos"] == pytest.approx(0.0, abs=1e-12)  # root-relative
+    tilted = off(lambda q: turn_root(q, [0.1, 0.0, 0.0]))  # a tilt: the heading (object terms) stays
+    assert tilted["root_rot"] > 0 and tilted["joint_pos"] > 0
+    assert tilted["object_rot"] == pytest.approx(0.0, abs=1e-6) and tilted["root_pos"] == 0.0
+    yawed = off(lambda q: turn_root(q, [0.0, 0.0, 0.2]))  # a turn: the object is seen elsewhere
+    assert yawed["root_rot"] > 0 and yawed["object_rot"] > 0 and yawed["object_pos"] > 0
+    bent = off(lambda q: q[..., 7 + 3 * 2].add_(0.3))  # one knee hinge
+    assert bent["joint_rot"] == pytest.approx(2 * (1 - np.cos(0.3)), rel=1e-9) and bent["joint_pos"] > 0
+    assert bent["root_rot"] == bent["root_pos"] == bent["object_rot"] == bent["object_pos"] == 0.0
+
+
+def test_object_terms_count_only_frames_with_an_object_and_weights_apply():
+    w, present = _loss_batch()
+    q = w.qpos.clone()
+    q[..., 1] += 0.2
+    _, terms = supervised_loss(q, w.qpos, w.object_true, present)
+    assert terms["object_pos"].item() == pytest.approx(0.04)  # mean over the 20 object frames, not 40
+    none = torch.zeros_like(present)
+    _, terms = supervised_loss(q, w.qpos, w.object_true, none)
+    assert terms["object_pos"].item() == 0.0 and terms["object_rot"].item() == 0.0
+    total, terms = supervised_loss(q, w.qpos, w.object_true, present,
+                                   LossWeights(root_pos=2.0, object_pos=0.0, joint_pos=0.0))
+    assert total.item() == pytest.approx(2.0 * terms["root_pos"].item())
+    with pytest.raises(KinpolyError, match="same shape"):
+        supervised_loss(q[:, :5], w.qpos, w.object_true, present)
+    with pytest.raises(KinpolyError, match="object_pose must be"):
+        supervised_loss(q, w.qpos, w.object_true[:, :5], present)
+
+
+# ---------------------------------------------------------------------------
+# data and rollout
+# ---------------------------------------------------------------------------
+
+
+def test_windows_use_the_inputs_and_keep_the_truth():
+    seqs = _sequences()
+    bank = SequenceBank(seqs)
+    w = bank.window([0, 1], [3, 0], 10)
+    assert w.qpos.shape == (2, 10, 76) and w.camera.shape == w.object_input.shape == (2, 10, 7)
+    np.testing.assert_allclose(w.camera[0].numpy(), seqs[0].head_pose_input[3:13], atol=1e-6)
+    np.testing.assert_allclose(w.object_input[0].numpy(), seqs[0].object_pose_input[3:13], atol=1e-6)
+    np.testing.assert_allclose(w.object_true[0].numpy(), seqs[0].object_pose[3:13], atol=1e-6)
+    np.testing.assert_array_equal(w.object_present.numpy(), [1.0, 0.0])
+    np.testing.assert_array_equal(w.object_input[1].numpy(), np.tile([0, 0, 0, 1.0, 0, 0, 0], (10, 1)))
+    rng = np.random.default_rng(0)
+    s = bank.sample(rng, 8, 22)  # only the 24-frame sequence is long enough
+    assert s.qpos.shape == (8, 22, 76) and torch.all(s.object_present == 1.0)
+    with pytest.raises(KinpolyError, match="no sequence has 30 frames"):
+        bank.sample(rng, 2, 30)
+    with pytest.raises(KinpolyError, match="outside sequence"):
+        bank.window([1], [15], 10)
+    with pytest.raises(KinpolyError, match="at 60 fps"):
+        SequenceBank([replace(seqs[0], fps=60.0)])
+
+
+def test_rollout_feeds_its_own_poses_back_and_is_differentiable():
+    torch.manual_seed(0)
+    init, step = build_policies(TINY)
+    bank = SequenceBank(_sequences())
+    fit_normalizers(init, step, bank)
+    w = bank.window([0, 1], [0, 0], 12)
+    pred = rollout(init, step, w)
+    assert pred.shape == (2, 12, 76) and torch.isfinite(pred).all()
+    torch.testing.assert_close(pred[:, 0], init.qpos(w.camera, w.object_input, w.object_static))
+    loss, _ = window_loss(init, step, w)
+    loss.backward()
+    for net in (init, step):
+        grads = [p.grad for p in net.parameters()]
+        assert all(g is not None and torch.isfinite(g).all() for g in grads)
+        assert sum(g.abs().sum().item() for g in grads) > 0
+    # the rollout reacts to the camera input: a camera path moved 0.5 m moves the estimate
+    w2 = dataclasses.replace(w, camera=w.camera + torch.tensor([0.5, 0.0, 0.0, 0, 0, 0, 0]))
+    assert (rollout(init, step, w2)[:, :, 0] - pred[:, :, 0]).mean() > 0.3
+    est = estimate_sequence(init, step, _sequences()[1])
+    assert est.shape == (20, 76) and est.dtype == np.float64
+
+
+def test_normalizers_are_fitted_and_frozen():
+    init, step = build_policies(TINY)
+    fit_normalizers(init, step, SequenceBank(_sequences()))
+    assert step.norm.count.item() == 23 + 19 and bool(step.norm.frozen) and bool(init.norm.frozen)
+    assert init.norm.count.item() == 24 + 20  # consecutive chunks cover every frame
+    assert step.norm.mean[0].item() == pytest.approx(0.92, abs=0.03)  # root height
+
+
+# ---------------------------------------------------------------------------
+# training
+# ---------------------------------------------------------------------------
+
+
+def _eval_loss(trainer: SupervisedTrainer) -> float:
+    w = trainer.bank.window([0, 1], [0, 0], 16)
+    with torch.no_grad():
+        return window_loss(trainer.init_policy, trainer.step_policy, w)[0].item()
+
+
+def test_short_training_lowers_the_loss(tmp_path):
+    trainer = SupervisedTrainer(_sequences(), tmp_path / "run", _tiny_config(40), progress=False)
+    before = _eval_loss(trainer)
+    history = trainer.train()
+    after = _eval_loss(trainer)
+    assert [h["step"] for h in history] == list(range(1, 41))
+    assert all(np.isfinite(h["loss"]) and 10 <= h["window"] <= 14 for h in history)
+    assert set(LOSS_TERMS) <= set(history[0]) and history[0]["grad_norm"] > 0
+    assert after < 0.5 * before, (before, after)
+    assert np.mean([h["loss"] for h in history[-5:]]) < np.mean([h["loss"] for h in history[:5]])
+
+
+def test_checkpoint_and_resume_continue_from_the_same_step(tmp_path):
+    data = tmp_path / "data"
+    for s in _sequences():
+        save_sequence(s, data / f"{s.name}.npz")
+    cfg = _tiny_config(6)
+    run = tmp_path / "run"
+    first = SupervisedTrainer(data, run, cfg, progress=False)
+    assert [h["step"] for h in first.train(iterations=3)] == [1, 2, 3]  # stopped early, as a killed run
+    assert (run / "checkpoint.pt").is_file() and list((run / "tb").iterdir())
+    assert config_from_dict(json.loads((run / "config.json").read_text())) == cfg
+    with pytest.raises(KinpolyError, match="already holds a run"):
+        SupervisedTrainer(data, run, cfg, progress=False)
+    resumed = SupervisedTrainer(data, run, resume=True, progress=False)
+    assert resumed.step == 3 and resumed.config == cfg
+    assert [h["step"] for h in resumed.train()] == [4, 5, 6]
+    # an uninterrupted run draws the same windows and ends with the same weights
+    straight = SupervisedTrainer(data, tmp_path / "straight", cfg, progress=False)
+    straight.train()
+    for a, b in zip(resumed.step_policy.state_dict().values(), straight.step_policy.state_dict().values()):
+        torch.testing.assert_close(a, b)
+    for a, b in zip(resumed.init_policy.state_dict().values(), straight.init_policy.state_dict().values()):
+        torch.testing.assert_close(a, b)
+    init, step, loaded_cfg = load_policies(run)
+    assert loaded_cfg == cfg and not step.training
+    torch.testing.assert_close(step.state_dict()["head.0.weight"], resumed.step_policy.state_dict()["head.0.weight"])
+    assert SupervisedTrainer(data, run, resume=True, progress=False).train() == []  # nothing left to do
+
+
+def test_run_errors_name_the_problem(tmp_path):
+    with pytest.raises(KinpolyError, match="checkpoint.pt: checkpoint not found"):
+        load_policies(tmp_path)
+    with pytest.raises(KinpolyError, match="checkpoint not found"):
+        SupervisedTrainer(_sequences(), tmp_path / "none", resume=True, progress=False)
+    bad = tmp_path / "bad.pt"
+    torch.save({"hello": 1}, bad)
+    with pytest.raises(KinpolyError, match="not a kinematic-policy checkpoint"):
+        load_policies(bad)
+    with pytest.raises(KinpolyError, match="window_min = 60"):
+        SupervisedTrainer(_sequences(), tmp_path / "r1", SLConfig(network=TINY), progress=False)
+    with pytest.raises(KinpolyError, match="window_min <= window_max"):
+        SupervisedTrainer(_sequences(), tmp_path / "r2", replace(_tiny_config(1), window_max=5), progress=False)
+    with pytest.raises(KinpolyError, match="no such folder"):
+        SupervisedTrainer(tmp_path / "missing", tmp_path / "r3", _tiny_config(1), progress=False)
+    with pytest.raises(KinpolyError, match="not a kinematic-policy training config"):
+        config_from_dict({"window_min": 10, "learning_rate": 1.0})
+
+
+@pytest.mark.skipif(not EGO.is_dir(), reason="/work/ego_v1 not found")
+def test_one_update_on_the_egocentric_dataset(tmp_path):
+    files = sequence_files(EGO / "train")[::50]
+    cfg = SLConfig(window_min=60, window_max=70, batch_size=2, iterations=1, network=TINY)
+    trainer = SupervisedTrainer([load_sequence(f) for f in files], tmp_path / "run", cfg, progress=False)
+    (row,) = trainer.train()
+    assert np.isfinite(row["loss"]) and 60 <= row["window"] <= 70
+    # an untrained policy starts at the camera: the root is off by the camera-pelvis offset, not metres
+    assert 0.05 < row["root_pos"] < 2.0
