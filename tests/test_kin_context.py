@@ -105,6 +105,7 @@ def test_shapes_and_term_sizes():
     seq = make_sequence(12)
     c = context(*_step_inputs(seq))
     assert c.shape == (11, CONTEXT_DIM) and c.dtype == torch.float64 and torch.isfinite(c).all()
+    torch.testing.assert_close(context(*(x.numpy() for x in _step_inputs(seq))), c)  # numpy in: the same
     assert CONTEXT_DIM == 107 and sum(size for _, size in CONTEXT_TERMS.values()) == CONTEXT_DIM
     slices = context_slices()
     assert list(slices) == ["root_height", "root_rot_ac", "joint_angles", "object_ac", "camera_ac",

@@ -215,6 +215,20 @@ def test_checkpoint_and_resume_continue_from_the_same_step(tmp_path):
     assert SupervisedTrainer(data, run, resume=True, progress=False).train() == []  # nothing left to do
 
 
+def test_a_non_finite_gradient_skips_the_update(tmp_path):
+    trainer = SupervisedTrainer(_sequences(), tmp_path / "run", _tiny_config(3), progress=False)
+    before = {k: v.clone() for k, v in trainer.step_policy.state_dict().items()}
+    hook = trainer.step_policy.head[-1].bias.register_hook(lambda g: g * float("nan"))
+    row = trainer.update()
+    assert row["skipped"] == 1 and not np.isfinite(row["grad_norm"]) and row["step"] == 1
+    for k, v in trainer.step_policy.state_dict().items():
+        assert torch.equal(v, before[k]), k
+    hook.remove()
+    row = trainer.update()
+    assert row["skipped"] == 0 and np.isfinite(row["grad_norm"])
+    assert not torch.equal(trainer.step_policy.head[-1].bias, before["head.2.bias"])
+
+
 def test_run_errors_name_the_problem(tmp_path):
     with pytest.raises(KinpolyError, match="checkpoint.pt: checkpoint not found"):
         load_policies(tmp_path)

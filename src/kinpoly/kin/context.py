@@ -186,8 +186,10 @@ class ContextInputs:
 
 def prepare_context_inputs(qpos: torch.Tensor, camera: torch.Tensor, camera_next: torch.Tensor,
                            object_next: torch.Tensor, object_static: torch.Tensor, dt: float = DT) -> ContextInputs:
-    """Check shapes and dtypes, normalize the root quaternion and compute the heading (see
-    :class:`ContextInputs` for the arguments)."""
+    """Check shapes, convert to ``qpos``'s dtype (numpy is accepted), normalize the root quaternion and
+    compute the heading (see :class:`ContextInputs` for the arguments)."""
+    qpos, camera, camera_next, object_next, object_static = (
+        torch.as_tensor(x) for x in (qpos, camera, camera_next, object_next, object_static))
     _check(qpos, (-1, NQ), "qpos")
     b = qpos.shape[0]
     for x, name in ((camera, "camera"), (camera_next, "camera_next"), (object_next, "object_next")):
@@ -278,7 +280,8 @@ def init_context(camera: torch.Tensor, object_pose: torch.Tensor, object_static:
                  dt: float = DT) -> torch.Tensor:
     """Per-frame scene features (B, K, :data:`INIT_CONTEXT_DIM`) of input cameras (B, K, 7), input
     object poses (B, K, 7) and object facts (B, 9), in the scene frame of the first camera (see the
-    module docstring); K >= 2 frames."""
+    module docstring); K >= 2 frames. numpy is accepted."""
+    camera, object_pose, object_static = (torch.as_tensor(x) for x in (camera, object_pose, object_static))
     _check(camera, (-1, -1, 7), "camera")
     b, k = camera.shape[:2]
     if k < 2:

@@ -477,7 +477,9 @@ class SupervisedTrainer:
         return self.bank.sample(self.rng, cfg.batch_size, length).to(cfg.device)
 
     def update(self) -> dict:
-        """One Adam step on a fresh batch; returns the loss, its terms, the gradient norm, frames/s."""
+        """One Adam step on a fresh batch; returns the loss, its terms, the gradient norm, frames/s, and
+        ``skipped`` (1 when the gradient was not finite - a joint passing exactly through its Euler
+        gimbal lock - and the step was left out rather than writing NaN into the weights)."""
         t0 = time.perf_counter()
         window = self.sample_window()
         loss, terms = window_loss(self.init_policy, self.step_policy, window, self.config.loss)
@@ -487,11 +489,13 @@ class SupervisedTrainer:
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.parameters(), self.config.grad_clip)
-        self.optimizer.step()
+        skipped = not torch.isfinite(grad_norm)
+        if not skipped:
+            self.optimizer.step()
         self.step += 1
         frames = window.qpos.shape[0] * window.length
         return {"step": self.step, "loss": loss.item(), **{k: v.item() for k, v in terms.items()},
-                "grad_norm": grad_norm.item(), "window": window.length,
+                "grad_norm": grad_norm.item(), "skipped": int(skipped), "window": window.length,
                 "frames_per_s": frames / (time.perf_counter() - t0)}
 
     def train(self, iterations: int | None = None, max_minutes: float | None = None) -> list[dict]:
@@ -512,7 +516,7 @@ class SupervisedTrainer:
                 row = self.update()
                 history.append(row)
                 for key, value in row.items():
-                    if key != "step":
+                    if key != "step" and np.isfinite(value):
                         writer.add_scalar(f"kin_sl/{key}", value, self.step)
                 bar.update(1)
                 bar.set_postfix(loss=f"{row['loss']:.4f}", fps=f"{row['frames_per_s']:.0f}")
