@@ -257,3 +257,20 @@ def test_one_update_on_the_egocentric_dataset(tmp_path):
     assert np.isfinite(row["loss"]) and 60 <= row["window"] <= 70
     # an untrained policy starts at the camera: the root is off by the camera-pelvis offset, not metres
     assert 0.05 < row["root_pos"] < 2.0
+
+
+def test_cli_kin_train_then_resume(tmp_path, capsys):
+    import json
+
+    from kinpoly.cli.main import main
+    from kinpoly.scene.sequence import save_sequence
+
+    torch.set_num_threads(1)
+    for i, seq in enumerate([make_sequence(70, seed=0), make_sequence(66, seed=1, with_object=False)]):
+        save_sequence(seq, tmp_path / "train" / f"s{i}.npz")
+    common = ["kin", "train", "--data", str(tmp_path / "train"), "--run", str(tmp_path / "run"), "--json"]
+    assert main(common + ["--iterations", "1", "--small", "--batch", "2"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["step"] == 1
+    assert main(common + ["--resume", "--iterations", "2"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["step"] == 2
+    assert main(common) == 2  # the folder holds a run: refused without --resume

@@ -174,6 +174,29 @@ def cmd_uhc_distill(args) -> None:
             "mean_reward": last.get("mean_reward"), "samples_per_s": last.get("samples_per_s")}, args.json)
 
 
+def cmd_kin_train(args) -> None:
+    """Supervised training of the kinematic policy (Alg. 1) on a folder of egocentric sequences."""
+    from dataclasses import replace
+
+    from kinpoly.kin.networks import NetworkConfig
+    from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
+
+    config = None
+    if not args.resume:
+        network = NetworkConfig()
+        if args.small:
+            network = replace(network, step_hidden=256, step_mlp=(256, 128), init_hidden=128, init_mlp=(128,))
+        config = SLConfig(iterations=args.iterations or SLConfig().iterations, seed=args.seed, network=network,
+                          batch_size=args.batch)
+    trainer = SupervisedTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json)
+    if args.resume and args.iterations:
+        trainer.config.iterations = args.iterations
+    history = trainer.train(max_minutes=args.minutes)
+    last = history[-1] if history else {}
+    _print({"run": str(args.run), "sequences": len(trainer.bank), "step": trainer.step, "loss": last.get("loss"),
+            "frames_per_s": last.get("frames_per_s")}, args.json)
+
+
 def cmd_uhc_export(args) -> None:
     """The networks of a run as a small fp16 file (for shipping in checkpoints/ and evaluation)."""
     from kinpoly.uhc.train import export_weights
@@ -468,6 +491,19 @@ def build_parser() -> argparse.ArgumentParser:
                     help="checkpoint.pt, its run folder, a weights file, or 'expert' (the model-based teacher)")
     sp.add_argument("--data", required=True, nargs="+", help="motion files or folders")
     sp.add_argument("--render", metavar="OUT.mp4", help="reference vs simulated video of the first clip")
+
+    kin = sub.add_parser("kin", help="the kinematic policy").add_subparsers(dest="sub", required=True)
+    sp = add(kin, "train", cmd_kin_train, "train the kinematic policy (checkpoints in --run; --resume)")
+    sp.add_argument("--data", required=True, help="folder of egocentric training sequences (e.g. ego/train)")
+    sp.add_argument("--run", required=True, help="run folder: config.json, checkpoint.pt, tb/")
+    sp.add_argument("--mode", choices=["sl"], default="sl",
+                    help="sl: supervised (Alg. 1); dynamics-regulated training is not built yet")
+    sp.add_argument("--resume", action="store_true", help="continue the run in --run")
+    sp.add_argument("--iterations", type=int, default=None, help="total updates (default 20000)")
+    sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")
+    sp.add_argument("--batch", type=int, default=16, help="windows per update")
+    sp.add_argument("--small", action="store_true", help="smaller networks than the paper's (GRU 256)")
+    sp.add_argument("--seed", type=int, default=0)
 
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
                          ).add_subparsers(dest="sub", required=True)

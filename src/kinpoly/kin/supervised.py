@@ -41,6 +41,7 @@ from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
+from kinpoly.training import StopOnTerm
 
 __all__ = [
     "LOSS_TERMS",
@@ -511,8 +512,9 @@ class SupervisedTrainer:
         bar = tqdm(total=max(0, stop - self.step), desc="kin sl", unit="step", disable=not self.progress)
         self.init_policy.train()
         self.step_policy.train()
+        stop_requested = StopOnTerm()
         try:
-            while self.step < stop:
+            while self.step < stop and not stop_requested:
                 row = self.update()
                 history.append(row)
                 for key, value in row.items():
@@ -527,6 +529,7 @@ class SupervisedTrainer:
                 if max_minutes is not None and now - start > 60.0 * max_minutes:
                     break
         finally:
+            stop_requested.restore()
             bar.close()
             writer.close()
             self.save()

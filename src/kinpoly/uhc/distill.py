@@ -39,7 +39,8 @@ from kinpoly.motion.fileio import atomic_path
 from kinpoly.uhc.env import ACT_DIM, RESIDUAL_SCALE, EnvConfig, VecImitationEnv
 from kinpoly.uhc.expert import ComputedTorqueExpert, ExpertConfig
 from kinpoly.uhc.observation import OBS_DIM
-from kinpoly.uhc.train import PolicyConfig, TrainConfig, _StopOnTerm, build_networks
+from kinpoly.training import StopOnTerm
+from kinpoly.uhc.train import PolicyConfig, TrainConfig, build_networks
 
 
 @dataclass
@@ -203,7 +204,7 @@ class Distiller:
         history = []
         start = last_save = time.perf_counter()
         bar = tqdm(total=max(0, stop - self.iteration), desc="uhc distill", unit="it", disable=not self.progress)
-        stop_requested = _StopOnTerm()
+        stop_requested = StopOnTerm()
         obs = self.env.reset()[0]
         try:
             while self.iteration < stop and not stop_requested:

@@ -13,8 +13,6 @@ each owning ``n_envs`` environments (``kinpoly.rl.ray_workers``), and PPO gets t
 from __future__ import annotations
 
 import json
-import signal
-import threading
 import time
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
@@ -30,6 +28,7 @@ from kinpoly.motion.fileio import atomic_path
 from kinpoly.rl.networks import GaussianPolicy, MCPMean, MLPMean, RunningNorm, ValueNet
 from kinpoly.rl.ppo import PPO, PPOConfig
 from kinpoly.rl.rollout import collect
+from kinpoly.training import StopOnTerm
 from kinpoly.uhc.env import ACT_DIM, EnvConfig, ReferenceMotions, VecImitationEnv
 from kinpoly.uhc.observation import OBS_DIM, observation
 
@@ -236,7 +235,7 @@ class Trainer:
         history, state = [], None
         start = last_save = time.perf_counter()
         bar = tqdm(total=stop - self.iteration, desc="uhc train", unit="it", disable=not self.progress)
-        stop_requested = _StopOnTerm()
+        stop_requested = StopOnTerm()
         try:
             while self.iteration < stop and not stop_requested:
                 t0 = time.perf_counter()
@@ -274,24 +273,3 @@ class Trainer:
             writer.close()
             self.save()
         return history
-
-
-class _StopOnTerm:
-    """While training: SIGTERM (a scheduler's or ``kill``'s stop) ends the run after the current update,
-    which then saves its checkpoint like a normal end. Only the main thread can install handlers."""
-
-    def __init__(self):
-        self.requested = False
-        self._previous = None
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGTERM, self._handle)
-
-    def _handle(self, signum, frame) -> None:
-        self.requested = True
-
-    def __bool__(self) -> bool:
-        return self.requested
-
-    def restore(self) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGTERM, self._previous)
