@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -47,15 +49,17 @@ def test_expert_rejects_bad_shapes():
 
 def _tiny(iterations: int) -> DistillConfig:
     return DistillConfig(n_envs=4, steps_per_iteration=6, iterations=iterations, expert_decay_iterations=2,
+                         validation_clips=1,
                          buffer_size=200, batch_size=16, updates_per_iteration=4, seed=1,
                          env=EnvConfig(episode_len=30, nthread=1),
                          policy=PolicyConfig(kind="mlp", mlp_hidden=(32, 32), value_hidden=(32, 32)))
 
 
-def test_beta_schedule_and_config_round_trip():
+def test_beta_and_learning_rate_schedules_and_config_round_trip():
     cfg = _tiny(5)
     assert [cfg.beta(i) for i in range(4)] == [1.0, 0.5, 0.0, 0.0]
-    import dataclasses
+    lr = dataclasses.replace(cfg, lr=1.0, lr_decay_iterations=10, lr_final_fraction=0.1)
+    assert [round(lr.learning_rate(i), 6) for i in (0, 5, 10, 20)] == [1.0, 0.55, 0.1, 0.1]
     assert distill_config_from_dict(dataclasses.asdict(cfg)) == cfg
 
 
@@ -128,8 +132,10 @@ def test_distill_run_has_a_training_curve(tmp_path):
 
     torch.set_num_threads(1)
     run = tmp_path / "run"
-    d = Distiller([_swaying_clip(30)], run, _tiny(2), progress=False)
-    d.train()
+    d = Distiller([_swaying_clip(30)], run, dataclasses.replace(_tiny(2), validate_every=1), progress=False)
+    history = d.train()
     d.close()
+    assert "val_success_rate" in history[0] and (run / "best.pt").is_file()
+    assert load_policy(run / "best.pt") is not None and d.best["iteration"] in (1, 2)
     out = plot_training_curve(run, tmp_path / "curve.png")
     assert out.stat().st_size > 1000

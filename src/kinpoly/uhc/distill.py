@@ -19,7 +19,10 @@ The run folder has the PPO trainer's layout (``config.json``, atomic ``checkpoin
 ``TrainConfig`` under ``config`` so that ``kinpoly uhc eval``, ``uhc export`` and ``uhc train --init`` (PPO
 fine-tuning) read it unchanged; this module's own config is under ``distill``. ``resume`` continues at the
 saved iteration with the saved networks, optimizer and config; the buffer is not saved (it refills from
-the resumed policy's own states within a few iterations).
+the resumed policy's own states within a few iterations). The learning rate decays linearly; every
+``validate_every`` iterations the policy runs ``validation_clips`` training clips from their first frame
+(as ``uhc eval`` does) and the best one so far is copied to ``best.pt`` (model selection never sees the
+held-out split).
 """
 
 from __future__ import annotations
@@ -54,11 +57,21 @@ class DistillConfig:
     batch_size: int = 512
     updates_per_iteration: int = 64
     lr: float = 3e-4
+    lr_decay_iterations: int = 300  # lr falls linearly to lr_final_fraction * lr over these
+    lr_final_fraction: float = 0.1
+    validate_every: int = 20  # iterations between closed-loop checks on training clips (0: never)
+    validation_clips: int = 16  # training clips (a fixed random choice) run from their first frame
     checkpoint_minutes: float = 5.0
     seed: int = 0
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+
+    def learning_rate(self, iteration: int) -> float:
+        if self.lr_decay_iterations <= 0:
+            return self.lr
+        frac = min(1.0, iteration / self.lr_decay_iterations)
+        return self.lr * (1.0 - (1.0 - self.lr_final_fraction) * frac)
 
     def beta(self, iteration: int) -> float:
         """Probability that an environment executes the expert's action at ``iteration`` (0-based)."""
@@ -126,6 +139,9 @@ class Distiller:
         self.env = VecImitationEnv(clips, cfg.n_envs, cfg.env, seed=cfg.seed + self.iteration)
         self.expert = ComputedTorqueExpert(cfg.expert)
         self.buffer = ReplayBuffer(cfg.buffer_size)
+        pick = np.random.default_rng(cfg.seed).permutation(len(clips))[:cfg.validation_clips]
+        self.validation = [clips[i] for i in sorted(pick)]
+        self.best = saved.get("best") if saved is not None else None
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(self.run_dir / "config.json") as tmp:
             tmp.write_text(json.dumps({"distill": asdict(cfg)}, indent=1))
@@ -139,10 +155,26 @@ class Distiller:
         ckpt = self.run_dir / "checkpoint.pt"
         payload = {"config": asdict(self.ppo_config()), "distill": asdict(self.config),
                    "iteration": self.iteration, "policy": self.policy.state_dict(),
-                   "value": self.value.state_dict(), "optimizer": self.optimizer.state_dict()}
+                   "value": self.value.state_dict(), "optimizer": self.optimizer.state_dict(), "best": self.best}
         with atomic_path(ckpt) as tmp:
             torch.save(payload, tmp)
         return ckpt
+
+    def validate(self) -> dict:
+        """Closed-loop check on the validation clips (training clips, from their first frame, mean action,
+        as ``uhc eval``); the best policy so far (success rate, then MPJPE) is kept as ``best.pt``."""
+        from kinpoly.uhc.evaluate import evaluate_clip, summarize
+
+        self.policy.eval()
+        summary = summarize([evaluate_clip(self.policy, c) for c in self.validation])
+        self.policy.train()
+        score = (summary["success_rate"], -summary["mpjpe_mm"])
+        if self.best is None or score > tuple(self.best["score"]):
+            self.best = {"score": list(score), "iteration": self.iteration, **summary}
+            ckpt = self.save()
+            with atomic_path(self.run_dir / "best.pt") as tmp:
+                tmp.write_bytes(ckpt.read_bytes())
+        return summary
 
     def close(self) -> None:
         self.env.close()
@@ -210,6 +242,8 @@ class Distiller:
             while self.iteration < stop and not stop_requested:
                 t0 = time.perf_counter()
                 beta = cfg.beta(self.iteration)
+                for group in self.optimizer.param_groups:
+                    group["lr"] = cfg.learning_rate(self.iteration)
                 obs, stats = self.collect(obs, beta)
                 t1 = time.perf_counter()
                 loss = self.fit()
@@ -217,7 +251,10 @@ class Distiller:
                 self.iteration += 1
                 samples = cfg.n_envs * cfg.steps_per_iteration
                 row = {"iteration": self.iteration, "beta": beta, "bc_loss": loss, **stats, "samples": samples,
+                       "lr": self.optimizer.param_groups[0]["lr"],
                        "collect_samples_per_s": samples / (t1 - t0), "samples_per_s": samples / (t2 - t0)}
+                if cfg.validate_every and self.iteration % cfg.validate_every == 0 and self.validation:
+                    row.update({f"val_{k}": v for k, v in self.validate().items() if k != "clips"})
                 history.append(row)
                 for key, value in row.items():
                     if isinstance(value, (int, float)) and np.isfinite(value):

@@ -75,6 +75,23 @@ class ClipResult:
 
 
 @torch.no_grad()
+def control(controller, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarray, target_vel: np.ndarray,
+            sim_fk=None, target_fk=None) -> tuple[np.ndarray, np.ndarray]:
+    """One control step of a controller (learned policy: its mean action; or the model-based teacher)
+    driving the humanoid at ``qpos`` (76,), ``qvel`` (75,) towards ``target`` (76,) moving at
+    ``target_vel`` (75,; the teacher uses it, the policy sees only poses). ``sim_fk``/``target_fk``: the
+    FK of ``qpos``/``target`` (each (1, 24, 3), (1, 24, 4)) when known. Returns the PD targets (69,) and
+    the residual root force/torque (6,) in N, N m, as ``HumanoidSim.step`` takes them."""
+    if isinstance(controller, ComputedTorqueExpert):
+        action = controller.action(qpos, qvel, target, target_vel)[0]
+        return target[7:] + action[:NU], action[NU:]
+    obs = observation(torch.as_tensor(qpos[None]), torch.as_tensor(qvel[None]), torch.as_tensor(target[None]),
+                      sim_fk=sim_fk, target_fk=target_fk)
+    action = controller.mean(obs.float()).double().numpy()[0]
+    return target[7:] + action[:NU], action[NU:] * RESIDUAL_SCALE
+
+
+@torch.no_grad()
 def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = ()) -> ClipResult:
     """Run one clip through the controller in the simulator (see the module docstring), in a scene with
     ``objects`` (their positions and contacts with the humanoid are recorded per frame). ``policy`` is a
@@ -95,16 +112,9 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     ref_fk = reference_fk(ref)
     sim_fk = (ref_fk[0][:1], ref_fk[1][:1])  # the simulation starts in the reference pose
     for t in range(1, clip.num_frames):
-        if isinstance(policy, ComputedTorqueExpert):
-            action = policy.action(qpos, qvel, ref[t], 0.5 * (ref_vel[t - 1] + ref_vel[t]))[0]
-            residual = action[NU:]
-        else:
-            obs = observation(torch.as_tensor(qpos[None]), torch.as_tensor(qvel[None]),
-                              torch.as_tensor(ref[t][None]), sim_fk=sim_fk,
-                              target_fk=(ref_fk[0][t:t + 1], ref_fk[1][t:t + 1]))
-            action = policy.mean(obs.float()).double().numpy()[0]
-            residual = action[NU:] * RESIDUAL_SCALE
-        qpos, qvel = sim.step(ref[t, 7:] + action[:NU], residual)
+        pd, residual = control(policy, qpos, qvel, ref[t], 0.5 * (ref_vel[t - 1] + ref_vel[t]), sim_fk,
+                               (ref_fk[0][t:t + 1], ref_fk[1][t:t + 1]))
+        qpos, qvel = sim.step(pd, residual)
         force.append(float(np.linalg.norm(residual[:3])))
         if sim.diverged or not np.all(np.isfinite(qpos)):
             failed = True  # the rest of the clip keeps the last good pose, so the metrics stay defined
