@@ -178,9 +178,13 @@ def cmd_kin_train(args) -> None:
     """Supervised training of the kinematic policy (Alg. 1) on a folder of egocentric sequences."""
     from dataclasses import replace
 
+    import torch
+
     from kinpoly.kin.networks import NetworkConfig
     from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
 
+    if args.threads:
+        torch.set_num_threads(args.threads)
     config = None
     if not args.resume:
         network = NetworkConfig()
@@ -361,6 +365,67 @@ def _parse_object(spec: str, index: int = 0):
     return make_object(cls, (values[0], values[1], 0.0), quat, name=f"{cls}_{index}")
 
 
+SHIPPED_KIN = SHIPPED_UHC.parents[1] / "kin" / "kin_sl.pt"
+
+
+def _shipped(path: str | None, shipped: Path, what: str, train_hint: str) -> str:
+    if path:
+        return path
+    if not shipped.is_file():
+        raise KinpolyError(f"no {what} given and none shipped at {shipped}: pass one (train it with {train_hint})")
+    return str(shipped)
+
+
+def cmd_estimate(args) -> None:
+    """Camera trajectory (+ object) -> simulated full-body motion, by the kinematic policy and the controller."""
+    from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
+    from kinpoly.kin.supervised import load_policies
+    from kinpoly.motion.clip import MotionClip
+    from kinpoly.motion.io import save_motion
+    from kinpoly.scene.objects import make_object
+    from kinpoly.scene.sequence import load_sequence
+    from kinpoly.scene.trajectory_io import load_camera_trajectory
+    from kinpoly.uhc.evaluate import load_controller
+    from kinpoly.viz.render import render_mp4
+
+    import torch
+
+    torch.set_num_threads(1)  # one frame at a time: one core is fastest (and is what the FPS claims)
+    if bool(args.sequence) == bool(args.camera):
+        raise KinpolyError("give either --camera TRAJ (with --object for an object) or --sequence SEQ.npz")
+    seq = None
+    if args.sequence:
+        seq = load_sequence(args.sequence)
+        inputs = estimate_sequence_inputs(seq)
+    else:
+        inputs = {"camera": load_camera_trajectory(args.camera, fmt=args.camera_format).pose}
+        if args.object:
+            obj = _parse_object(args.object)
+            inputs.update(object_class=args.object.partition(":")[0], object_pose=np.r_[obj.pos, obj.quat])
+    init, step, _ = load_policies(_shipped(args.kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
+    controller = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
+    result = estimate(init, step, controller, **inputs, config=EstimateConfig(regulated=not args.post))
+    result.save(args.out)
+    report = {"output": args.out, "frames": result.num_frames, "resets": len(result.resets),
+              "fps": round(result.fps, 1)}
+    if seq is not None:
+        report.update({k: v for k, v in result_metrics(seq, result).items() if k not in report})
+    sim = MotionClip(result.sim_qpos, name="estimate (simulated)")
+    if args.bvh:
+        save_motion(sim, args.bvh)
+        report["bvh"] = args.bvh
+    if args.render:
+        clips = [seq.clip(), sim] if seq is not None else [sim]
+        objects, poses = (), ()
+        if result.object_pose is not None:
+            p = result.object_pose[0]
+            objects = (make_object(inputs["object_class"], pos=p[:3], quat=p[3:], size=inputs.get("object_size")),)
+            poses = (result.object_pose,)
+        render_mp4(clips, args.render, progress=not args.json, objects=objects, object_poses=poses)
+        report["video"] = args.render
+    _print(report, args.json)
+
+
 def cmd_demo(args) -> None:
     """Until the estimator lands: replay a real SAMP sit-down capture on the humanoid, to an MP4."""
     from kinpoly.motion.io import load_motion
@@ -492,6 +557,21 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--data", required=True, nargs="+", help="motion files or folders")
     sp.add_argument("--render", metavar="OUT.mp4", help="reference vs simulated video of the first clip")
 
+    sp = add(sub, "estimate", cmd_estimate, "estimate the wearer's simulated motion from a head-camera trajectory")
+    sp.add_argument("--camera", help="camera trajectory (TUM, Aria MPS CSV; see --camera-format)")
+    sp.add_argument("--camera-format", default="auto", help="auto, tum or aria")
+    sp.add_argument("--object", metavar="CLASS:x,y[,yaw]", help="the object of interest on the floor (chair, "
+                    "push_box, step_box, obstacle)")
+    sp.add_argument("--sequence", help="an egocentric sequence (its input camera and detected object; its "
+                    "ground truth gives the metrics)")
+    sp.add_argument("--out", required=True, help="result .npz (AMASS-style + kinematic motion, object, resets)")
+    sp.add_argument("--kin", help="kinematic policy checkpoint (default: the shipped checkpoints/kin/kin_sl.pt)")
+    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_mcp.pt)")
+    sp.add_argument("--post", action="store_true", help="the kinematic policy reads its own poses, the controller "
+                    "only follows (the paper's 'SL + controller as post-processing' ablation)")
+    sp.add_argument("--bvh", help="also write the simulated motion as BVH")
+    sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
+
     kin = sub.add_parser("kin", help="the kinematic policy").add_subparsers(dest="sub", required=True)
     sp = add(kin, "train", cmd_kin_train, "train the kinematic policy (checkpoints in --run; --resume)")
     sp.add_argument("--data", required=True, help="folder of egocentric training sequences (e.g. ego/train)")
@@ -503,6 +583,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")
     sp.add_argument("--batch", type=int, default=16, help="windows per update")
     sp.add_argument("--small", action="store_true", help="smaller networks than the paper's (GRU 256)")
+    sp.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's, all cores)")
     sp.add_argument("--seed", type=int, default=0)
 
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"

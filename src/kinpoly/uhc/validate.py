@@ -24,25 +24,34 @@ _BODY = {n: MUJOCO_NAMES.index(n) for n in ("Pelvis", "L_Hip", "R_Hip")}
 _FEET = [MUJOCO_NAMES.index(n) for n in ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")]
 
 
+def interaction_outcome(seq: EgoSequence, sim_qpos: np.ndarray, object_pos: np.ndarray | None,
+                        object_contact: np.ndarray | None, fell: bool) -> tuple[bool, float]:
+    """S_inter (the paper's rules, ``metrics.interaction``) of a simulated performance of ``seq``: its
+    humanoid qpos (T, 76), its object's positions (T, 3) and contacts with the humanoid's bodies (T, 24)
+    (None without an object), and whether it fell. Also returns the object's largest displacement (m)."""
+    measured: dict = {"fell": fell}
+    displacement = 0.0
+    if object_pos is not None:
+        touch = object_contact
+        measured.update(
+            pelvis_contact=touch[:, _BODY["Pelvis"]], left_hip_contact=touch[:, _BODY["L_Hip"]],
+            right_hip_contact=touch[:, _BODY["R_Hip"]], object_pos=object_pos,
+            root_z=sim_qpos[:, 2], foot_on_box=touch[:, _FEET].any(axis=1),
+            obstacle_contact=touch.any(axis=1), end_pos=sim_qpos[-1, :3],
+            gt_end_pos=np.asarray(seq.meta.get("end_pos", seq.qpos[-1, :3]), dtype=np.float64))
+        displacement = float(np.linalg.norm(object_pos - object_pos[0], axis=1).max())
+    return interaction_success(seq.action, **measured), displacement
+
+
 def validate_sequence(policy, seq: EgoSequence) -> dict:
     """``{"success", "tracked", "mpjpe_mm", "residual_force_mean", ...}`` of one sequence (module doc)."""
     obj = seq.scene_object()
     result = evaluate_clip(policy, seq.clip(), objects=() if obj is None else (obj,))
     fell = not result.success
-    measured: dict = {"fell": fell}
-    if obj is not None:
-        touch = result.object_contact[obj.name]
-        pos = result.object_pos[obj.name]
-        measured.update(
-            pelvis_contact=touch[:, _BODY["Pelvis"]], left_hip_contact=touch[:, _BODY["L_Hip"]],
-            right_hip_contact=touch[:, _BODY["R_Hip"]], object_pos=pos,
-            root_z=result.simulated.qpos[:, 2], foot_on_box=touch[:, _FEET].any(axis=1),
-            obstacle_contact=touch.any(axis=1), end_pos=result.simulated.qpos[-1, :3],
-            gt_end_pos=np.asarray(seq.meta.get("end_pos", seq.qpos[-1, :3]), dtype=np.float64))
-        displacement = float(np.linalg.norm(pos - pos[0], axis=1).max())
-    else:
-        displacement = 0.0
-    return {"success": interaction_success(seq.action, **measured), "tracked": not fell,
+    success, displacement = interaction_outcome(
+        seq, result.simulated.qpos, None if obj is None else result.object_pos[obj.name],
+        None if obj is None else result.object_contact[obj.name], fell)
+    return {"success": success, "tracked": not fell,
             "mpjpe_mm": round(result.mpjpe_mm, 2), "e_root": round(result.e_root, 4),
             "residual_force_mean": round(result.residual_force_mean, 2),
             "object_displacement_m": round(displacement, 4)}

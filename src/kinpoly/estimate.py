@@ -1,0 +1,271 @@
+"""Test time (paper Sec. 3.3): from a head-mounted camera trajectory and the object of interest to the
+wearer's simulated, physically plausible motion.
+
+The closed loop, one frame at a time and causal:
+
+1. ``pi_init`` reads the first ``K`` input frames (camera pose, detected object pose; ``K`` = the
+   policy's ``init_frames``, 1 s by default) and estimates the first pose; the simulated humanoid starts
+   there at rest, the object at its first detected pose.
+2. For each next frame, ``pi_step`` reads ``T_AC`` of the *simulated* pose (dynamics-regulated; with
+   ``regulated=False`` its own kinematic pose - the ablation "SL + controller as post-processing"), the
+   next camera and object pose, and ``T_finite`` turns its mean action into the next kinematic pose.
+3. The controller (the learned UHC, or the model-based teacher) drives the simulated humanoid towards
+   that pose for one 1/30 s control step; the object moves as the physics says.
+4. Fail-safe (EgoPose's, as the paper evaluates): when the mean joint-position distance between the
+   simulated and the kinematic pose exceeds ``failsafe_m``, the simulation is reset to the kinematic pose
+   (velocity from the last two kinematic poses); resets are counted and their frames listed.
+
+``StreamingEstimator`` is the loop with one ``push`` per camera frame (it returns the frames it could
+finish: none until ``K`` frames have arrived, then every frame up to the newest); ``estimate`` runs it
+over whole arrays. Results are written as AMASS-style npz (``EstimateResult.save``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from kinpoly.errors import KinpolyError
+from kinpoly.humanoid.fk import forward_kinematics
+from kinpoly.kin.context import DT, context, object_static
+from kinpoly.kin.integrate import t_finite
+from kinpoly.kin.networks import InitPolicy, StepPolicy
+from kinpoly.metrics import sequence_metrics
+from kinpoly.motion.amass import qpos_to_smpl_pose
+from kinpoly.motion.clip import MotionClip
+from kinpoly.motion.fileio import atomic_save_npz
+from kinpoly.scene.camera import head_camera_pose
+from kinpoly.scene.objects import make_object
+from kinpoly.scene.sequence import EgoSequence
+from kinpoly.sim.replay import kinematic_replay
+from kinpoly.sim.simulator import HumanoidSim
+from kinpoly.uhc.evaluate import control
+from kinpoly.uhc.expert import ComputedTorqueExpert
+from kinpoly.uhc.validate import interaction_outcome
+
+_IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class EstimateConfig:
+    regulated: bool = True  # pi_step reads the simulated pose (the paper); False: its own kinematic pose
+    failsafe_m: float = 0.5  # mean joint distance (m) between simulated and kinematic pose that resets
+
+
+@dataclass
+class EstimateResult:
+    """Per frame: simulated qpos (T, 76), kinematic qpos (T, 76), the object's simulated pose (T, 7) and
+    which humanoid bodies touch it (T, 24) (None without an object); the fail-safe resets' frames."""
+
+    sim_qpos: np.ndarray
+    kin_qpos: np.ndarray
+    object_class: str | None = None
+    object_pose: np.ndarray | None = None
+    object_contact: np.ndarray | None = None
+    resets: list[int] = field(default_factory=list)
+    seconds: float = 0.0  # wall time of the loop
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.sim_qpos)
+
+    @property
+    def fps(self) -> float:
+        return self.num_frames / self.seconds if self.seconds > 0 else float("nan")
+
+    def save(self, path) -> None:
+        """AMASS-style npz of the simulated motion (``poses`` (T, 72) axis-angle, ``trans`` (T, 3),
+        ``mocap_framerate``, ``gender`` neutral, ``betas`` zeros: the mean shape) plus ``kin_poses``/
+        ``kin_trans`` (the kinematic policy's motion), ``sim_qpos``/``kin_qpos`` (our qpos), the object's
+        pose and contacts, and ``meta`` (JSON: resets, object class, frames). Written atomically."""
+        poses, trans = qpos_to_smpl_pose(self.sim_qpos)
+        kin_poses, kin_trans = qpos_to_smpl_pose(self.kin_qpos)
+        arrays = {"poses": poses.reshape(len(poses), 72), "trans": trans, "mocap_framerate": np.float64(1.0 / DT),
+                  "gender": np.str_("neutral"), "betas": np.zeros(10), "surface_model_type": np.str_("smpl"),
+                  "kin_poses": kin_poses.reshape(len(kin_poses), 72), "kin_trans": kin_trans,
+                  "sim_qpos": self.sim_qpos, "kin_qpos": self.kin_qpos}
+        if self.object_pose is not None:
+            arrays.update(object_pose=self.object_pose, object_contact=self.object_contact)
+        meta = {"format": "kinpoly-estimate", "frames": self.num_frames, "resets": self.resets,
+                "object_class": self.object_class}
+        atomic_save_npz(path, **arrays, meta=np.str_(json.dumps(meta)))
+
+
+class StreamingEstimator:
+    """The closed loop of the module docstring, fed one camera frame at a time."""
+
+    def __init__(self, init_policy: InitPolicy, step_policy: StepPolicy, controller, object_class: str | None = None,
+                 object_size=None, config: EstimateConfig = EstimateConfig()):
+        self.init_policy, self.step_policy, self.controller = init_policy.eval(), step_policy.eval(), controller
+        self.config = config
+        self.object_class, self.object_size = object_class, object_size
+        static = object_static(object_class, object_size if object_class else None)
+        self._static = torch.as_tensor(np.asarray(static)[None], dtype=torch.float32)
+        self._camera: list[np.ndarray] = []
+        self._object: list[np.ndarray] = []
+        self.sim: HumanoidSim | None = None
+        self._hidden = None
+        self.sim_qpos: list[np.ndarray] = []
+        self.kin_qpos: list[np.ndarray] = []
+        self.object_pose: list[np.ndarray] = []
+        self.object_contact: list[np.ndarray] = []
+        self.resets: list[int] = []
+        self.seconds = 0.0
+
+    @property
+    def frames_done(self) -> int:
+        return len(self.sim_qpos)
+
+    def push(self, camera_pose, object_pose=None) -> int:
+        """Add one input frame (camera pose (7,) = position + wxyz quaternion, world, z up; the detected
+        object pose (7,) when there is an object). Returns how many frames are finished now."""
+        cam = np.asarray(camera_pose, dtype=np.float64).reshape(-1)
+        if cam.shape != (7,) or not np.all(np.isfinite(cam)):
+            raise KinpolyError(f"a camera pose must be 7 finite numbers (x y z qw qx qy qz), got {cam.shape}")
+        if self.object_class and object_pose is None:
+            raise KinpolyError(f"the scene has a {self.object_class}: each frame needs its detected pose")
+        obj = _IDENTITY_POSE if object_pose is None else np.array(object_pose, dtype=np.float64).reshape(7)
+        self._camera.append(cam)
+        self._object.append(obj)
+        start = time.perf_counter()
+        if self.sim is None and len(self._camera) >= self.init_policy.frames:
+            self._start()
+        if self.sim is not None:
+            while self.frames_done < len(self._camera):
+                self._step()
+        self.seconds += time.perf_counter() - start
+        return self.frames_done
+
+    def finish(self) -> EstimateResult:
+        """Finish every frame pushed so far (a sequence shorter than ``K`` frames starts from what there
+        is) and return the result."""
+        if not self._camera:
+            raise KinpolyError("no camera frames were given")
+        start = time.perf_counter()
+        if self.sim is None:
+            self._start()
+        while self.frames_done < len(self._camera):
+            self._step()
+        self.seconds += time.perf_counter() - start
+        has_obj = bool(self.object_class)
+        return EstimateResult(np.array(self.sim_qpos), np.array(self.kin_qpos), self.object_class,
+                              np.array(self.object_pose) if has_obj else None,
+                              np.array(self.object_contact) if has_obj else None, list(self.resets), self.seconds)
+
+    # -- the loop ---------------------------------------------------------------------------------
+    @torch.no_grad()
+    def _start(self) -> None:
+        cams = torch.as_tensor(np.array(self._camera)[None], dtype=torch.float32)
+        objs = torch.as_tensor(np.array(self._object)[None], dtype=torch.float32)
+        q0 = self.init_policy.qpos(cams, objs, self._static, DT)[0].double().numpy()
+        objects = ()
+        if self.object_class:
+            p = self._object[0]
+            objects = (make_object(self.object_class, pos=p[:3], quat=p[3:], size=self.object_size),)
+        if objects and isinstance(self.controller, ComputedTorqueExpert):
+            self.controller = ComputedTorqueExpert(self.controller.config, objects)  # plan with the object
+        self.sim = HumanoidSim(objects=objects)
+        self.sim.reset(q0)
+        self._hidden = self.step_policy.initial_hidden(1)
+        self._record(q0, q0)
+
+    @torch.no_grad()
+    def _step(self) -> None:
+        t = self.frames_done - 1  # the newest finished frame; this step makes t + 1
+        q_sim, q_kin_prev = self.sim.qpos, self.kin_qpos[-1]
+        q_in = q_sim if self.config.regulated else q_kin_prev
+        q = torch.as_tensor(q_in[None], dtype=torch.float32)
+        cam = torch.as_tensor(np.array(self._camera[t:t + 2]), dtype=torch.float32)
+        obj = torch.as_tensor(self._object[t + 1][None], dtype=torch.float32)
+        c = context(q, cam[:1], cam[1:], obj, self._static, DT)
+        action, self._hidden = self.step_policy.mean(c, self._hidden)
+        q_kin = t_finite(q.double(), action.double(), DT)[0].numpy()
+        target_vel = _velocity(q_kin_prev, q_kin)
+        pd, residual = control(self.controller, q_sim, self.sim.qvel, q_kin, target_vel)
+        self.sim.step(pd, residual)
+        q_next = self.sim.qpos
+        if self.sim.diverged or _joint_distance(q_next, q_kin) > self.config.failsafe_m:
+            self.resets.append(t + 1)
+            self.sim.reset(q_kin, target_vel, object_states=_object_states(self.sim))
+            q_next = self.sim.qpos
+        self._record(q_next, q_kin)
+
+    def _record(self, q_sim: np.ndarray, q_kin: np.ndarray) -> None:
+        self.sim_qpos.append(np.array(q_sim))
+        self.kin_qpos.append(np.array(q_kin))
+        if self.object_class:
+            name = self.sim.layout.object_names[0]
+            self.object_pose.append(np.concatenate([self.sim.object_positions()[0], self.sim.object_quaternions()[0]]))
+            self.object_contact.append(self.sim.contacts().objects[name])
+
+
+def _velocity(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """The humanoid velocity (75,) that moves ``q0`` to ``q1`` in one frame (root angular velocity in
+    the root's frame, as MuJoCo's free joint and ``MotionClip.qvel`` have it)."""
+    return MotionClip(np.stack([q0, q1]), fps=1.0 / DT).qvel()[0]
+
+
+def _object_states(sim: HumanoidSim) -> dict[str, np.ndarray]:
+    """Each free object's current state (13,): pose and velocity, to carry it over a fail-safe reset."""
+    d, lay = sim.data, sim.layout
+    return {name: np.concatenate([d.qpos[qa:qa + 7], d.qvel[da:da + 6]])
+            for name, qa, da in zip(lay.object_names, lay.object_qpos_adr, lay.object_dof_adr) if qa is not None}
+
+
+def _joint_distance(a: np.ndarray, b: np.ndarray) -> float:
+    pa, _ = forward_kinematics(torch.as_tensor(np.stack([a, b])))
+    return float(torch.linalg.norm(pa[0] - pa[1], dim=-1).mean())
+
+
+def estimate(init_policy: InitPolicy, step_policy: StepPolicy, controller, camera: np.ndarray,
+             object_class: str | None = None, object_size=None, object_pose: np.ndarray | None = None,
+             config: EstimateConfig = EstimateConfig()) -> EstimateResult:
+    """The closed loop over a whole input: camera poses (T, 7) and, with an object, its detected poses
+    (T, 7) (or one pose (7,) for a static object)."""
+    camera = np.asarray(camera, dtype=np.float64)
+    if camera.ndim != 2 or camera.shape[1] != 7 or len(camera) < 2:
+        raise KinpolyError(f"the camera trajectory must be (T >= 2, 7) poses, got {camera.shape}")
+    objects = None
+    if object_class:
+        if object_pose is None:
+            raise KinpolyError(f"a {object_class} needs its pose (--object-pose)")
+        objects = np.broadcast_to(np.asarray(object_pose, dtype=np.float64), (len(camera), 7))
+    est = StreamingEstimator(init_policy, step_policy, controller, object_class, object_size, config)
+    for t in range(len(camera)):
+        est.push(camera[t], None if objects is None else objects[t])
+    return est.finish()
+
+
+def estimate_sequence_inputs(seq: EgoSequence) -> dict:
+    """The estimator's inputs from an egocentric sequence: its input camera, object class/size and
+    detected object poses (keyword arguments of ``estimate``)."""
+    return {"camera": seq.head_pose_input, "object_class": seq.object_class or None,
+            "object_size": seq.object_size if seq.object_class else None,
+            "object_pose": seq.object_pose_input if seq.object_class else None}
+
+
+def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
+    """The paper's per-sequence metrics of an estimate against the sequence's ground truth: S_inter (a
+    sequence that needed a fail-safe reset counts as failed), E_root, E_mpjpe (mm), E_acc, FS and PT (mm,
+    on the simulated motion; PT by kinematic replay with the object at its first detected pose), E_cam,
+    and the resets."""
+    if result.num_frames != seq.num_frames:
+        raise KinpolyError(f"the estimate has {result.num_frames} frames, the sequence {seq.num_frames}", seq.path)
+    sim = MotionClip(result.sim_qpos, fps=seq.fps)
+    fell = bool(result.resets)
+    has_obj = result.object_pose is not None
+    success, _ = interaction_outcome(seq, result.sim_qpos, result.object_pose[:, :3] if has_obj else None,
+                                     result.object_contact if has_obj else None, fell)
+    objects = ()
+    if has_obj:
+        p = seq.object_pose_input[0]
+        objects = (make_object(seq.object_class, pos=p[:3], quat=p[3:], size=seq.object_size),)
+    replay = kinematic_replay(sim, objects)
+    row = sequence_metrics(result.sim_qpos, seq.qpos, sim.joint_positions(), seq.clip().joint_positions(),
+                           foot_pos=replay.toe_pos, depths=replay.penetration, action=seq.action,
+                           success=success, pred_cam=head_camera_pose(result.sim_qpos), gt_cam=seq.head_pose)
+    return {"sequence": seq.name, **row, "resets": len(result.resets), "fps": round(result.fps, 1)}

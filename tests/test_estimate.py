@@ -1,0 +1,104 @@
+"""The closed loop of test time: streaming equals whole-sequence runs, the fail-safe, outputs, the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from kinpoly.errors import KinpolyError
+from kinpoly.estimate import (EstimateConfig, StreamingEstimator, estimate, estimate_sequence_inputs,
+                              result_metrics)
+from kinpoly.kin.networks import NetworkConfig, build_policies
+from kinpoly.motion.fileio import load_npz
+from kinpoly.uhc.expert import ComputedTorqueExpert
+
+from test_kin_context import make_sequence
+
+TINY = NetworkConfig(step_hidden=16, step_mlp=(16,), init_hidden=16, init_mlp=(16,), init_frames=5)
+
+
+@pytest.fixture(scope="module")
+def policies():
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+    return build_policies(TINY)
+
+
+def test_streaming_matches_the_whole_sequence_run(policies):
+    seq = make_sequence(20, seed=0)
+    inputs = estimate_sequence_inputs(seq)
+    whole = estimate(*policies, ComputedTorqueExpert(), **inputs)
+    stream = StreamingEstimator(*policies, ComputedTorqueExpert(), inputs["object_class"], inputs["object_size"])
+    done = [stream.push(inputs["camera"][t], inputs["object_pose"][t]) for t in range(seq.num_frames)]
+    # causal: nothing until pi_init has its 5 frames, then every frame up to the newest
+    assert done[:4] == [0, 0, 0, 0] and done[4:] == list(range(5, 21))
+    result = stream.finish()
+    np.testing.assert_allclose(result.sim_qpos, whole.sim_qpos, atol=1e-9)
+    np.testing.assert_allclose(result.kin_qpos, whole.kin_qpos, atol=1e-9)
+    assert result.object_pose.shape == (20, 7) and result.object_contact.shape == (20, 24)
+
+
+def test_failsafe_resets_to_the_kinematic_pose_and_counts(policies):
+    seq = make_sequence(12, seed=1, with_object=False)
+    always = estimate(*policies, ComputedTorqueExpert(), **estimate_sequence_inputs(seq),
+                      config=EstimateConfig(failsafe_m=0.0))
+    assert always.resets == list(range(1, 12))
+    np.testing.assert_allclose(always.sim_qpos[1:], always.kin_qpos[1:], atol=1e-9)  # reset onto it
+    never = estimate(*policies, ComputedTorqueExpert(), **estimate_sequence_inputs(seq),
+                     config=EstimateConfig(failsafe_m=np.inf))
+    assert never.resets == [] and not np.allclose(never.sim_qpos[1:], never.kin_qpos[1:])
+
+
+def test_regulated_reads_the_simulated_pose_and_post_processing_does_not(policies):
+    seq = make_sequence(12, seed=2, with_object=False)
+    inputs = estimate_sequence_inputs(seq)
+    post = estimate(*policies, ComputedTorqueExpert(), **inputs, config=EstimateConfig(regulated=False))
+    regulated = estimate(*policies, ComputedTorqueExpert(), **inputs)
+    np.testing.assert_allclose(post.kin_qpos[0], regulated.kin_qpos[0])  # the same pi_init
+    assert not np.allclose(post.kin_qpos[2:], regulated.kin_qpos[2:])
+
+
+def test_result_saves_amass_style_and_metrics(policies, tmp_path):
+    seq = make_sequence(15, seed=3)
+    result = estimate(*policies, ComputedTorqueExpert(), **estimate_sequence_inputs(seq))
+    result.save(tmp_path / "out.npz")
+    data = load_npz(tmp_path / "out.npz")
+    assert data["poses"].shape == (15, 72) and data["trans"].shape == (15, 3)
+    assert data["kin_qpos"].shape == (15, 76) and float(data["mocap_framerate"]) == 30.0
+    assert json.loads(str(data["meta"]))["resets"] == result.resets
+    row = result_metrics(seq, result)
+    assert row["action"] == seq.action and row["mpjpe_mm"] > 0 and isinstance(row["s_inter"], bool)
+
+
+def test_bad_inputs_are_clear_errors(policies):
+    with pytest.raises(KinpolyError, match=r"\(T >= 2, 7\)"):
+        estimate(*policies, ComputedTorqueExpert(), np.zeros((5, 6)))
+    with pytest.raises(KinpolyError, match="needs its pose"):
+        estimate(*policies, ComputedTorqueExpert(), make_sequence(6).head_pose_input, object_class="chair")
+    stream = StreamingEstimator(*policies, ComputedTorqueExpert(), "push_box")
+    with pytest.raises(KinpolyError, match="detected pose"):
+        stream.push(np.r_[0, 0, 1.6, 1, 0, 0, 0])
+    with pytest.raises(KinpolyError, match="no camera frames"):
+        StreamingEstimator(*policies, ComputedTorqueExpert()).finish()
+
+
+def test_cli_estimate_on_a_sequence(policies, tmp_path, capsys):
+    from kinpoly.cli.main import main
+    from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
+    from kinpoly.scene.sequence import save_sequence
+
+    seq = make_sequence(14, seed=4)
+    save_sequence(seq, tmp_path / "seq.npz")
+    trainer = SupervisedTrainer([seq], tmp_path / "kin", SLConfig(window_min=6, window_max=8, batch_size=1,
+                                                                  iterations=1, network=TINY), progress=False)
+    trainer.train()
+    out = tmp_path / "res.npz"
+    assert main(["estimate", "--sequence", str(tmp_path / "seq.npz"), "--out", str(out), "--kin",
+                 str(tmp_path / "kin"), "--uhc", "expert", "--bvh", str(tmp_path / "res.bvh"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["frames"] == 14 and out.is_file() and (tmp_path / "res.bvh").is_file()
+    assert {"s_inter", "mpjpe_mm", "e_root", "pt_mm", "fs_mm", "resets", "fps"} <= set(report)
+    assert main(["estimate", "--out", str(out), "--kin", str(tmp_path / "kin")]) == 2  # no input given
