@@ -170,18 +170,18 @@ def test_console_script_help():
     assert res.returncode == 2 and res.stderr.startswith("error: ") and "Traceback" not in res.stderr
 
 
-def test_demo_renders_the_sit_down_window(capsys, tmp_path, data_dir):
-    code = main(["demo", "--data", str(data_dir), "--out", str(tmp_path), "--seconds", "1",
-                 "--width", "160", "--height", "120", "--json"])
+def test_demo_estimates_the_built_in_sequence_with_the_shipped_weights(capsys, tmp_path):
+    code = main(["demo", "--out", str(tmp_path), "--width", "160", "--height", "120", "--json"])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["frames"] == 30 and out["object_class"] == "chair"
+    assert out["frames"] == 165 and out["action"] == "avoid" and out["synthetic"] is True
+    assert np.isfinite(out["mpjpe_mm"]) and isinstance(out["s_inter"], bool) and out["resets"] >= 0
     video = Path(out["video"])
-    assert video.parent == tmp_path and video.stat().st_size > 1000
+    assert video.parent == tmp_path and video.stat().st_size > 1000 and Path(out["result"]).is_file()
 
 
-def test_demo_without_data_exits_2(capsys, tmp_path):
-    code = main(["demo", "--data", str(tmp_path / "nowhere"), "--out", str(tmp_path), "--json"])
+def test_demo_with_a_missing_sequence_exits_2(capsys, tmp_path):
+    code = main(["demo", "--sequence", str(tmp_path / "nowhere.npz"), "--out", str(tmp_path), "--json"])
     assert code == 2
     err = capsys.readouterr().err
     assert err.startswith("error:") and "nowhere" in err and "Traceback" not in err

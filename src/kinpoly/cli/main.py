@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -23,18 +22,6 @@ def _print(result: dict, as_json: bool) -> None:
     else:
         for key, value in result.items():
             print(f"{key:>14}: {value}")
-
-
-def default_data_dir() -> Path:
-    """``$KINPOLY_DATA``, else ``../shared/data`` from the working directory or from this checkout."""
-    env = os.environ.get("KINPOLY_DATA")
-    candidates = [Path(env)] if env else []
-    candidates += [Path.cwd().parent / "shared" / "data", Path(__file__).resolve().parents[4] / "shared" / "data"]
-    for c in candidates:
-        if c.is_dir():
-            return c
-    raise KinpolyError("no motion data found: set KINPOLY_DATA or pass --data (the README says where "
-                       "to get the Bandai, SAMP and AMASS data)")
 
 
 # -- humanoid ----------------------------------------------------------------------------------
@@ -201,17 +188,28 @@ def cmd_kin_train(args) -> None:
             "frames_per_s": last.get("frames_per_s")}, args.json)
 
 
+def cmd_kin_export(args) -> None:
+    """The kinematic policy of a run as a small fp16 file (for checkpoints/kin/)."""
+    from kinpoly.kin.supervised import export_policies
+
+    out = export_policies(args.checkpoint, args.out, **_metrics_extra(args.metrics))
+    _print({"output": str(out), "bytes": out.stat().st_size}, args.json)
+
+
+def _metrics_extra(path: str | None) -> dict:
+    if not path:
+        return {}
+    try:
+        return {"metrics": json.loads(Path(path).read_text())}
+    except (OSError, json.JSONDecodeError) as exc:
+        raise KinpolyError(f"cannot read metrics JSON ({exc})", path) from None
+
+
 def cmd_uhc_export(args) -> None:
     """The networks of a run as a small fp16 file (for shipping in checkpoints/ and evaluation)."""
     from kinpoly.uhc.train import export_weights
 
-    extra = {}
-    if args.metrics:
-        try:
-            extra["metrics"] = json.loads(Path(args.metrics).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise KinpolyError(f"cannot read metrics JSON ({exc})", args.metrics) from None
-    out = export_weights(args.checkpoint, args.out, **extra)
+    out = export_weights(args.checkpoint, args.out, **_metrics_extra(args.metrics))
     _print({"output": str(out), "bytes": out.stat().st_size}, args.json)
 
 
@@ -329,8 +327,7 @@ def cmd_render(args) -> None:
             clips.append(seq.clip())
             if seq.object_class and not objects:
                 objects.append(seq.scene_object())
-                moves = np.ptp(seq.object_pose, axis=0).max() > 1e-9  # static objects keep their pose
-                object_poses.append(seq.object_pose if moves else None)
+                object_poses.append(_moving(seq.object_pose))
         else:
             clips.append(load_motion(path))
     extra = [_parse_object(spec, i) for i, spec in enumerate(args.object or ())]
@@ -338,6 +335,12 @@ def cmd_render(args) -> None:
                      progress=not args.json, objects=tuple(objects + extra),
                      object_poses=tuple(object_poses + [None] * len(extra)))
     _print({"output": str(out), "frames": max(c.num_frames for c in clips)}, args.json)
+
+
+def _moving(poses: np.ndarray) -> np.ndarray | None:
+    """An object's per-frame poses (T, 7) for rendering, or None when it never moves (static objects
+    keep their model pose)."""
+    return poses if np.ptp(poses, axis=0).max() > 1e-9 else None
 
 
 def _npz_format(path: str) -> str:
@@ -420,38 +423,42 @@ def cmd_estimate(args) -> None:
         if result.object_pose is not None:
             p = result.object_pose[0]
             objects = (make_object(inputs["object_class"], pos=p[:3], quat=p[3:], size=inputs.get("object_size")),)
-            poses = (result.object_pose,)
+            poses = (_moving(result.object_pose),)
         render_mp4(clips, args.render, progress=not args.json, objects=objects, object_poses=poses)
         report["video"] = args.render
     _print(report, args.json)
 
 
+DEMO_SEQUENCE = Path(__file__).resolve().parents[1] / "data" / "demo_avoid.npz"
+
+
 def cmd_demo(args) -> None:
-    """Until the estimator lands: replay a real SAMP sit-down capture on the humanoid, to an MP4."""
-    from kinpoly.motion.io import load_motion
+    """The main job on built-in inputs: the demo sequence's camera (and obstacle) -> estimate -> metrics,
+    result npz and an MP4 of ground truth beside the estimate."""
+    from kinpoly.estimate import estimate, estimate_sequence_inputs, result_metrics
+    from kinpoly.kin.supervised import load_policies
+    from kinpoly.motion.clip import MotionClip
+    from kinpoly.scene.sequence import load_sequence
+    from kinpoly.uhc.evaluate import load_controller
     from kinpoly.viz.render import render_mp4
 
-    data = Path(args.data) if args.data else default_data_dir()
-    src = data / "samp" / "chair_mo001.npz"
-    clip = load_motion(src)
-    start, stop = _sit_window(clip, args.seconds)
-    clip = clip.trimmed(start, stop)
-    out = Path(args.out) / "demo_replay.mp4"
-    render_mp4([clip], out, width=args.width, height=args.height, progress=not args.json)
-    result = {"clip": str(src), "frames": clip.num_frames, "fps": clip.fps,
-              "object_class": clip.meta.get("object_class"), "lowest_foot_z_m":
-              round(float(clip.foot_lowest_z()[0]), 4), "video": str(out)}
-    _print(result, args.json)
+    import torch
 
-
-def _sit_window(clip, max_seconds: float) -> tuple[int, int]:
-    """Frames from 4 s before the pelvis drops to sitting height until 2 s after it rises again."""
-    z = clip.qpos[:, 2]
-    seated = np.flatnonzero(z < 0.5 * (np.median(z) + z.min()))
-    lo, hi = clip.meta.get("valid_range", [0, clip.num_frames])
-    if len(seated):
-        lo, hi = max(lo, seated[0] - int(4 * clip.fps)), min(hi, seated[-1] + int(2 * clip.fps))
-    return int(lo), int(min(hi, lo + max_seconds * clip.fps))
+    torch.set_num_threads(1)
+    seq = load_sequence(args.sequence or DEMO_SEQUENCE)
+    init, step, _ = load_policies(_shipped(args.kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
+    controller = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
+    result = estimate(init, step, controller, **estimate_sequence_inputs(seq))
+    out = Path(args.out)
+    result.save(out / "demo_estimate.npz")
+    video = out / "demo_estimate.mp4"
+    objects = (seq.scene_object(),) if seq.object_class else ()
+    poses = (_moving(result.object_pose),) if seq.object_class else ()
+    render_mp4([seq.clip(), MotionClip(result.sim_qpos, name="estimate")], video, width=args.width,
+               height=args.height, progress=not args.json, objects=objects, object_poses=poses)
+    report = {"sequence": str(args.sequence or DEMO_SEQUENCE), "synthetic": seq.synthetic,
+              **result_metrics(seq, result), "result": str(out / "demo_estimate.npz"), "video": str(video)}
+    _print(report, args.json)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -586,6 +593,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's, all cores)")
     sp.add_argument("--seed", type=int, default=0)
 
+    sp = add(kin, "export", cmd_kin_export, "write a run's kinematic policy as a small fp16 file")
+    sp.add_argument("checkpoint", help="checkpoint.pt or its run folder")
+    sp.add_argument("out", help="output .pt")
+    sp.add_argument("--metrics", help="a JSON file of the metrics it reached, stored beside the weights")
+
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
                          ).add_subparsers(dest="sub", required=True)
     sp = add(dat, "import-kinpoly", cmd_data_import_kinpoly, "convert the Kin_poly MoCap dataset (pickle + meta YAML)")
@@ -620,10 +632,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--width", type=int, default=640)
     sp.add_argument("--height", type=int, default=480)
 
-    sp = add(sub, "demo", cmd_demo, "the main job on built-in defaults")
-    sp.add_argument("--data", help="data folder (default $KINPOLY_DATA or ../shared/data)")
+    sp = add(sub, "demo", cmd_demo, "the main job on built-in defaults: estimate the demo sequence, print metrics, "
+             "write an MP4")
+    sp.add_argument("--sequence", help="another egocentric sequence instead of the built-in one")
+    sp.add_argument("--kin", help="kinematic policy checkpoint (default: the shipped one)")
+    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped one)")
     sp.add_argument("--out", default="out", help="output folder")
-    sp.add_argument("--seconds", type=float, default=20.0, help="longest video")
     sp.add_argument("--width", type=int, default=640)
     sp.add_argument("--height", type=int, default=480)
     return p

@@ -41,7 +41,7 @@ from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
-from kinpoly.training import StopOnTerm
+from kinpoly.training import StopOnTerm, float_state, half_parameters
 
 __all__ = [
     "LOSS_TERMS",
@@ -403,9 +403,25 @@ def load_policies(checkpoint: str | Path) -> tuple[InitPolicy, StepPolicy, SLCon
     saved = _load_checkpoint(path)
     cfg = config_from_dict(saved["config"])
     init_policy, step_policy = build_policies(cfg.network)
-    init_policy.load_state_dict(saved["init_policy"])
-    step_policy.load_state_dict(saved["step_policy"])
+    init_policy.load_state_dict(float_state(saved["init_policy"]))
+    step_policy.load_state_dict(float_state(saved["step_policy"]))
     return init_policy.eval(), step_policy.eval(), cfg
+
+
+def export_policies(checkpoint: str | Path, out: str | Path, **extra) -> Path:
+    """The two networks of a training checkpoint (or run folder) as a small file: config, step, parameters
+    in fp16 (normalizer statistics kept), no optimizer state, plus ``extra`` (e.g. the metrics it
+    reached). ``load_policies`` reads it."""
+    path = Path(checkpoint)
+    saved = _load_checkpoint(path / "checkpoint.pt" if path.is_dir() else path)
+    init_policy, step_policy = build_policies(config_from_dict(saved["config"]).network)
+    payload = {"format": "kinpoly-kin-sl", "config": saved["config"], "step": saved["step"],
+               "init_policy": half_parameters(saved["init_policy"], {k for k, _ in init_policy.named_parameters()}),
+               "step_policy": half_parameters(saved["step_policy"], {k for k, _ in step_policy.named_parameters()}),
+               **extra}
+    with atomic_path(out) as tmp:
+        torch.save(payload, tmp)
+    return Path(out)
 
 
 def _sequences(data: str | Path | Sequence[EgoSequence]) -> list[EgoSequence]:

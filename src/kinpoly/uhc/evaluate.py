@@ -21,7 +21,8 @@ from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc.env import NU, RESIDUAL_SCALE, reference_fk
 from kinpoly.uhc.expert import ComputedTorqueExpert
 from kinpoly.uhc.observation import observation
-from kinpoly.uhc.train import build_networks, config_from_dict, float_state
+from kinpoly.training import float_state
+from kinpoly.uhc.train import build_networks, config_from_dict
 
 FAIL_DEVIATION_M = 0.5
 

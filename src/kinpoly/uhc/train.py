@@ -28,7 +28,7 @@ from kinpoly.motion.fileio import atomic_path
 from kinpoly.rl.networks import GaussianPolicy, MCPMean, MLPMean, RunningNorm, ValueNet
 from kinpoly.rl.ppo import PPO, PPOConfig
 from kinpoly.rl.rollout import collect
-from kinpoly.training import StopOnTerm
+from kinpoly.training import StopOnTerm, float_state, half_parameters
 from kinpoly.uhc.env import ACT_DIM, EnvConfig, ReferenceMotions, VecImitationEnv
 from kinpoly.uhc.observation import OBS_DIM, observation
 
@@ -86,11 +86,6 @@ def build_networks(cfg: PolicyConfig) -> tuple[GaussianPolicy, ValueNet, Running
     return GaussianPolicy(mean, ACT_DIM, cfg.std, obs_norm=norm), ValueNet(OBS_DIM, cfg.value_hidden, obs_norm=norm), norm
 
 
-def _half(state: dict, params: set[str]) -> dict:
-    """A state dict with its parameters (not its buffers: normalizer counts overflow fp16) in fp16."""
-    return {k: v.half() if k in params else v for k, v in state.items()}
-
-
 def export_weights(checkpoint: str | Path, out: str | Path, **extra) -> Path:
     """Write the networks of a training checkpoint (or run folder) as a small file for shipping and
     evaluation: config, iteration, policy and value parameters in fp16 (normalizer statistics kept in
@@ -104,16 +99,11 @@ def export_weights(checkpoint: str | Path, out: str | Path, **extra) -> Path:
     config = config_from_dict(saved["config"])
     policy, value, _ = build_networks(config.policy)
     payload = {"config": saved["config"], "iteration": saved["iteration"], "format": "kinpoly-uhc-weights",
-               "policy": _half(saved["policy"], {k for k, _ in policy.named_parameters()}),
-               "value": _half(saved["value"], {k for k, _ in value.named_parameters()}), **extra}
+               "policy": half_parameters(saved["policy"], {k for k, _ in policy.named_parameters()}),
+               "value": half_parameters(saved["value"], {k for k, _ in value.named_parameters()}), **extra}
     with atomic_path(out) as tmp:
         torch.save(payload, tmp)
     return Path(out)
-
-
-def float_state(state: dict) -> dict:
-    """fp16 tensors of a state dict back to fp32 (shipped weights are stored in fp16)."""
-    return {k: v.float() if v.dtype == torch.float16 else v for k, v in state.items()}
 
 
 def _set_start_probabilities(env: VecImitationEnv, probabilities: np.ndarray) -> None:
