@@ -268,4 +268,5 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     row = sequence_metrics(result.sim_qpos, seq.qpos, sim.joint_positions(), seq.clip().joint_positions(),
                            foot_pos=replay.toe_pos, depths=replay.penetration, action=seq.action,
                            success=success, pred_cam=head_camera_pose(result.sim_qpos), gt_cam=seq.head_pose)
-    return {"sequence": seq.name, **row, "resets": len(result.resets), "fps": round(result.fps, 1)}
+    return {"sequence": seq.name, "frames": result.num_frames, **row, "resets": len(result.resets),
+            "fps": round(result.fps, 1)}
