@@ -9,6 +9,9 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
   0 over ``expert_decay_iterations``) and the policy's mean action (plus ``action_noise``) otherwise;
   every visited state is labelled with the expert's action (DAgger: the states come more and more from
   the learner's own mistakes, the labels always from the teacher).
+- Start frames are drawn more often where the reference moves fast (``speed_weight``): locomotion is
+  where a policy that mimics the teacher goes wrong (it leans on the residual force instead of the
+  feet), and standing clips dominate the data.
 - Labels go to a ring buffer of ``buffer_size`` samples; ``updates_per_iteration`` Adam steps on
   minibatches minimise the Huber loss (squared below 1 action unit, linear above: rare large residual
   forces do not swamp the hinge targets) of the policy mean (normalised observations; the normaliser is
@@ -53,6 +56,7 @@ class DistillConfig:
     iterations: int = 400
     expert_decay_iterations: int = 20  # beta falls from 1 to 0 over these
     action_noise: float = 0.0  # std of Gaussian noise on the executed policy actions
+    speed_weight: float = 4.0  # start frames drawn with probability ∝ 1 + this * root speed (m/s, ≤ 2)
     buffer_size: int = 300_000
     batch_size: int = 512
     updates_per_iteration: int = 64
@@ -137,6 +141,10 @@ class Distiller:
             self.iteration = int(saved["iteration"])
         self.rng = np.random.default_rng(cfg.seed + self.iteration)
         self.env = VecImitationEnv(clips, cfg.n_envs, cfg.env, seed=cfg.seed + self.iteration)
+        refs = self.env.refs
+        speed = np.linalg.norm(refs.qvel[refs.start_frames, :2], axis=1)
+        weight = 1.0 + cfg.speed_weight * np.clip(speed, 0.0, 2.0)
+        refs.probabilities = weight / weight.sum()
         self.expert = ComputedTorqueExpert(cfg.expert)
         self.buffer = ReplayBuffer(cfg.buffer_size)
         pick = np.random.default_rng(cfg.seed).permutation(len(clips))[:cfg.validation_clips]
