@@ -185,14 +185,20 @@ class StreamingEstimator:
         action, self._hidden = self.step_policy.mean(c, self._hidden)
         q_kin = t_finite(q.double(), action.double(), DT)[0].numpy()
         target_vel = _velocity(q_kin_prev, q_kin)
-        pd, residual = control(self.controller, q_sim, self.sim.qvel, q_kin, target_vel)
+        kin_fk = forward_kinematics(torch.as_tensor(q_kin[None]))
+        pd, residual = control(self.controller, q_sim, self.sim.qvel, q_kin, target_vel, self._sim_fk(), kin_fk)
         self.sim.step(pd, residual)
         q_next = self.sim.qpos
-        if self.sim.diverged or _joint_distance(q_next, q_kin) > self.config.failsafe_m:
+        distance = np.linalg.norm(self.sim.body_positions() - kin_fk[0][0].numpy(), axis=-1).mean()
+        if self.sim.diverged or not distance <= self.config.failsafe_m:
             self.resets.append(t + 1)
             self.sim.reset(q_kin, target_vel, object_states=_object_states(self.sim))
             q_next = self.sim.qpos
         self._record(q_next, q_kin)
+
+    def _sim_fk(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The simulated humanoid's body positions (1, 24, 3) and quaternions (1, 24, 4), from MuJoCo."""
+        return (torch.as_tensor(self.sim.body_positions()[None]), torch.as_tensor(self.sim.body_quaternions()[None]))
 
     def _record(self, q_sim: np.ndarray, q_kin: np.ndarray) -> None:
         self.sim_qpos.append(np.array(q_sim))
@@ -214,11 +220,6 @@ def _object_states(sim: HumanoidSim) -> dict[str, np.ndarray]:
     d, lay = sim.data, sim.layout
     return {name: np.concatenate([d.qpos[qa:qa + 7], d.qvel[da:da + 6]])
             for name, qa, da in zip(lay.object_names, lay.object_qpos_adr, lay.object_dof_adr) if qa is not None}
-
-
-def _joint_distance(a: np.ndarray, b: np.ndarray) -> float:
-    pa, _ = forward_kinematics(torch.as_tensor(np.stack([a, b])))
-    return float(torch.linalg.norm(pa[0] - pa[1], dim=-1).mean())
 
 
 def estimate(init_policy: InitPolicy, step_policy: StepPolicy, controller, camera: np.ndarray,
