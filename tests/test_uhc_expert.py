@@ -139,3 +139,21 @@ def test_distill_run_has_a_training_curve(tmp_path):
     assert load_policy(run / "best.pt") is not None and d.best["iteration"] in (1, 2)
     out = plot_training_curve(run, tmp_path / "curve.png")
     assert out.stat().st_size > 1000
+
+
+def test_ppo_fine_tuning_starts_from_a_distilled_checkpoint(tmp_path):
+    from kinpoly.uhc.train import Trainer
+
+    from test_uhc_train import _tiny_config
+
+    torch.set_num_threads(1)
+    clips = [_swaying_clip(30)]
+    d = Distiller(clips, tmp_path / "dagger", _tiny(1), progress=False)
+    d.train()
+    d.close()
+    saved = torch.load(tmp_path / "dagger" / "checkpoint.pt", weights_only=False)
+    ppo = Trainer(clips, tmp_path / "ppo", _tiny_config(2), progress=False, init=tmp_path / "dagger" / "checkpoint.pt")
+    for k, v in ppo.policy.state_dict().items():
+        assert torch.equal(v, saved["policy"][k])
+    assert [h["iteration"] for h in ppo.train()] == [2]  # continues the count of the distilled run
+    ppo.close()
