@@ -102,3 +102,15 @@ def test_cli_estimate_on_a_sequence(policies, tmp_path, capsys):
     assert report["frames"] == 14 and out.is_file() and (tmp_path / "res.bvh").is_file()
     assert {"s_inter", "mpjpe_mm", "e_root", "pt_mm", "fs_mm", "resets", "fps"} <= set(report)
     assert main(["estimate", "--out", str(out), "--kin", str(tmp_path / "kin")]) == 2  # no input given
+
+
+def test_a_fall_resets_and_fails_s_inter(policies):
+    seq = make_sequence(10, seed=5, with_object=False)
+    # a "fall height" above the standing pelvis: every simulated frame counts as fallen
+    result = estimate(*policies, ComputedTorqueExpert(), **estimate_sequence_inputs(seq),
+                      config=EstimateConfig(failsafe_m=np.inf, fall_height=5.0))
+    assert result.resets == list(range(1, 10))
+    fallen = estimate(*policies, ComputedTorqueExpert(), **estimate_sequence_inputs(seq),
+                      config=EstimateConfig(failsafe_m=np.inf, fall_height=-1.0))
+    fallen.sim_qpos[5, 2] = 0.1  # as if the pelvis had hit the floor
+    assert fallen.resets == [] and result_metrics(seq, fallen)["s_inter"] is False

@@ -12,8 +12,10 @@ The closed loop, one frame at a time and causal:
 3. The controller (the learned UHC, or the model-based teacher) drives the simulated humanoid towards
    that pose for one 1/30 s control step; the object moves as the physics says.
 4. Fail-safe (EgoPose's, as the paper evaluates): when the mean joint-position distance between the
-   simulated and the kinematic pose exceeds ``failsafe_m``, the simulation is reset to the kinematic pose
-   (velocity from the last two kinematic poses); resets are counted and their frames listed.
+   simulated and the kinematic pose exceeds ``failsafe_m``, or the simulated pelvis drops below
+   ``fall_height`` (with ``regulated`` the kinematic pose follows the simulated one, so a fall alone would
+   not separate them), the simulation is reset to the kinematic pose (velocity from the last two
+   kinematic poses); resets are counted and their frames listed.
 
 ``StreamingEstimator`` is the loop with one ``push`` per camera frame (it returns the frames it could
 finish: none until ``K`` frames have arrived, then every frame up to the newest); ``estimate`` runs it
@@ -42,7 +44,7 @@ from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence
 from kinpoly.sim.replay import kinematic_replay
-from kinpoly.sim.simulator import HumanoidSim
+from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim
 from kinpoly.uhc.evaluate import control
 from kinpoly.uhc.expert import ComputedTorqueExpert
 from kinpoly.uhc.validate import interaction_outcome
@@ -54,6 +56,7 @@ _IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 class EstimateConfig:
     regulated: bool = True  # pi_step reads the simulated pose (the paper); False: its own kinematic pose
     failsafe_m: float = 0.5  # mean joint distance (m) between simulated and kinematic pose that resets
+    fall_height: float = FALL_PELVIS_HEIGHT  # a simulated pelvis below this (m) is a fall: it resets too
 
 
 @dataclass
@@ -190,7 +193,8 @@ class StreamingEstimator:
         self.sim.step(pd, residual)
         q_next = self.sim.qpos
         distance = np.linalg.norm(self.sim.body_positions() - kin_fk[0][0].numpy(), axis=-1).mean()
-        if self.sim.diverged or not distance <= self.config.failsafe_m:
+        fallen = q_next[2] < self.config.fall_height
+        if self.sim.diverged or fallen or not distance <= self.config.failsafe_m:
             self.resets.append(t + 1)
             self.sim.reset(q_kin, target_vel, object_states=_object_states(self.sim))
             q_next = self.sim.qpos
@@ -251,13 +255,14 @@ def estimate_sequence_inputs(seq: EgoSequence) -> dict:
 
 def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     """The paper's per-sequence metrics of an estimate against the sequence's ground truth: S_inter (a
-    sequence that needed a fail-safe reset counts as failed), E_root, E_mpjpe (mm), E_acc, FS and PT (mm,
+    sequence that needed a fail-safe reset, or whose simulated pelvis ever dropped below 0.3 m, counts
+    as failed), E_root, E_mpjpe (mm), E_acc, FS and PT (mm,
     on the simulated motion; PT by kinematic replay with the object at its first detected pose), E_cam,
     and the resets."""
     if result.num_frames != seq.num_frames:
         raise KinpolyError(f"the estimate has {result.num_frames} frames, the sequence {seq.num_frames}", seq.path)
     sim = MotionClip(result.sim_qpos, fps=seq.fps)
-    fell = bool(result.resets)
+    fell = bool(result.resets) or bool(np.any(result.sim_qpos[:, 2] < FALL_PELVIS_HEIGHT))
     has_obj = result.object_pose is not None
     success, _ = interaction_outcome(seq, result.sim_qpos, result.object_pose[:, :3] if has_obj else None,
                                      result.object_contact if has_obj else None, fell)

@@ -1,9 +1,12 @@
-"""What the trainers share: stopping cleanly on SIGTERM, and fp16 weights for shipping."""
+"""What the trainers share: the loop's bookkeeping (TensorBoard, progress bar, periodic checkpoints, time
+limit, stopping cleanly on SIGTERM) and fp16 weights for shipping."""
 
 from __future__ import annotations
 
+import math
 import signal
 import threading
+import time
 
 import torch
 
@@ -37,3 +40,58 @@ def half_parameters(state: dict, params: set[str]) -> dict:
 def float_state(state: dict) -> dict:
     """fp16 tensors of a state dict back to fp32 (shipped weights are stored in fp16)."""
     return {k: v.float() if v.dtype == torch.float16 else v for k, v in state.items()}
+
+
+class TrainingLoop:
+    """The bookkeeping around every trainer's update loop, as a context manager.
+
+    ``running()`` is true until ``stop`` updates in all, ``max_minutes`` of wall time or a SIGTERM;
+    ``record(step, row, **postfix)`` writes the row's finite numbers to TensorBoard as ``<prefix>/<key>``,
+    advances the progress bar and saves a checkpoint (``save()``) every ``checkpoint_minutes``; leaving
+    the block (normally or by an exception) restores the signal handler, closes the log and saves once
+    more. ``history`` keeps every recorded row.
+    """
+
+    def __init__(self, run_dir, prefix: str, save, done: int, stop: int, checkpoint_minutes: float,
+                 max_minutes: float | None = None, progress: bool = True, desc: str = "train", unit: str = "it"):
+        self.run_dir, self.prefix, self.save = run_dir, prefix, save
+        self.done, self.stop = done, stop
+        self.checkpoint_s = 60.0 * checkpoint_minutes
+        self.max_s = None if max_minutes is None else 60.0 * max_minutes
+        self.progress, self.desc, self.unit = progress, desc, unit
+        self.history: list[dict] = []
+
+    def __enter__(self) -> "TrainingLoop":
+        from torch.utils.tensorboard import SummaryWriter
+        from tqdm import tqdm
+
+        self.writer = SummaryWriter(str(self.run_dir / "tb"))
+        self.bar = tqdm(total=max(0, self.stop - self.done), desc=self.desc, unit=self.unit,
+                        disable=not self.progress)
+        self.start = self.last_save = time.perf_counter()
+        self.stop_requested = StopOnTerm()
+        self.timed_out = False
+        return self
+
+    def running(self) -> bool:
+        return self.done < self.stop and not self.stop_requested and not self.timed_out
+
+    def record(self, step: int, row: dict, **postfix) -> None:
+        self.done = step
+        self.history.append(row)
+        for key, value in row.items():
+            if key != "step" and isinstance(value, (int, float)) and math.isfinite(value):
+                self.writer.add_scalar(f"{self.prefix}/{key}", value, step)
+        self.bar.update(1)
+        self.bar.set_postfix(**postfix)
+        now = time.perf_counter()
+        if now - self.last_save > self.checkpoint_s:
+            self.save()
+            self.last_save = now
+        self.timed_out = self.max_s is not None and now - self.start > self.max_s
+
+    def __exit__(self, *exc) -> None:
+        self.stop_requested.restore()
+        self.bar.close()
+        self.writer.close()
+        self.save()

@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
@@ -41,7 +40,7 @@ from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
-from kinpoly.training import StopOnTerm, float_state, half_parameters
+from kinpoly.training import TrainingLoop, float_state, half_parameters
 
 __all__ = [
     "LOSS_TERMS",
@@ -518,35 +517,13 @@ class SupervisedTrainer:
     def train(self, iterations: int | None = None, max_minutes: float | None = None) -> list[dict]:
         """Update until ``config.iterations`` steps in all (or ``iterations`` more, or ``max_minutes``);
         saves a checkpoint every ``checkpoint_minutes`` and at the end. Returns one stats dict per step."""
-        from torch.utils.tensorboard import SummaryWriter
-
         cfg = self.config
         stop = cfg.iterations if iterations is None else min(cfg.iterations, self.step + iterations)
-        writer = SummaryWriter(str(self.run_dir / "tb"))
-        history = []
-        start = last_save = time.perf_counter()
-        bar = tqdm(total=max(0, stop - self.step), desc="kin sl", unit="step", disable=not self.progress)
         self.init_policy.train()
         self.step_policy.train()
-        stop_requested = StopOnTerm()
-        try:
-            while self.step < stop and not stop_requested:
+        with TrainingLoop(self.run_dir, "kin_sl", self.save, self.step, stop, cfg.checkpoint_minutes, max_minutes,
+                          self.progress, "kin sl", "step") as loop:
+            while loop.running():
                 row = self.update()
-                history.append(row)
-                for key, value in row.items():
-                    if key != "step" and np.isfinite(value):
-                        writer.add_scalar(f"kin_sl/{key}", value, self.step)
-                bar.update(1)
-                bar.set_postfix(loss=f"{row['loss']:.4f}", fps=f"{row['frames_per_s']:.0f}")
-                now = time.perf_counter()
-                if now - last_save > 60.0 * cfg.checkpoint_minutes:
-                    self.save()
-                    last_save = now
-                if max_minutes is not None and now - start > 60.0 * max_minutes:
-                    break
-        finally:
-            stop_requested.restore()
-            bar.close()
-            writer.close()
-            self.save()
-        return history
+                loop.record(self.step, row, loss=f"{row['loss']:.4f}", fps=f"{row['frames_per_s']:.0f}")
+        return loop.history

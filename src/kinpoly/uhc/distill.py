@@ -37,7 +37,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from kinpoly.errors import KinpolyError
 from kinpoly.motion.clip import MotionClip
@@ -45,7 +44,7 @@ from kinpoly.motion.fileio import atomic_path
 from kinpoly.uhc.env import ACT_DIM, RESIDUAL_SCALE, EnvConfig, VecImitationEnv
 from kinpoly.uhc.expert import ComputedTorqueExpert, ExpertConfig
 from kinpoly.uhc.observation import OBS_DIM
-from kinpoly.training import StopOnTerm
+from kinpoly.training import TrainingLoop
 from kinpoly.uhc.train import PolicyConfig, TrainConfig, build_networks
 
 
@@ -236,18 +235,12 @@ class Distiller:
     def train(self, iterations: int | None = None, max_minutes: float | None = None) -> list[dict]:
         """Run until ``config.iterations`` iterations in all (or ``iterations`` more, or ``max_minutes``);
         returns one stats dict per iteration."""
-        from torch.utils.tensorboard import SummaryWriter
-
         cfg = self.config
         stop = cfg.iterations if iterations is None else min(cfg.iterations, self.iteration + iterations)
-        writer = SummaryWriter(str(self.run_dir / "tb"))
-        history = []
-        start = last_save = time.perf_counter()
-        bar = tqdm(total=max(0, stop - self.iteration), desc="uhc distill", unit="it", disable=not self.progress)
-        stop_requested = StopOnTerm()
         obs = self.env.reset()[0]
-        try:
-            while self.iteration < stop and not stop_requested:
+        with TrainingLoop(self.run_dir, "uhc_distill", self.save, self.iteration, stop, cfg.checkpoint_minutes,
+                          max_minutes, self.progress, "uhc distill") as loop:
+            while loop.running():
                 t0 = time.perf_counter()
                 beta = cfg.beta(self.iteration)
                 for group in self.optimizer.param_groups:
@@ -263,21 +256,6 @@ class Distiller:
                        "collect_samples_per_s": samples / (t1 - t0), "samples_per_s": samples / (t2 - t0)}
                 if cfg.validate_every and self.iteration % cfg.validate_every == 0 and self.validation:
                     row.update({f"val_{k}": v for k, v in self.validate().items() if k != "clips"})
-                history.append(row)
-                for key, value in row.items():
-                    if isinstance(value, (int, float)) and np.isfinite(value):
-                        writer.add_scalar(f"uhc_distill/{key}", value, self.iteration)
-                bar.update(1)
-                bar.set_postfix(loss=f"{loss:.4f}", reward=f"{stats['mean_reward']:.3f}", beta=f"{beta:.2f}")
-                now = time.perf_counter()
-                if now - last_save > 60.0 * cfg.checkpoint_minutes:
-                    self.save()
-                    last_save = now
-                if max_minutes is not None and now - start > 60.0 * max_minutes:
-                    break
-        finally:
-            stop_requested.restore()
-            bar.close()
-            writer.close()
-            self.save()
-        return history
+                loop.record(self.iteration, row, loss=f"{loss:.4f}", reward=f"{stats['mean_reward']:.3f}",
+                            beta=f"{beta:.2f}")
+        return loop.history

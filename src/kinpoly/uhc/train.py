@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from kinpoly.errors import KinpolyError
 from kinpoly.motion.clip import MotionClip
@@ -28,7 +27,7 @@ from kinpoly.motion.fileio import atomic_path
 from kinpoly.rl.networks import GaussianPolicy, MCPMean, MLPMean, RunningNorm, ValueNet
 from kinpoly.rl.ppo import PPO, PPOConfig
 from kinpoly.rl.rollout import collect
-from kinpoly.training import StopOnTerm, float_state, half_parameters
+from kinpoly.training import TrainingLoop, float_state, half_parameters
 from kinpoly.uhc.env import ACT_DIM, EnvConfig, ReferenceMotions, VecImitationEnv
 from kinpoly.uhc.observation import OBS_DIM, observation
 
@@ -217,17 +216,12 @@ class Trainer:
     def train(self, iterations: int | None = None, max_minutes: float | None = None) -> list[dict]:
         """Run until ``config.iterations`` updates in all (or ``iterations`` more, or ``max_minutes``);
         returns one stats dict per update."""
-        from torch.utils.tensorboard import SummaryWriter
-
         cfg = self.config
         stop = cfg.iterations if iterations is None else min(cfg.iterations, self.iteration + iterations)
-        writer = SummaryWriter(str(self.run_dir / "tb"))
-        history, state = [], None
-        start = last_save = time.perf_counter()
-        bar = tqdm(total=stop - self.iteration, desc="uhc train", unit="it", disable=not self.progress)
-        stop_requested = StopOnTerm()
-        try:
-            while self.iteration < stop and not stop_requested:
+        state = None
+        with TrainingLoop(self.run_dir, "uhc", self.save, self.iteration, stop, cfg.checkpoint_minutes, max_minutes,
+                          self.progress, "uhc train") as loop:
+            while loop.running():
                 t0 = time.perf_counter()
                 if self.collector is None:
                     batch, stats, state = collect(self.env.step, lambda: self.env.reset()[0], self.policy,
@@ -243,23 +237,7 @@ class Trainer:
                 samples = len(batch["obs"])
                 row = {"iteration": self.iteration, **stats, **update, "samples": samples,
                        "collect_samples_per_s": samples / (t1 - t0), "samples_per_s": samples / (t2 - t0)}
-                history.append(row)
-                for key, value in row.items():
-                    if isinstance(value, (int, float)) and np.isfinite(value):
-                        writer.add_scalar(f"uhc/{key}", value, self.iteration)
-                bar.update(1)
-                bar.set_postfix(reward=f"{stats['mean_reward']:.3f}", sps=f"{row['samples_per_s']:.0f}")
                 if cfg.value_refresh_iterations and self.iteration % cfg.value_refresh_iterations == 0:
                     self.refresh_start_values()
-                now = time.perf_counter()
-                if now - last_save > 60.0 * cfg.checkpoint_minutes:
-                    self.save()
-                    last_save = now
-                if max_minutes is not None and now - start > 60.0 * max_minutes:
-                    break
-        finally:
-            stop_requested.restore()
-            bar.close()
-            writer.close()
-            self.save()
-        return history
+                loop.record(self.iteration, row, reward=f"{stats['mean_reward']:.3f}", sps=f"{row['samples_per_s']:.0f}")
+        return loop.history
