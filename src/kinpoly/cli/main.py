@@ -100,16 +100,22 @@ def cmd_metrics(args) -> None:
 
 
 # -- uhc -----------------------------------------------------------------------------------------
+def _train_split(args) -> tuple[list, list]:
+    """The train clips (loaded) and the test entries of ``--data`` split as ``--split-by``/``--test`` say."""
+    from kinpoly.motion.library import MotionLibrary
+
+    lib = MotionLibrary(args.data, cache_dir=args.cache).index(progress=not args.json)
+    train, test = lib.split(args.split_by, args.test.split(",") if args.test else None, args.test_fraction)
+    return [lib.load(e.path) for e in train], test
+
+
 def cmd_uhc_train(args) -> None:
     """PPO training of the controller on the train split of a motion folder (resumable)."""
     from dataclasses import replace
 
-    from kinpoly.motion.library import MotionLibrary
     from kinpoly.uhc.train import PolicyConfig, TrainConfig, Trainer
 
-    lib = MotionLibrary(args.data, cache_dir=args.cache).index(progress=not args.json)
-    train, test = lib.split(args.split_by, args.test.split(",") if args.test else None, args.test_fraction)
-    clips = [lib.load(e.path) for e in train]
+    clips, test = _train_split(args)
     config = None
     if not args.resume:
         config = TrainConfig(n_envs=args.envs, iterations=args.iterations or 1000, seed=args.seed,
@@ -136,13 +142,10 @@ def cmd_uhc_distill(args) -> None:
     """Train the controller by DAgger from the model-based teacher (checkpoints in --run; --resume)."""
     from dataclasses import replace
 
-    from kinpoly.motion.library import MotionLibrary
     from kinpoly.uhc.distill import DistillConfig, Distiller
     from kinpoly.uhc.train import PolicyConfig
 
-    lib = MotionLibrary(args.data, cache_dir=args.cache).index(progress=not args.json)
-    train, test = lib.split(args.split_by, args.test.split(",") if args.test else None, args.test_fraction)
-    clips = [lib.load(e.path) for e in train]
+    clips, test = _train_split(args)
     config = None
     if not args.resume:
         config = DistillConfig(n_envs=args.envs, iterations=args.iterations or 400, seed=args.seed,
@@ -461,6 +464,14 @@ def cmd_demo(args) -> None:
     _print(report, args.json)
 
 
+def _add_split_args(sp) -> None:
+    """The motion-folder split options of the controller trainers."""
+    sp.add_argument("--cache", help="motion cache folder")
+    sp.add_argument("--split-by", default="style")
+    sp.add_argument("--test", default="happy,youthful", help="held-out values of --split-by")
+    sp.add_argument("--test-fraction", type=float, default=0.2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="kinpoly", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -528,10 +539,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--ray-address", default=None,
                     help="run the workers on this Ray cluster (e.g. auto, ray://head:10001; without --workers: "
                          "one per cluster CPU); default: a local Ray")
-    sp.add_argument("--cache", help="motion cache folder")
-    sp.add_argument("--split-by", default="style")
-    sp.add_argument("--test", default="happy,youthful", help="held-out values of --split-by")
-    sp.add_argument("--test-fraction", type=float, default=0.2)
+    _add_split_args(sp)
 
     sp = add(uhc, "distill", cmd_uhc_distill,
              "train the controller by DAgger from the model-based teacher (checkpoints in --run; --resume)")
@@ -544,10 +552,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--threads", type=int, default=None, help="physics threads (default: all cores)")
     sp.add_argument("--policy", choices=["mcp", "mlp"], default="mcp")
     sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--cache", help="motion cache folder")
-    sp.add_argument("--split-by", default="style")
-    sp.add_argument("--test", default="happy,youthful", help="held-out values of --split-by")
-    sp.add_argument("--test-fraction", type=float, default=0.2)
+    _add_split_args(sp)
 
     sp = add(uhc, "export", cmd_uhc_export, "write a run's networks as a small fp16 weights file")
     sp.add_argument("checkpoint", help="checkpoint.pt or its run folder")
