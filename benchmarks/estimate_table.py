@@ -44,7 +44,8 @@ def _kinematic(init, step, seq) -> EstimateResult:
     if seq.object_class:
         obj_pose = np.repeat(seq.object_pose_input[:1], seq.num_frames, axis=0)
         obj_contact = np.zeros((seq.num_frames, 24), dtype=bool)
-    return EstimateResult(qpos, qpos, seq.object_class or None, obj_pose, obj_contact, [], seconds)
+    return EstimateResult(qpos, qpos, seq.object_class or None, seq.object_size if seq.object_class else None,
+                          obj_pose, obj_contact, [], seconds)
 
 
 def main() -> None:

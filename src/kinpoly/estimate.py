@@ -38,7 +38,7 @@ from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, StepPolicy
 from kinpoly.metrics import sequence_metrics
 from kinpoly.motion.amass import qpos_to_smpl_pose
-from kinpoly.motion.clip import MotionClip
+from kinpoly.motion.clip import MotionClip, forward_differences
 from kinpoly.motion.fileio import atomic_save_npz
 from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.objects import make_object
@@ -67,6 +67,7 @@ class EstimateResult:
     sim_qpos: np.ndarray
     kin_qpos: np.ndarray
     object_class: str | None = None
+    object_size: tuple | None = None
     object_pose: np.ndarray | None = None
     object_contact: np.ndarray | None = None
     resets: list[int] = field(default_factory=list)
@@ -75,6 +76,11 @@ class EstimateResult:
     @property
     def num_frames(self) -> int:
         return len(self.sim_qpos)
+
+    def scene_object(self):
+        """The object as a simulator ``SceneObject`` at its first-frame pose (None without an object)."""
+        return None if self.object_pose is None else _scene_object(self.object_class, self.object_pose[0],
+                                                                     self.object_size)
 
     @property
     def fps(self) -> float:
@@ -156,6 +162,7 @@ class StreamingEstimator:
         self.seconds += time.perf_counter() - start
         has_obj = bool(self.object_class)
         return EstimateResult(np.array(self.sim_qpos), np.array(self.kin_qpos), self.object_class,
+                              self.object_size if has_obj else None,
                               np.array(self.object_pose) if has_obj else None,
                               np.array(self.object_contact) if has_obj else None, list(self.resets), self.seconds)
 
@@ -167,8 +174,7 @@ class StreamingEstimator:
         q0 = self.init_policy.qpos(cams, objs, self._static, DT)[0].double().numpy()
         objects = ()
         if self.object_class:
-            p = self._object[0]
-            objects = (make_object(self.object_class, pos=p[:3], quat=p[3:], size=self.object_size),)
+            objects = (_scene_object(self.object_class, self._object[0], self.object_size),)
         if objects and isinstance(self.controller, ComputedTorqueExpert):
             self.controller = ComputedTorqueExpert(self.controller.config, objects)  # plan with the object
         self.sim = HumanoidSim(objects=objects)
@@ -214,9 +220,12 @@ class StreamingEstimator:
 
 
 def _velocity(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """The humanoid velocity (75,) that moves ``q0`` to ``q1`` in one frame (root angular velocity in
-    the root's frame, as MuJoCo's free joint and ``MotionClip.qvel`` have it)."""
-    return MotionClip(np.stack([q0, q1]), fps=1.0 / DT).qvel()[0]
+    """The humanoid velocity (75,) that moves ``q0`` to ``q1`` in one frame."""
+    return forward_differences(np.stack([q0, q1]), DT)[0]
+
+
+def _scene_object(cls: str, pose: np.ndarray, size=None):
+    return make_object(cls, pos=pose[:3], quat=pose[3:], size=size)
 
 
 def _object_states(sim: HumanoidSim) -> dict[str, np.ndarray]:
@@ -257,7 +266,7 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     """The paper's per-sequence metrics of an estimate against the sequence's ground truth: S_inter (a
     sequence that needed a fail-safe reset, or whose simulated pelvis ever dropped below 0.3 m, counts
     as failed), E_root, E_mpjpe (mm), E_acc, FS and PT (mm,
-    on the simulated motion; PT by kinematic replay with the object at its first detected pose), E_cam,
+    on the simulated motion; PT by kinematic replay with the object at its first pose: the detected one), E_cam,
     and the resets."""
     if result.num_frames != seq.num_frames:
         raise KinpolyError(f"the estimate has {result.num_frames} frames, the sequence {seq.num_frames}", seq.path)
@@ -266,11 +275,7 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     has_obj = result.object_pose is not None
     success, _ = interaction_outcome(seq, result.sim_qpos, result.object_pose[:, :3] if has_obj else None,
                                      result.object_contact if has_obj else None, fell)
-    objects = ()
-    if has_obj:
-        p = seq.object_pose_input[0]
-        objects = (make_object(seq.object_class, pos=p[:3], quat=p[3:], size=seq.object_size),)
-    replay = kinematic_replay(sim, objects)
+    replay = kinematic_replay(sim, (result.scene_object(),) if has_obj else ())
     row = sequence_metrics(result.sim_qpos, seq.qpos, sim.joint_positions(), seq.clip().joint_positions(),
                            foot_pos=replay.toe_pos, depths=replay.penetration, action=seq.action,
                            success=success, pred_cam=head_camera_pose(result.sim_qpos), gt_cam=seq.head_pose)

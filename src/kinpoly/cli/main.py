@@ -382,21 +382,37 @@ def _shipped(path: str | None, shipped: Path, what: str, train_hint: str) -> str
     return str(shipped)
 
 
+def _estimator(args):
+    """pi_init, pi_step and the controller of ``--kin``/``--uhc`` (default: the shipped ones), on one
+    torch thread: the loop runs one frame at a time, where one core is fastest (and what the FPS claims)."""
+    import torch
+
+    from kinpoly.kin.supervised import load_policies
+    from kinpoly.uhc.evaluate import load_controller
+
+    torch.set_num_threads(1)
+    init, step, _ = load_policies(_shipped(args.kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
+    return init, step, load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
+
+
+def _render_estimate(clips: list, result, out, args) -> None:
+    """MP4 of ``clips`` (ending with the estimate) with the estimate's object moving as simulated."""
+    from kinpoly.viz.render import render_mp4
+
+    obj = result.scene_object()
+    render_mp4(clips, out, width=args.width, height=args.height, progress=not args.json,
+               objects=() if obj is None else (obj,),
+               object_poses=() if obj is None else (_moving(result.object_pose),))
+
+
 def cmd_estimate(args) -> None:
     """Camera trajectory (+ object) -> simulated full-body motion, by the kinematic policy and the controller."""
     from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
-    from kinpoly.kin.supervised import load_policies
     from kinpoly.motion.clip import MotionClip
     from kinpoly.motion.io import save_motion
-    from kinpoly.scene.objects import make_object
     from kinpoly.scene.sequence import load_sequence
     from kinpoly.scene.trajectory_io import load_camera_trajectory
-    from kinpoly.uhc.evaluate import load_controller
-    from kinpoly.viz.render import render_mp4
 
-    import torch
-
-    torch.set_num_threads(1)  # one frame at a time: one core is fastest (and is what the FPS claims)
     if bool(args.sequence) == bool(args.camera):
         raise KinpolyError("give either --camera TRAJ (with --object for an object) or --sequence SEQ.npz")
     seq = None
@@ -408,8 +424,7 @@ def cmd_estimate(args) -> None:
         if args.object:
             obj = _parse_object(args.object)
             inputs.update(object_class=args.object.partition(":")[0], object_pose=np.r_[obj.pos, obj.quat])
-    init, step, _ = load_policies(_shipped(args.kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
-    controller = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
+    init, step, controller = _estimator(args)
     result = estimate(init, step, controller, **inputs, config=EstimateConfig(regulated=not args.post))
     result.save(args.out)
     report = {"output": args.out, "frames": result.num_frames, "resets": len(result.resets),
@@ -421,13 +436,7 @@ def cmd_estimate(args) -> None:
         save_motion(sim, args.bvh)
         report["bvh"] = args.bvh
     if args.render:
-        clips = [seq.clip(), sim] if seq is not None else [sim]
-        objects, poses = (), ()
-        if result.object_pose is not None:
-            p = result.object_pose[0]
-            objects = (make_object(inputs["object_class"], pos=p[:3], quat=p[3:], size=inputs.get("object_size")),)
-            poses = (_moving(result.object_pose),)
-        render_mp4(clips, args.render, progress=not args.json, objects=objects, object_poses=poses)
+        _render_estimate([seq.clip(), sim] if seq is not None else [sim], result, args.render, args)
         report["video"] = args.render
     _print(report, args.json)
 
@@ -439,26 +448,16 @@ def cmd_demo(args) -> None:
     """The main job on built-in inputs: the demo sequence's camera (and obstacle) -> estimate -> metrics,
     result npz and an MP4 of ground truth beside the estimate."""
     from kinpoly.estimate import estimate, estimate_sequence_inputs, result_metrics
-    from kinpoly.kin.supervised import load_policies
     from kinpoly.motion.clip import MotionClip
     from kinpoly.scene.sequence import load_sequence
-    from kinpoly.uhc.evaluate import load_controller
-    from kinpoly.viz.render import render_mp4
 
-    import torch
-
-    torch.set_num_threads(1)
     seq = load_sequence(args.sequence or DEMO_SEQUENCE)
-    init, step, _ = load_policies(_shipped(args.kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
-    controller = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
+    init, step, controller = _estimator(args)
     result = estimate(init, step, controller, **estimate_sequence_inputs(seq))
     out = Path(args.out)
     result.save(out / "demo_estimate.npz")
     video = out / "demo_estimate.mp4"
-    objects = (seq.scene_object(),) if seq.object_class else ()
-    poses = (_moving(result.object_pose),) if seq.object_class else ()
-    render_mp4([seq.clip(), MotionClip(result.sim_qpos, name="estimate")], video, width=args.width,
-               height=args.height, progress=not args.json, objects=objects, object_poses=poses)
+    _render_estimate([seq.clip(), MotionClip(result.sim_qpos, name="estimate")], result, video, args)
     report = {"sequence": str(args.sequence or DEMO_SEQUENCE), "synthetic": seq.synthetic,
               **result_metrics(seq, result), "result": str(out / "demo_estimate.npz"), "video": str(video)}
     _print(report, args.json)
@@ -583,6 +582,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "only follows (the paper's 'SL + controller as post-processing' ablation)")
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
+    sp.add_argument("--width", type=int, default=640)
+    sp.add_argument("--height", type=int, default=480)
 
     kin = sub.add_parser("kin", help="the kinematic policy").add_subparsers(dest="sub", required=True)
     sp = add(kin, "train", cmd_kin_train, "train the kinematic policy (checkpoints in --run; --resume)")

@@ -22,6 +22,16 @@ DEFAULT_FPS = 30.0
 _FOOT_IDX = [MUJOCO_NAMES.index(n) for n in FOOT_BODIES]
 
 
+def forward_differences(qpos: np.ndarray, dt: float) -> np.ndarray:
+    """(T - 1, 75) velocities that move each pose of ``qpos`` (T, 76) to the next in ``dt``: root linear
+    velocity (world), root angular velocity (in the root's frame, as MuJoCo's free joint), hinge rates."""
+    q = qpos
+    lin = (q[1:, :3] - q[:-1, :3]) / dt
+    ang = rot.quat_to_angular_velocity(q[:-1, 3:7], q[1:, 3:7], dt, frame="local")
+    hinge = rot.wrap_angle(q[1:, 7:] - q[:-1, 7:]) / dt
+    return np.concatenate([lin, ang, hinge], axis=1)
+
+
 @dataclass
 class MotionClip:
     """A humanoid motion: qpos (T, 76) sampled at ``fps``, plus where it came from.
@@ -79,13 +89,9 @@ class MotionClip:
     # -- derived quantities ------------------------------------------------------------------
     def qvel(self) -> np.ndarray:
         """(T, 75) velocities by forward finite differences; the last frame repeats the previous one."""
-        q = self.qpos
         if self.num_frames == 1:
             return np.zeros((1, NQ - 1))
-        lin = (q[1:, :3] - q[:-1, :3]) / self.dt
-        ang = rot.quat_to_angular_velocity(q[:-1, 3:7], q[1:, 3:7], self.dt, frame="local")
-        hinge = rot.wrap_angle(q[1:, 7:] - q[:-1, 7:]) / self.dt
-        v = np.concatenate([lin, ang, hinge], axis=1)
+        v = forward_differences(self.qpos, self.dt)
         return np.concatenate([v, v[-1:]], axis=0)
 
     def body_transforms(self) -> tuple[np.ndarray, np.ndarray]:

@@ -36,6 +36,7 @@ from scipy.optimize import nnls
 
 from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.mjcf import SceneObject
+from kinpoly.humanoid.skeleton import NQ, NV
 from kinpoly.sim.simulator import CONTROL_DT, build_sim_model, make_layout
 
 #: friction pyramid edge directions in the contact frame's tangent plane
@@ -77,7 +78,7 @@ class ComputedTorqueExpert:
         Divide the last 6 by ``kinpoly.uhc.env.RESIDUAL_SCALE`` for the environment's action units."""
         qpos, qvel = np.atleast_2d(qpos), np.atleast_2d(qvel)
         target_qpos, target_qvel = np.atleast_2d(target_qpos), np.atleast_2d(target_qvel)
-        if qpos.shape[1] != 76 or qvel.shape[1] != 75 or target_qpos.shape != qpos.shape \
+        if qpos.shape[1] != NQ or qvel.shape[1] != NV or target_qpos.shape != qpos.shape \
                 or target_qvel.shape != qvel.shape:
             raise KinpolyError(f"expert inputs must be (N, 76) qpos and (N, 75) qvel, got {qpos.shape}, "
                                f"{qvel.shape}, {target_qpos.shape}, {target_qvel.shape}")
