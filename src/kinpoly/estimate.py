@@ -19,7 +19,10 @@ The closed loop, one frame at a time and causal:
 
 ``StreamingEstimator`` is the loop with one ``push`` per camera frame (it returns the frames it could
 finish: none until ``K`` frames have arrived, then every frame up to the newest); ``estimate`` runs it
-over whole arrays. Results are written as AMASS-style npz (``EstimateResult.save``).
+over whole arrays (``stream`` does that for any streaming estimator: the EgoPose baseline,
+``kinpoly.baselines.egopose``, subclasses it with another policy and keeps the control and the
+fail-safe). ``kinematic_result`` wraps a kinematic-only estimate (no physics) so that
+``result_metrics`` judges it too. Results are written as AMASS-style npz (``EstimateResult.save``).
 """
 
 from __future__ import annotations
@@ -167,11 +170,27 @@ class StreamingEstimator:
                               np.array(self.object_contact) if has_obj else None, list(self.resets), self.seconds)
 
     # -- the loop ---------------------------------------------------------------------------------
-    @torch.no_grad()
-    def _start(self) -> None:
+    def _first_pose(self) -> np.ndarray:
+        """The first pose (76,): ``pi_init`` on the frames pushed so far."""
         cams = torch.as_tensor(np.array(self._camera)[None], dtype=torch.float32)
         objs = torch.as_tensor(np.array(self._object)[None], dtype=torch.float32)
-        q0 = self.init_policy.qpos(cams, objs, self._static, DT)[0].double().numpy()
+        return self.init_policy.qpos(cams, objs, self._static, DT)[0].double().numpy()
+
+    def _next_target(self, t: int) -> np.ndarray:
+        """The kinematic pose (76,) of frame ``t + 1``: ``T_finite`` of ``pi_step``'s mean action on
+        ``T_AC`` of the simulated pose (``regulated``) or of its own kinematic pose of frame ``t``.
+        (A subclass with another policy overrides this; the control and the fail-safe stay.)"""
+        q_in = self.sim.qpos if self.config.regulated else self.kin_qpos[-1]
+        q = torch.as_tensor(q_in[None], dtype=torch.float32)
+        cam = torch.as_tensor(np.array(self._camera[t:t + 2]), dtype=torch.float32)
+        obj = torch.as_tensor(self._object[t + 1][None], dtype=torch.float32)
+        c = context(q, cam[:1], cam[1:], obj, self._static, DT)
+        action, self._hidden = self.step_policy.mean(c, self._hidden)
+        return t_finite(q.double(), action.double(), DT)[0].numpy()
+
+    @torch.no_grad()
+    def _start(self) -> None:
+        q0 = self._first_pose()
         objects = ()
         if self.object_class:
             objects = (_scene_object(self.object_class, self._object[0], self.object_size),)
@@ -186,13 +205,7 @@ class StreamingEstimator:
     def _step(self) -> None:
         t = self.frames_done - 1  # the newest finished frame; this step makes t + 1
         q_sim, q_kin_prev = self.sim.qpos, self.kin_qpos[-1]
-        q_in = q_sim if self.config.regulated else q_kin_prev
-        q = torch.as_tensor(q_in[None], dtype=torch.float32)
-        cam = torch.as_tensor(np.array(self._camera[t:t + 2]), dtype=torch.float32)
-        obj = torch.as_tensor(self._object[t + 1][None], dtype=torch.float32)
-        c = context(q, cam[:1], cam[1:], obj, self._static, DT)
-        action, self._hidden = self.step_policy.mean(c, self._hidden)
-        q_kin = t_finite(q.double(), action.double(), DT)[0].numpy()
+        q_kin = self._next_target(t)
         target_vel = _velocity(q_kin_prev, q_kin)
         kin_fk = forward_kinematics(torch.as_tensor(q_kin[None]))
         pd, residual = control(self.controller, q_sim, self.sim.qvel, q_kin, target_vel, self._sim_fk(), kin_fk)
@@ -235,23 +248,52 @@ def _object_states(sim: HumanoidSim) -> dict[str, np.ndarray]:
             for name, qa, da in zip(lay.object_names, lay.object_qpos_adr, lay.object_dof_adr) if qa is not None}
 
 
+def check_inputs(camera, object_class: str | None = None,
+                 object_pose=None) -> tuple[np.ndarray, np.ndarray | None]:
+    """A whole input checked: camera poses (T >= 2, 7) as float64 and, with an object, its detected
+    poses (T, 7) (one pose (7,) is broadcast: a static object); None without an object."""
+    camera = np.asarray(camera, dtype=np.float64)
+    if camera.ndim != 2 or camera.shape[1] != 7 or len(camera) < 2:
+        raise KinpolyError(f"the camera trajectory must be (T >= 2, 7) poses, got {camera.shape}")
+    if not object_class:
+        return camera, None
+    if object_pose is None:
+        raise KinpolyError(f"a {object_class} needs its pose (--object-pose)")
+    return camera, np.broadcast_to(np.asarray(object_pose, dtype=np.float64), (len(camera), 7))
+
+
+def stream(estimator: StreamingEstimator, camera: np.ndarray, object_pose: np.ndarray | None = None) -> EstimateResult:
+    """Push a whole input (see :func:`check_inputs`) through a streaming estimator frame by frame."""
+    camera, objects = check_inputs(camera, estimator.object_class, object_pose)
+    for t in range(len(camera)):
+        estimator.push(camera[t], None if objects is None else objects[t])
+    return estimator.finish()
+
+
 def estimate(init_policy: InitPolicy, step_policy: StepPolicy, controller, camera: np.ndarray,
              object_class: str | None = None, object_size=None, object_pose: np.ndarray | None = None,
              config: EstimateConfig = EstimateConfig()) -> EstimateResult:
     """The closed loop over a whole input: camera poses (T, 7) and, with an object, its detected poses
     (T, 7) (or one pose (7,) for a static object)."""
-    camera = np.asarray(camera, dtype=np.float64)
-    if camera.ndim != 2 or camera.shape[1] != 7 or len(camera) < 2:
-        raise KinpolyError(f"the camera trajectory must be (T >= 2, 7) poses, got {camera.shape}")
-    objects = None
-    if object_class:
-        if object_pose is None:
-            raise KinpolyError(f"a {object_class} needs its pose (--object-pose)")
-        objects = np.broadcast_to(np.asarray(object_pose, dtype=np.float64), (len(camera), 7))
     est = StreamingEstimator(init_policy, step_policy, controller, object_class, object_size, config)
-    for t in range(len(camera)):
-        est.push(camera[t], None if objects is None else objects[t])
-    return est.finish()
+    return stream(est, camera, object_pose)
+
+
+def kinematic_result(qpos: np.ndarray, object_class: str | None = None, object_size=None,
+                     object_pose: np.ndarray | None = None, seconds: float = 0.0) -> EstimateResult:
+    """A kinematic-only estimate (poses (T, 76), no physics) as an :class:`EstimateResult`, so that
+    :func:`result_metrics` judges it like the closed loop: its poses are both the "simulated" and the
+    kinematic motion; the object stays at its first detected pose and touches the bodies a kinematic
+    replay finds overlapping it (so a kinematic method may sit or step, but never moves a box)."""
+    qpos = np.asarray(qpos, dtype=np.float64)
+    if not object_class:
+        return EstimateResult(qpos, qpos, seconds=seconds)
+    if object_pose is None:
+        raise KinpolyError(f"a {object_class} needs its pose")
+    pose = np.repeat(np.asarray(object_pose, dtype=np.float64).reshape(-1, 7)[:1], len(qpos), axis=0)
+    obj = _scene_object(object_class, pose[0], object_size)
+    contact = kinematic_replay(MotionClip(qpos), (obj,)).object_contact[obj.name]
+    return EstimateResult(qpos, qpos, object_class, object_size, pose, contact, [], seconds)
 
 
 def estimate_sequence_inputs(seq: EgoSequence) -> dict:
