@@ -1,0 +1,159 @@
+"""The paper's Table 1 / Table 2 evaluation over a folder of egocentric test sequences.
+
+Each sequence's inputs (the camera as VIO reports it, the detected object:
+``estimate.estimate_sequence_inputs``) go through every method; ``estimate.result_metrics`` judges the
+result against the ground truth and ``metrics.summary`` averages over sequences.
+
+=============  =====================================================================================
+method         what runs
+=============  =====================================================================================
+``kin_poly``   the closed loop ``estimate.estimate`` (``regulated``: pi_step reads the simulated pose)
+               with a dynamics-regulated kinematic policy (Table 1, "Kin_poly")
+``dyna_no_rl`` the same loop with another checkpoint: dynamics-regulated training without its RL
+               part (Table 2)
+``sl_post``    a supervised kinematic policy reading its own poses, the controller following them as
+               post-processing (``regulated=False``; Table 2, "SL + UHC")
+``kin_sl``     the supervised kinematic policy alone, no physics (Table 1, "Kin_poly supervised")
+``posereg``    ``baselines.posereg``: per-frame regression, no physics (Table 1, "PoseReg")
+``egopose``    ``baselines.egopose``: target poses straight from the inputs for the same controller,
+               with the same fail-safe (Table 1, "EgoPose"; trained by behaviour cloning here)
+=============  =====================================================================================
+
+Kinematic methods (:data:`KINEMATIC`) have no simulation: their S_inter is judged on a kinematic
+replay of their poses (``estimate.kinematic_result``: the object stays put, contacts are geometric
+overlaps, so a push never succeeds), which the paper does not report (it prints "-"); the table marks
+them. A sequence that needed a fail-safe reset, or whose pelvis dropped below 0.3 m, fails S_inter.
+
+The report (:func:`evaluate`) is ``{"methods": {name: {"s_inter", "e_root", "mpjpe_mm", "e_acc",
+"fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "sequences"}}}``; S_inter is a
+fraction (0..1), positions in mm, E_acc in mm/frame^2.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from kinpoly.baselines import load_baseline, run_baseline
+from kinpoly.errors import KinpolyError
+from kinpoly.estimate import (EstimateConfig, EstimateResult, estimate, estimate_sequence_inputs, kinematic_result,
+                              result_metrics)
+from kinpoly.kin.supervised import estimate_sequence, load_policies
+from kinpoly.metrics import summary
+from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
+
+__all__ = ["KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "markdown_table", "method_runner", "evaluation_files"]
+
+#: method name -> its Table row label
+METHODS: dict[str, str] = {
+    "kin_poly": "Kin_poly (dynamics-regulated)",
+    "dyna_no_rl": "dynamics-regulated w/o RL",
+    "sl_post": "SL + controller post-processing",
+    "kin_sl": "Kin_poly supervised (kinematic)",
+    "posereg": "PoseReg (kinematic)",
+    "egopose": "EgoPose (dynamics, BC-trained)",
+}
+#: methods without physics (S_inter by kinematic replay)
+KINEMATIC = frozenset({"kin_sl", "posereg"})
+#: scalar entries of a method's report, in table order
+ROW_KEYS = ("s_inter", "e_root", "mpjpe_mm", "e_acc", "fs_mm", "pt_mm")
+
+Runner = Callable[[EgoSequence], EstimateResult]
+#: where ``kinpoly eval`` takes each method's checkpoint from (for the error of a missing one)
+_FLAGS = {"kin_poly": "--checkpoint: a dynamics-regulated kinematic policy", "dyna_no_rl": "--dyna-no-rl",
+          "sl_post": "--sl-checkpoint", "kin_sl": "--sl-checkpoint", "posereg": "--posereg", "egopose": "--egopose"}
+
+
+def method_runner(method: str, checkpoint: str | Path | None, controller=None) -> Runner:
+    """One method as ``sequence -> EstimateResult``, its weights loaded now (a missing or wrong file is
+    an error naming it). ``checkpoint``: a kinematic-policy checkpoint for ``kin_poly``, ``dyna_no_rl``,
+    ``sl_post`` and ``kin_sl``, a baseline file for ``posereg``/``egopose``; ``controller``: the loaded
+    controller (``uhc.evaluate.load_controller``) for the methods that simulate."""
+    if method not in METHODS:
+        raise KinpolyError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    if checkpoint is None:
+        raise KinpolyError(f"method {method} needs a checkpoint ({_FLAGS[method]})")
+    if controller is None and method not in KINEMATIC:
+        raise KinpolyError(f"method {method} runs in the simulator and needs a controller")
+    if method in ("posereg", "egopose"):
+        model, cfg = load_baseline(checkpoint)
+        if cfg.method != method:
+            raise KinpolyError(f"a {cfg.method} checkpoint was given for {method}", checkpoint)
+        return lambda seq: run_baseline(model, cfg, controller, **estimate_sequence_inputs(seq))
+    init, step, _ = load_policies(checkpoint)
+    if method == "kin_sl":
+        return lambda seq: _kinematic(init, step, seq)
+    config = EstimateConfig(regulated=method != "sl_post")
+    return lambda seq: estimate(init, step, controller, **estimate_sequence_inputs(seq), config=config)
+
+
+def _kinematic(init, step, seq: EgoSequence) -> EstimateResult:
+    """The kinematic policy alone (Alg. 1's rollout on the inputs) as a kinematic result."""
+    start = time.perf_counter()
+    qpos = estimate_sequence(init, step, seq)
+    inputs = estimate_sequence_inputs(seq)
+    return kinematic_result(qpos, inputs["object_class"], inputs["object_size"], inputs["object_pose"],
+                            time.perf_counter() - start)
+
+
+def evaluation_files(data: str | Path, limit: int | None = None) -> list[Path]:
+    """The sequence files of ``data``; with ``limit``, every k-th so that at most ``limit`` remain
+    (spread over the sorted folder, hence over the actions)."""
+    files = sequence_files(data)
+    if limit is not None and limit < 1:
+        raise KinpolyError(f"--limit must be at least 1, got {limit}")
+    if limit and len(files) > limit:
+        files = files[::int(np.ceil(len(files) / limit))]
+    return files
+
+
+def _report_row(rows: list[dict]) -> dict:
+    s = summary(rows)
+    out = {key: s[key] for key in ROW_KEYS}
+    out["per_action"] = {action: entry["s_inter"] for action, entry in sorted(s["per_action"].items())}
+    out["resets_per_seq"] = float(np.mean([r["resets"] for r in rows]))
+    out["sequences"] = len(rows)
+    return out
+
+
+def evaluate(data: str | Path, runners: Mapping[str, Runner], limit: int | None = None,
+             progress: bool = False) -> dict:
+    """Every method of ``runners`` (name -> :func:`method_runner`) on the test sequences of ``data``
+    (:func:`evaluation_files`); the report of the module docstring."""
+    if not runners:
+        raise KinpolyError("no methods to evaluate")
+    files = evaluation_files(data, limit)
+    rows: dict[str, list[dict]] = {name: [] for name in runners}
+    if progress:
+        from tqdm import tqdm
+
+        files = tqdm(files, desc="eval", unit="seq")
+    for path in files:
+        seq = load_sequence(path)
+        for name, run in runners.items():
+            rows[name].append(result_metrics(seq, run(seq)))
+    return {"methods": {name: _report_row(r) for name, r in rows.items()}}
+
+
+def markdown_table(report: dict) -> str:
+    """The report as a markdown table (Table 1 columns, resets, S_inter per action)."""
+    def cell(value, digits: int) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    lines = ["| method | S_inter | E_root | E_mpjpe (mm) | E_acc | FS (mm) | PT (mm) | resets/seq | "
+             "S_inter per action | sequences |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, row in report["methods"].items():
+        label = METHODS.get(name, name) + (" †" if name in KINEMATIC else "")
+        s_inter = "-" if row["s_inter"] is None else f"{100 * row['s_inter']:.1f}%"
+        per = ", ".join(f"{a} {100 * v:.0f}%" for a, v in row["per_action"].items() if v is not None)
+        lines.append(f"| {label} | {s_inter} | {cell(row['e_root'], 3)} | {cell(row['mpjpe_mm'], 1)} | "
+                     f"{cell(row['e_acc'], 2)} | {cell(row['fs_mm'], 2)} | {cell(row['pt_mm'], 2)} | "
+                     f"{row['resets_per_seq']:.2f} | {per} | {row['sequences']} |")
+    if any(name in KINEMATIC for name in report["methods"]):
+        lines.append("")
+        lines.append("† kinematic (no physics): S_inter judged on a kinematic replay (the object never moves; "
+                     "contacts are overlaps), not comparable with the simulated rows")
+    return "\n".join(lines)

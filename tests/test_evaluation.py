@@ -1,0 +1,112 @@
+"""The Table 1/2 evaluation (kinpoly.evaluation) and `kinpoly eval`: the report's schema for every
+method, the markdown table, kinematic results judged by kinematic replay, and clear errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from test_kin_context import make_sequence
+
+from kinpoly.baselines import BaselineConfig, BaselineTrainer
+from kinpoly.cli.main import main
+from kinpoly.errors import KinpolyError
+from kinpoly.estimate import kinematic_result
+from kinpoly.evaluation import KINEMATIC, METHODS, ROW_KEYS, evaluation_files, markdown_table
+from kinpoly.kin.networks import NetworkConfig
+from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
+from kinpoly.scene.sequence import save_sequence
+
+torch.set_num_threads(1)
+ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "sequences"}
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    """Two tiny test sequences (a sit and a walk) and one-update kin, PoseReg and EgoPose runs."""
+    root = tmp_path_factory.mktemp("eval")
+    seqs = [make_sequence(14, seed=0), make_sequence(14, seed=1, with_object=False)]
+    for s in seqs:
+        save_sequence(s, root / "test" / f"{s.name}.npz")
+    net = NetworkConfig(step_hidden=16, step_mlp=(16,), init_hidden=16, init_mlp=(16,), init_frames=5)
+    SupervisedTrainer(seqs, root / "kin", SLConfig(window_min=6, window_max=8, batch_size=1, iterations=1,
+                                                   network=net), progress=False).train()
+    for method in ("posereg", "egopose"):
+        cfg = BaselineConfig(method=method, hidden=16, mlp=(16,), init_frames=5, window_min=6, window_max=8,
+                             batch_size=1, iterations=1)
+        BaselineTrainer(seqs, root / method, cfg, progress=False).train()
+    return root
+
+
+def _args(root, methods=",".join(METHODS)):
+    return ["eval", "--data", str(root / "test"), "--methods", methods, "--checkpoint", str(root / "kin"),
+            "--dyna-no-rl", str(root / "kin"), "--sl-checkpoint", str(root / "kin"), "--posereg", str(root / "posereg"),
+            "--egopose", str(root / "egopose"), "--uhc", "expert"]
+
+
+def test_cli_eval_json_has_every_method_in_the_schema(setup, capsys):
+    assert main(_args(setup) + ["--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert set(report) == {"methods"} and list(report["methods"]) == list(METHODS)
+    for name, entry in report["methods"].items():
+        assert set(entry) == ENTRY_KEYS, name
+        assert entry["sequences"] == 2 and set(entry["per_action"]) == {"sit", "loco"}
+        assert 0.0 <= entry["s_inter"] <= 1.0 and entry["mpjpe_mm"] > 0 and entry["resets_per_seq"] >= 0
+        assert all(isinstance(entry[k], float) for k in ROW_KEYS)
+    for name in KINEMATIC:
+        assert report["methods"][name]["resets_per_seq"] == 0.0
+    # the kinematic policy alone and its post-processed run start from the same pi_init but differ
+    assert report["methods"]["kin_sl"]["mpjpe_mm"] != report["methods"]["sl_post"]["mpjpe_mm"]
+    assert report["methods"]["kin_poly"] == report["methods"]["dyna_no_rl"]  # same runner, same weights
+
+
+def test_cli_eval_prints_a_markdown_table_with_a_limit(setup, capsys):
+    assert main(_args(setup, "kin_sl,egopose") + ["--limit", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "| method | S_inter |" in out and "Kin_poly supervised (kinematic) †" in out and "EgoPose" in out
+    assert "kinematic replay" in out and "| 1 |" in out
+
+
+def test_markdown_table_shows_missing_values_as_dashes():
+    row = {k: None for k in ROW_KEYS} | {"per_action": {"loco": None}, "resets_per_seq": 0.0, "sequences": 0}
+    table = markdown_table({"methods": {"posereg": row}})
+    assert "| PoseReg (kinematic) † | - | - |" in table
+
+
+def test_evaluation_files_take_every_kth(tmp_path):
+    for i in range(7):
+        save_sequence(make_sequence(4, seed=i, with_object=False), tmp_path / f"s{i}.npz")
+    assert len(evaluation_files(tmp_path)) == 7
+    picked = evaluation_files(tmp_path, limit=3)
+    assert [p.name for p in picked] == ["s0.npz", "s3.npz", "s6.npz"]
+    with pytest.raises(KinpolyError, match="at least 1"):
+        evaluation_files(tmp_path, limit=0)
+
+
+def test_kinematic_result_contacts_come_from_a_kinematic_replay():
+    seq = make_sequence(6, seed=2)
+    obstacle = np.r_[seq.qpos[0, :2], 0.0, 1.0, 0.0, 0.0, 0.0]  # an obstacle where the humanoid stands
+    result = kinematic_result(seq.qpos, "obstacle", None, obstacle)
+    assert result.object_contact.shape == (6, 24) and result.object_contact[0].any()
+    np.testing.assert_array_equal(result.object_pose, np.tile(obstacle, (6, 1)))
+    far = kinematic_result(seq.qpos, "obstacle", None, obstacle + np.r_[50.0, 0, 0, 0, 0, 0, 0])
+    assert not far.object_contact.any()
+    assert kinematic_result(seq.qpos).object_pose is None
+
+
+def test_cli_eval_bad_inputs_exit_2_naming_the_problem(setup, tmp_path, capsys):
+    missing = tmp_path / "nope.pt"
+    assert main(_args(setup, "posereg") + ["--posereg", str(missing)]) == 2
+    assert f"{missing}: baseline checkpoint not found" in capsys.readouterr().err
+    assert main(["eval", "--data", str(setup / "test"), "--methods", "kin_sl", "--sl-checkpoint", str(missing)]) == 2
+    assert f"{missing}: checkpoint not found" in capsys.readouterr().err
+    assert main(["eval", "--data", str(setup / "test"), "--methods", "kin_poly", "--uhc", "expert"]) == 2
+    assert "kin_poly needs a checkpoint (--checkpoint" in capsys.readouterr().err
+    assert main(_args(setup, "posereg,magic")) == 2
+    assert "unknown method 'magic'" in capsys.readouterr().err
+    assert main(_args(setup, "egopose") + ["--egopose", str(setup / "posereg")]) == 2
+    assert "a posereg checkpoint was given for egopose" in capsys.readouterr().err
+    assert main(_args(setup, "kin_sl") + ["--data", str(tmp_path / "empty")]) == 2
+    assert "no such folder" in capsys.readouterr().err
