@@ -17,6 +17,11 @@ The closed loop, one frame at a time and causal:
    not separate them), the simulation is reset to the kinematic pose (velocity from the last two
    kinematic poses); resets are counted and their frames listed.
 
+The per-frame calls of steps 2 and 3 run by default on their numpy mirrors (``kin.fast``, ``uhc.fast``:
+the same formulas on one frame, without torch's per-call overhead; MuJoCo's kinematics for the
+kinematic pose's body positions); ``EstimateConfig(fast=False)`` runs the torch reference modules.
+The two agree to float32 rounding per call (``tests/test_fastpath.py``).
+
 ``StreamingEstimator`` is the loop with one ``push`` per camera frame (it returns the frames it could
 finish: none until ``K`` frames have arrived, then every frame up to the newest); ``estimate`` runs it
 over whole arrays (``stream`` does that for any streaming estimator: the EgoPose baseline,
@@ -36,6 +41,7 @@ import torch
 
 from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.fk import forward_kinematics
+from kinpoly.kin import fast as kin_fast
 from kinpoly.kin.context import DT, context, object_static
 from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, StepPolicy
@@ -48,6 +54,7 @@ from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence
 from kinpoly.sim.replay import kinematic_replay
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim
+from kinpoly.uhc import fast as uhc_fast
 from kinpoly.uhc.evaluate import control
 from kinpoly.uhc.expert import ComputedTorqueExpert
 from kinpoly.uhc.validate import interaction_outcome
@@ -60,6 +67,7 @@ class EstimateConfig:
     regulated: bool = True  # pi_step reads the simulated pose (the paper); False: its own kinematic pose
     failsafe_m: float = 0.5  # mean joint distance (m) between simulated and kinematic pose that resets
     fall_height: float = FALL_PELVIS_HEIGHT  # a simulated pelvis below this (m) is a fall: it resets too
+    fast: bool = True  # per-frame calls by the numpy mirrors (kin.fast, uhc.fast); False: the torch modules
 
 
 @dataclass
@@ -107,6 +115,51 @@ class EstimateResult:
         atomic_save_npz(path, **arrays, meta=np.str_(json.dumps(meta)))
 
 
+class _TorchPath:
+    """The loop's controller-side calls by the reference modules (torch, batch of one): the target
+    velocity, the target's FK and the control step."""
+
+    @staticmethod
+    def controller(controller):
+        """What :meth:`control` takes for a controller: the controller itself."""
+        return controller
+
+    def start(self, sim: HumanoidSim) -> None:
+        """Ready for a new simulation (nothing to prepare here)."""
+
+    @staticmethod
+    def velocity(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """The humanoid velocity (75,) that moves ``q0`` to ``q1`` in one frame."""
+        return forward_differences(np.stack([q0, q1]), DT)[0]
+
+    @staticmethod
+    def fk(qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Body positions (24, 3) and quaternions (24, 4) of a pose (76,)."""
+        pos, quat = forward_kinematics(torch.as_tensor(qpos[None]))
+        return pos[0].numpy(), quat[0].numpy()
+
+    @staticmethod
+    def control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk) -> tuple[np.ndarray, np.ndarray]:
+        """PD targets (69,) and residual (6,): ``uhc.evaluate.control``."""
+        fk = lambda x: (torch.as_tensor(x[0][None]), torch.as_tensor(x[1][None]))  # noqa: E731
+        return control(controller, q_sim, qvel, q_kin, target_vel, fk(sim_fk), fk(kin_fk))
+
+
+class _FastPath:
+    """The same calls by their numpy mirrors (``kin.fast``, ``uhc.fast``), FK by MuJoCo's kinematics."""
+
+    controller = staticmethod(uhc_fast.controller_mean)
+
+    def start(self, sim: HumanoidSim) -> None:
+        self.fk = uhc_fast.BodyKinematics(sim.model, sim.layout.humanoid_body_ids)
+
+    @staticmethod
+    def velocity(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        return kin_fast.forward_difference(q0, q1, DT)
+
+    control = staticmethod(uhc_fast.control)
+
+
 class StreamingEstimator:
     """The closed loop of the module docstring, fed one camera frame at a time."""
 
@@ -115,8 +168,13 @@ class StreamingEstimator:
         self.init_policy, self.step_policy, self.controller = init_policy.eval(), step_policy.eval(), controller
         self.config = config
         self.object_class, self.object_size = object_class, object_size
-        static = object_static(object_class, object_size if object_class else None)
-        self._static = torch.as_tensor(np.asarray(static)[None], dtype=torch.float32)
+        self._object_static = np.asarray(object_static(object_class, object_size if object_class else None))
+        self._static = torch.as_tensor(self._object_static[None], dtype=torch.float32)
+        self._path = _FastPath() if config.fast else _TorchPath()
+        self._controller = self._path.controller(controller)  # what the path's control step takes
+        # pi_step's numpy mirror (a StepPolicy's only: a subclass's own policy runs as it is)
+        fast_step = config.fast and isinstance(self.step_policy, StepPolicy)
+        self._step_mean = kin_fast.StepPolicyMean(self.step_policy) if fast_step else None
         self._camera: list[np.ndarray] = []
         self._object: list[np.ndarray] = []
         self.sim: HumanoidSim | None = None
@@ -179,8 +237,14 @@ class StreamingEstimator:
     def _next_target(self, t: int) -> np.ndarray:
         """The kinematic pose (76,) of frame ``t + 1``: ``T_finite`` of ``pi_step``'s mean action on
         ``T_AC`` of the simulated pose (``regulated``) or of its own kinematic pose of frame ``t``.
-        (A subclass with another policy overrides this; the control and the fail-safe stay.)"""
+        (A subclass with another policy overrides this; the control and the fail-safe stay. Its
+        ``self._hidden`` starts as ``step_policy.initial_hidden(1)``.)"""
         q_in = self.sim.qpos if self.config.regulated else self.kin_qpos[-1]
+        if self._step_mean is not None:
+            q = q_in.astype(np.float32).astype(np.float64)  # the pose pi_step reads, as on the torch path
+            c = kin_fast.context(q, self._camera[t], self._camera[t + 1], self._object[t + 1], self._object_static, DT)
+            action, self._hidden = self._step_mean(c, self._hidden)
+            return kin_fast.t_finite(q, action, DT)
         q = torch.as_tensor(q_in[None], dtype=torch.float32)
         cam = torch.as_tensor(np.array(self._camera[t:t + 2]), dtype=torch.float32)
         obj = torch.as_tensor(self._object[t + 1][None], dtype=torch.float32)
@@ -195,33 +259,33 @@ class StreamingEstimator:
         if self.object_class:
             objects = (_scene_object(self.object_class, self._object[0], self.object_size),)
         if objects and isinstance(self.controller, ComputedTorqueExpert):
-            self.controller = ComputedTorqueExpert(self.controller.config, objects)  # plan with the object
+            # plan with the object
+            self.controller = self._controller = ComputedTorqueExpert(self.controller.config, objects)
         self.sim = HumanoidSim(objects=objects)
         self.sim.reset(q0)
-        self._hidden = self.step_policy.initial_hidden(1)
+        self._path.start(self.sim)
+        self._hidden = self.step_policy.initial_hidden(1) if self._step_mean is None else self._step_mean.initial_hidden()
         self._record(q0, q0)
 
     @torch.no_grad()
     def _step(self) -> None:
         t = self.frames_done - 1  # the newest finished frame; this step makes t + 1
-        q_sim, q_kin_prev = self.sim.qpos, self.kin_qpos[-1]
+        path, sim = self._path, self.sim
+        q_sim, q_kin_prev = sim.qpos, self.kin_qpos[-1]
         q_kin = self._next_target(t)
-        target_vel = _velocity(q_kin_prev, q_kin)
-        kin_fk = forward_kinematics(torch.as_tensor(q_kin[None]))
-        pd, residual = control(self.controller, q_sim, self.sim.qvel, q_kin, target_vel, self._sim_fk(), kin_fk)
-        self.sim.step(pd, residual)
-        q_next = self.sim.qpos
-        distance = np.linalg.norm(self.sim.body_positions() - kin_fk[0][0].numpy(), axis=-1).mean()
+        target_vel = path.velocity(q_kin_prev, q_kin)
+        kin_fk = path.fk(q_kin)
+        sim_fk = (sim.body_positions(), sim.body_quaternions())  # MuJoCo's own, of the current state
+        pd, residual = path.control(self._controller, q_sim, sim.qvel, q_kin, target_vel, sim_fk, kin_fk)
+        sim.step(pd, residual)
+        q_next = sim.qpos
+        distance = np.linalg.norm(sim.body_positions() - kin_fk[0], axis=-1).mean()
         fallen = q_next[2] < self.config.fall_height
-        if self.sim.diverged or fallen or not distance <= self.config.failsafe_m:
+        if sim.diverged or fallen or not distance <= self.config.failsafe_m:
             self.resets.append(t + 1)
-            self.sim.reset(q_kin, target_vel, object_states=_object_states(self.sim))
-            q_next = self.sim.qpos
+            sim.reset(q_kin, target_vel, object_states=_object_states(sim))
+            q_next = sim.qpos
         self._record(q_next, q_kin)
-
-    def _sim_fk(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """The simulated humanoid's body positions (1, 24, 3) and quaternions (1, 24, 4), from MuJoCo."""
-        return (torch.as_tensor(self.sim.body_positions()[None]), torch.as_tensor(self.sim.body_quaternions()[None]))
 
     def _record(self, q_sim: np.ndarray, q_kin: np.ndarray) -> None:
         self.sim_qpos.append(np.array(q_sim))
@@ -230,11 +294,6 @@ class StreamingEstimator:
             name = self.sim.layout.object_names[0]
             self.object_pose.append(np.concatenate([self.sim.object_positions()[0], self.sim.object_quaternions()[0]]))
             self.object_contact.append(self.sim.contacts().objects[name])
-
-
-def _velocity(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """The humanoid velocity (75,) that moves ``q0`` to ``q1`` in one frame."""
-    return forward_differences(np.stack([q0, q1]), DT)[0]
 
 
 def _scene_object(cls: str, pose: np.ndarray, size=None):
