@@ -216,6 +216,21 @@ def test_ppo_learns_toy_reach_task():
     assert elapsed < 20.0, elapsed
 
 
+def test_ppo_stops_its_epochs_at_the_kl_target():
+    torch.manual_seed(0)
+    env = ReachTarget(n_envs=64)
+    policy = GaussianPolicy(MLPMean(2, 2, hidden=(16,)), act_dim=2, std=0.05)
+    value_fn = ValueNet(2, hidden=(16,))
+    batch, _, _ = collect(env.step, env.reset, policy, value_fn, 8, 0.95, 0.95, None)
+    state = {k: v.clone() for k, v in policy.state_dict().items()}
+    full = PPO(policy, value_fn, PPOConfig(policy_lr=1e-2, num_epochs=4, minibatch_size=64)).update(batch)
+    assert full["minibatches"] == 4 * 8
+    policy.load_state_dict(state)
+    stopped = PPO(policy, value_fn, PPOConfig(policy_lr=1e-2, num_epochs=4, minibatch_size=64,
+                                              target_kl=1e-6)).update(batch)
+    assert stopped["minibatches"] < 4 and stopped["approx_kl"] > 0
+
+
 @pytest.mark.parametrize("activation", [nn.SiLU, nn.ReLU])
 def test_networks_shapes(activation):
     obs = torch.randn(4, 10)

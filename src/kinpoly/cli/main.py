@@ -165,7 +165,8 @@ def cmd_uhc_distill(args) -> None:
 
 
 def cmd_kin_train(args) -> None:
-    """Supervised training of the kinematic policy (Alg. 1) on a folder of egocentric sequences."""
+    """Training of the kinematic policy on a folder of egocentric sequences: supervised (Alg. 1) or
+    dynamics-regulated (Alg. 2)."""
     from dataclasses import replace
 
     import torch
@@ -175,6 +176,8 @@ def cmd_kin_train(args) -> None:
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.mode == "dyna":
+        return _kin_train_dyna(args)
     config = None
     if not args.resume:
         network = NetworkConfig()
@@ -189,6 +192,26 @@ def cmd_kin_train(args) -> None:
     last = history[-1] if history else {}
     _print({"run": str(args.run), "sequences": len(trainer.bank), "step": trainer.step, "loss": last.get("loss"),
             "frames_per_s": last.get("frames_per_s")}, args.json)
+
+
+def _kin_train_dyna(args) -> None:
+    from kinpoly.kin.dyna import DynaConfig, DynaTrainer
+
+    config = None
+    if not args.resume:
+        if not args.init and args.small:
+            raise KinpolyError("--small sizes a fresh network; a dynamics-regulated run takes its sizes from --init")
+        config = DynaConfig(iterations=args.iterations or DynaConfig().iterations, seed=args.seed, rl=not args.no_rl,
+                            uhc=_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"),
+                            init=args.init, num_envs=args.envs)
+    trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json)
+    if args.resume and args.iterations:
+        trainer.config.iterations = args.iterations
+    history = trainer.train(max_minutes=args.minutes)
+    last = history[-1] if history else {}
+    _print({"run": str(args.run), "iteration": trainer.iteration, "samples": trainer.samples,
+            "reward": last.get("reward"), "sl_loss": last.get("sl_loss"), "samples_per_s": last.get("samples_per_s"),
+            "best": trainer.best}, args.json)
 
 
 def cmd_kin_export(args) -> None:
@@ -246,6 +269,59 @@ def cmd_uhc_eval(args) -> None:
         for r in results:
             print(json.dumps(r.row()))
         _print(summary, False)
+
+
+# -- baselines / eval --------------------------------------------------------------------------
+def cmd_baselines_train(args) -> None:
+    """Supervised training of a baseline (PoseReg, or EgoPose by behaviour cloning), resumable."""
+    import torch
+
+    from kinpoly.baselines import BaselineConfig, BaselineTrainer
+
+    torch.set_num_threads(args.threads)
+    config = None
+    if not args.resume:
+        hidden, mlp = (128, (128,)) if args.small else (256, (256, 128))
+        config = BaselineConfig(method=args.method, hidden=args.hidden or hidden, mlp=mlp, seed=args.seed,
+                                batch_size=args.batch, iterations=args.iterations or BaselineConfig().iterations)
+    trainer = BaselineTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json)
+    if args.resume and args.method != trainer.config.method:
+        raise KinpolyError(f"the run is a {trainer.config.method} run, not {args.method}", args.run)
+    if args.resume and args.iterations:
+        trainer.config.iterations = args.iterations
+    history = trainer.train(max_minutes=args.minutes)
+    last = history[-1] if history else {}
+    _print({"run": str(args.run), "method": trainer.config.method, "sequences": len(trainer.bank),
+            "step": trainer.step, "loss": last.get("loss"), "frames_per_s": last.get("frames_per_s")}, args.json)
+
+
+def cmd_baselines_export(args) -> None:
+    """A baseline run as a small fp16 file (for checkpoints/baselines/)."""
+    from kinpoly.baselines import export_baseline
+
+    out = export_baseline(args.checkpoint, args.out, **_metrics_extra(args.metrics))
+    _print({"output": str(out), "bytes": out.stat().st_size}, args.json)
+
+
+def cmd_eval(args) -> None:
+    """The paper's Table 1/2 over a folder of test sequences: one row per method, JSON or markdown."""
+    import torch
+
+    from kinpoly.evaluation import KINEMATIC, evaluate, markdown_table, method_runner
+    from kinpoly.uhc.evaluate import load_controller
+
+    torch.set_num_threads(1)  # the loops run one frame at a time, where one core is fastest
+    methods = [m for m in args.methods.split(",") if m]
+    sl = args.sl_checkpoint or str(SHIPPED_KIN)
+    checkpoints = {"kin_poly": args.checkpoint, "dyna_no_rl": args.dyna_no_rl, "kin_sl": sl, "sl_post": sl,
+                   "posereg": args.posereg or str(SHIPPED_BASELINES / "posereg.pt"),
+                   "egopose": args.egopose or str(SHIPPED_BASELINES / "egopose.pt")}
+    controller = None
+    if any(m not in KINEMATIC for m in methods):
+        controller = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
+    runners = {m: method_runner(m, checkpoints.get(m), controller) for m in methods}
+    report = evaluate(args.data, runners, limit=args.limit, progress=not args.json)
+    print(json.dumps(report) if args.json else markdown_table(report))
 
 
 # -- data --------------------------------------------------------------------------------------
@@ -372,6 +448,8 @@ def _parse_object(spec: str, index: int = 0):
 
 
 SHIPPED_KIN = SHIPPED_UHC.parents[1] / "kin" / "kin_sl.pt"
+#: the shipped baselines (posereg.pt, egopose.pt), from `kinpoly baselines train` + `export`
+SHIPPED_BASELINES = SHIPPED_UHC.parents[1] / "baselines"
 
 
 def _shipped(path: str | None, shipped: Path, what: str, train_hint: str) -> str:
@@ -589,10 +667,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add(kin, "train", cmd_kin_train, "train the kinematic policy (checkpoints in --run; --resume)")
     sp.add_argument("--data", required=True, help="folder of egocentric training sequences (e.g. ego/train)")
     sp.add_argument("--run", required=True, help="run folder: config.json, checkpoint.pt, tb/")
-    sp.add_argument("--mode", choices=["sl"], default="sl",
-                    help="sl: supervised (Alg. 1); dynamics-regulated training is not built yet")
+    sp.add_argument("--mode", choices=["sl", "dyna"], default="sl",
+                    help="sl: supervised (Alg. 1); dyna: dynamics-regulated with the controller in the loop (Alg. 2)")
     sp.add_argument("--resume", action="store_true", help="continue the run in --run")
-    sp.add_argument("--iterations", type=int, default=None, help="total updates (default 20000)")
+    sp.add_argument("--iterations", type=int, default=None, help="total updates (default 20000 sl, 1000 dyna)")
+    sp.add_argument("--uhc", default=None, help="dyna: controller checkpoint or 'expert' (default: the shipped one)")
+    sp.add_argument("--init", default=None, help="dyna: SL checkpoint to start from (Alg. 2's warm start)")
+    sp.add_argument("--no-rl", action="store_true", help="dyna: SL on the simulated states only (no PPO)")
+    sp.add_argument("--envs", type=int, default=32, help="dyna: environments stepped together")
     sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")
     sp.add_argument("--batch", type=int, default=16, help="windows per update")
     sp.add_argument("--small", action="store_true", help="smaller networks than the paper's (GRU 256)")
@@ -603,6 +685,40 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("checkpoint", help="checkpoint.pt or its run folder")
     sp.add_argument("out", help="output .pt")
     sp.add_argument("--metrics", help="a JSON file of the metrics it reached, stored beside the weights")
+
+    bas = sub.add_parser("baselines", help="the paper's baselines: PoseReg, EgoPose").add_subparsers(
+        dest="sub", required=True)
+    sp = add(bas, "train", cmd_baselines_train, "train a baseline supervised (checkpoints in --run; --resume); "
+             "EgoPose by behaviour cloning, not the original's RL")
+    sp.add_argument("--method", required=True, choices=["posereg", "egopose"])
+    sp.add_argument("--data", required=True, help="folder of egocentric training sequences (e.g. ego/train)")
+    sp.add_argument("--run", required=True, help="run folder: config.json, checkpoint.pt, tb/")
+    sp.add_argument("--resume", action="store_true", help="continue the run in --run")
+    sp.add_argument("--iterations", type=int, default=None, help="total updates (default 20000)")
+    sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")
+    sp.add_argument("--batch", type=int, default=16, help="windows per update")
+    sp.add_argument("--small", action="store_true", help="GRU 128 + MLP (128) instead of GRU 256 + MLP (256, 128)")
+    sp.add_argument("--hidden", type=int, default=None, help="GRU hidden units (overrides --small's)")
+    sp.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    sp.add_argument("--seed", type=int, default=0)
+    sp = add(bas, "export", cmd_baselines_export, "write a baseline run as a small fp16 file")
+    sp.add_argument("checkpoint", help="checkpoint.pt or its run folder")
+    sp.add_argument("out", help="output .pt (e.g. checkpoints/baselines/posereg.pt)")
+    sp.add_argument("--metrics", help="a JSON file of the metrics it reached, stored beside the weights")
+
+    sp = add(sub, "eval", cmd_eval, "the paper's Table 1/2 on a folder of test sequences (JSON with --json, "
+             "else a markdown table)")
+    sp.add_argument("--data", required=True, help="folder of egocentric test sequences (e.g. ego/test)")
+    sp.add_argument("--methods", default="kin_poly,kin_sl,posereg,egopose",
+                    help="comma-separated: kin_poly, dyna_no_rl, sl_post, kin_sl, posereg, egopose")
+    sp.add_argument("--checkpoint", help="kin_poly: a dynamics-regulated kinematic policy")
+    sp.add_argument("--dyna-no-rl", help="dyna_no_rl: a kinematic policy trained dynamics-regulated without RL")
+    sp.add_argument("--sl-checkpoint", help="kin_sl, sl_post: a supervised kinematic policy "
+                    "(default: the shipped checkpoints/kin/kin_sl.pt)")
+    sp.add_argument("--posereg", help="posereg weights (default: the shipped checkpoints/baselines/posereg.pt)")
+    sp.add_argument("--egopose", help="egopose weights (default: the shipped checkpoints/baselines/egopose.pt)")
+    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_mcp.pt)")
+    sp.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most N run")
 
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
                          ).add_subparsers(dest="sub", required=True)

@@ -53,6 +53,7 @@ __all__ = [
     "config_from_dict",
     "estimate_sequence",
     "fit_normalizers",
+    "load_checkpoint",
     "load_policies",
     "prepare_loss_inputs",
     "rollout",
@@ -386,35 +387,50 @@ def _check_config(cfg: SLConfig) -> None:
         raise KinpolyError("batch_size, lr and grad_clip must be positive")
 
 
-def _load_checkpoint(path: Path) -> dict:
+#: checkpoint formats holding both policies: SL runs and dynamics-regulated runs (``kin.dyna``)
+SL_FORMAT, DYNA_FORMAT = "kinpoly-kin-sl", "kinpoly-kin-dyna"
+
+
+def load_checkpoint(path: Path) -> dict:
+    """A kinematic-policy checkpoint (SL or dynamics-regulated run, or an export of one) as saved."""
     if not path.is_file():
         raise KinpolyError("checkpoint not found", path)
     saved = torch.load(path, weights_only=False, map_location="cpu")
-    if not isinstance(saved, dict) or saved.get("format") != "kinpoly-kin-sl":
+    if not isinstance(saved, dict) or saved.get("format") not in (SL_FORMAT, DYNA_FORMAT):
         raise KinpolyError("not a kinematic-policy checkpoint", path)
     return saved
 
 
-def load_policies(checkpoint: str | Path) -> tuple[InitPolicy, StepPolicy, SLConfig]:
-    """``pi_init``, ``pi_step`` (eval mode, on the CPU) and the config of a checkpoint or run folder."""
+def _network_config(saved: dict) -> NetworkConfig:
+    return NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved["config"]["network"].items()})
+
+
+def load_policies(checkpoint: str | Path) -> tuple[InitPolicy, StepPolicy, object]:
+    """``pi_init``, ``pi_step`` (eval mode, on the CPU) and the training config (``SLConfig``, or
+    ``kin.dyna.DynaConfig`` for a dynamics-regulated run) of a checkpoint or run folder."""
     path = Path(checkpoint)
     path = path / "checkpoint.pt" if path.is_dir() else path
-    saved = _load_checkpoint(path)
-    cfg = config_from_dict(saved["config"])
-    init_policy, step_policy = build_policies(cfg.network)
+    saved = load_checkpoint(path)
+    if saved["format"] == SL_FORMAT:
+        cfg = config_from_dict(saved["config"])
+    else:
+        from kinpoly.kin.dyna import dyna_config_from_dict
+
+        cfg = dyna_config_from_dict(saved["config"])
+    init_policy, step_policy = build_policies(_network_config(saved))
     init_policy.load_state_dict(float_state(saved["init_policy"]))
     step_policy.load_state_dict(float_state(saved["step_policy"]))
     return init_policy.eval(), step_policy.eval(), cfg
 
 
 def export_policies(checkpoint: str | Path, out: str | Path, **extra) -> Path:
-    """The two networks of a training checkpoint (or run folder) as a small file: config, step, parameters
-    in fp16 (normalizer statistics kept), no optimizer state, plus ``extra`` (e.g. the metrics it
-    reached). ``load_policies`` reads it."""
+    """The two networks of a training checkpoint (or run folder; SL or dynamics-regulated) as a small
+    file: config, step, parameters in fp16 (normalizer statistics kept), no optimizer state, plus
+    ``extra`` (e.g. the metrics it reached). ``load_policies`` reads it."""
     path = Path(checkpoint)
-    saved = _load_checkpoint(path / "checkpoint.pt" if path.is_dir() else path)
-    init_policy, step_policy = build_policies(config_from_dict(saved["config"]).network)
-    payload = {"format": "kinpoly-kin-sl", "config": saved["config"], "step": saved["step"],
+    saved = load_checkpoint(path / "checkpoint.pt" if path.is_dir() else path)
+    init_policy, step_policy = build_policies(_network_config(saved))
+    payload = {"format": saved["format"], "config": saved["config"], "step": saved["step"],
                "init_policy": half_parameters(saved["init_policy"], {k for k, _ in init_policy.named_parameters()}),
                "step_policy": half_parameters(saved["step_policy"], {k for k, _ in step_policy.named_parameters()}),
                **extra}
@@ -443,7 +459,9 @@ class SupervisedTrainer:
         ckpt = self.run_dir / "checkpoint.pt"
         saved = None
         if resume:
-            saved = _load_checkpoint(ckpt)
+            saved = load_checkpoint(ckpt)
+            if saved["format"] != SL_FORMAT:
+                raise KinpolyError("holds a dynamics-regulated run; resume it with --mode dyna", ckpt)
             config = config_from_dict(saved["config"])
         elif ckpt.exists():
             raise KinpolyError("already holds a run; resume it or choose another folder", self.run_dir)
@@ -478,7 +496,7 @@ class SupervisedTrainer:
 
     def save(self) -> Path:
         ckpt = self.run_dir / "checkpoint.pt"
-        payload = {"format": "kinpoly-kin-sl", "config": asdict(self.config), "step": self.step,
+        payload = {"format": SL_FORMAT, "config": asdict(self.config), "step": self.step,
                    "init_policy": self.init_policy.state_dict(), "step_policy": self.step_policy.state_dict(),
                    "optimizer": self.optimizer.state_dict(), "rng_state": self.rng.bit_generator.state}
         with atomic_path(ckpt) as tmp:

@@ -47,6 +47,8 @@ class PPOConfig:
     released UHC (Engstrom et al. 2020 found value clipping does not help)."""
     normalize_advantages: bool = True
     """Standardize advantages over the whole batch before the epochs."""
+    target_kl: float | None = None
+    """Stop the epochs early once a minibatch's approx-KL exceeds 1.5x this (None: run them all)."""
 
 
 def compute_gae(rewards: torch.Tensor, values: torch.Tensor, terminated: torch.Tensor, last_value: torch.Tensor,
@@ -132,7 +134,10 @@ class PPO:
         n = batch["obs"].shape[0]
         totals: dict[str, float] = {}
         steps = 0
+        stopped = False
         for _ in range(cfg.num_epochs):
+            if stopped:
+                break
             for idx in torch.randperm(n).split(cfg.minibatch_size):
                 losses = ppo_losses(self.policy, self.value_fn, {k: v[idx] for k, v in batch.items()},
                                     cfg.clip_coef, cfg.clip_value_loss)
@@ -146,7 +151,11 @@ class PPO:
                 for k, v in losses.items():
                     totals[k] = totals.get(k, 0.0) + float(v.detach())
                 steps += 1
+                if cfg.target_kl is not None and float(losses["approx_kl"]) > 1.5 * cfg.target_kl:
+                    stopped = True
+                    break
         stats = {k: v / steps for k, v in totals.items()}
+        stats["minibatches"] = steps
         returns = batch["returns"]
         stats["explained_variance"] = float(1 - (returns - batch["values"]).var() / (returns.var() + 1e-8))
         return stats

@@ -86,10 +86,19 @@ def control(controller, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarray, 
     if isinstance(controller, ComputedTorqueExpert):
         action = controller.action(qpos, qvel, target, target_vel)[0]
         return target[7:] + action[:NU], action[NU:]
-    obs = observation(torch.as_tensor(qpos[None]), torch.as_tensor(qvel[None]), torch.as_tensor(target[None]),
+    pd, residual = policy_control(controller, qpos[None], qvel[None], target[None], sim_fk, target_fk)
+    return pd[0], residual[0]
+
+
+@torch.no_grad()
+def policy_control(policy, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarray, sim_fk=None,
+                   target_fk=None) -> tuple[np.ndarray, np.ndarray]:
+    """``control`` of a learned policy for N humanoids at once: qpos (N, 76), qvel (N, 75), targets
+    (N, 76), FK (N, 24, 3), (N, 24, 4) when known -> PD targets (N, 69), residuals (N, 6) in N, N m."""
+    obs = observation(torch.as_tensor(qpos), torch.as_tensor(qvel), torch.as_tensor(target),
                       sim_fk=sim_fk, target_fk=target_fk)
-    action = controller.mean(obs.float()).double().numpy()[0]
-    return target[7:] + action[:NU], action[NU:] * RESIDUAL_SCALE
+    action = policy.mean(obs.float()).double().numpy()
+    return target[:, 7:] + action[:, :NU], action[:, NU:] * RESIDUAL_SCALE
 
 
 @torch.no_grad()

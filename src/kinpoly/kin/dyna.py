@@ -1,0 +1,585 @@
+"""Dynamics-regulated training of the kinematic policy (paper Alg. 2, Eq. ``ft_reward``).
+
+``pi_step`` acts in the simulator with the trained controller in the loop: at frame t it reads
+``c_t = T_AC(q_t, ...)`` of the *simulated* pose ``q_t``, samples an action (std 0.04), ``T_finite`` turns
+it into the kinematic target ``q~_{t+1}``, the controller drives the humanoid towards it for one 1/30 s
+step, and the simulated ``q_{t+1}`` is the next input. Each iteration collects ``num_envs x steps``
+such transitions, then
+
+* **RL** (``rl=True``): PPO (the shared ``rl.ppo``) on the reward of :data:`REWARD_TERMS`;
+* **SL**: ``L_SL`` (``kin.supervised.supervised_loss``) of ``T_finite(q_t, mean pi_step(c_t))`` against
+  the ground truth ``q^_{t+1}`` on the same collected states - the paper's data augmentation by
+  simulation. With ``rl=False`` only this runs: the paper's ablation "dynamics-regulated without RL".
+
+Choices where the paper leaves room (ours):
+
+* Episodes start at a random frame of a random training sequence in the ground-truth state (pose,
+  finite-difference velocity, the object at its true pose there); ``pi_step``'s GRU state is warmed up
+  on the ground-truth contexts of the up to :attr:`DynaConfig.warmup_frames` frames before it. They end
+  (terminal) when the simulated pose drifts from the ground truth (mean joint distance >
+  ``terminate_gt_m``), when the test-time fail-safe would fire (simulated vs kinematic > ``failsafe_m``,
+  pelvis below ``fall_height``, diverged physics), or at the sequence's end; they are cut (bootstrapped
+  with the value) after ``max_episode`` frames.
+* The recurrent policy in PPO: each sample stores its GRU input state; the new log-probability and the
+  SL loss are computed one step from that stored state (gradients do not flow through earlier steps).
+  The value net reads the normalized context and the GRU state.
+* ``pi_init`` is not trained here (Alg. 2's SL step also updates it; ours keeps the warm start's).
+* Reward errors: ``r = sum_k w_k exp(-s_k e_k)`` with the paper's weights and scales; the joint-rotation
+  and joint-position errors are per-body *means* of squared angles (rad^2) / distances (m^2) over the
+  24 bodies (world frame, FK), the camera errors squared distance (m^2) / angle (rad^2) between the
+  simulated head camera and the input camera, the velocity error the UHC's ``|qvel - qvel^|^2``.
+
+The environments are stepped in this process (per-environment MuJoCo models, since each sequence has its
+own object, and the controller batched over all of them). Run folder and resume as the SL trainer's.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from kinpoly.errors import KinpolyError
+from kinpoly.geometry import rotations as rot
+from kinpoly.humanoid.fk import forward_kinematics
+from kinpoly.humanoid.skeleton import NQ
+from kinpoly.kin.context import CONTEXT_DIM, DT, context, object_static
+from kinpoly.kin.integrate import t_finite
+from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
+from kinpoly.kin.supervised import (DYNA_FORMAT, LossWeights, SequenceBank, fit_normalizers, load_checkpoint,
+                                    supervised_loss)
+from kinpoly.motion.clip import forward_differences
+from kinpoly.motion.fileio import atomic_path
+from kinpoly.rl.networks import MLP
+from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
+from kinpoly.scene.camera import head_camera_pose
+from kinpoly.scene.objects import make_object
+from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
+from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim
+from kinpoly.training import TrainingLoop, float_state
+from kinpoly.uhc.env import reference_fk
+from kinpoly.uhc.evaluate import control, load_controller, policy_control
+from kinpoly.uhc.expert import ComputedTorqueExpert
+from kinpoly.uhc.reward import joint_position_error, joint_rotation_error, joint_velocity_error, prepare_reward_inputs
+
+__all__ = ["DYNA_FORMAT", "DynaConfig", "DynaEnvs", "DynaRewardScales", "DynaRewardWeights", "DynaTrainer",
+           "REWARD_TERMS", "dyna_reward"]
+
+NUM_BODIES = 24
+
+
+@dataclass
+class DynaRewardWeights:
+    """The paper's weights (they sum to 1)."""
+
+    hp: float = 0.15  # camera position vs the input camera
+    hq: float = 0.15  # camera orientation
+    jv_gt: float = 0.1  # qvel vs the ground truth's
+    jr_gt: float = 0.2  # body rotations vs the ground truth's
+    jr_dyna: float = 0.2  # body rotations vs the kinematic target's (dynamics self-supervision)
+    jp_dyna: float = 0.2  # joint positions vs the kinematic target's
+
+
+@dataclass
+class DynaRewardScales:
+    """The paper's exponent scales."""
+
+    hp: float = 45.0
+    hq: float = 45.0
+    jv_gt: float = 0.005
+    jr_gt: float = 50.0
+    jr_dyna: float = 50.0
+    jp_dyna: float = 50.0
+
+
+REWARD_TERMS = tuple(f.name for f in fields(DynaRewardWeights))
+assert REWARD_TERMS == tuple(f.name for f in fields(DynaRewardScales))
+
+
+def dyna_reward(sim_qpos: torch.Tensor, sim_qvel: torch.Tensor, sim_fk, camera_input: torch.Tensor,
+                gt_qpos: torch.Tensor, gt_qvel: torch.Tensor, gt_fk, kin_qpos: torch.Tensor, kin_fk,
+                weights: DynaRewardWeights = DynaRewardWeights(),
+                scales: DynaRewardScales = DynaRewardScales()) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Eq. ``ft_reward`` for N environments after a step: the simulated state ``sim_qpos`` (N, 76),
+    ``sim_qvel`` (N, 75) with its FK ``sim_fk`` (positions (N, 24, 3), quaternions (N, 24, 4)); the input
+    camera of that frame (N, 7); the ground truth's pose, velocity and FK; the kinematic target
+    ``kin_qpos`` (N, 76) and its FK. Returns ``(total (N,), {term: r_term (N,) in (0, 1]})``."""
+    cam = torch.as_tensor(head_camera_pose(sim_qpos.numpy()), dtype=sim_qpos.dtype)
+    camera_input = camera_input.to(sim_qpos.dtype)
+    zeros = torch.zeros(sim_qpos.shape[0], 6, dtype=sim_qpos.dtype)
+    gt = prepare_reward_inputs(sim_qpos, sim_qvel, gt_qpos, gt_qvel, zeros, sim_fk=sim_fk, target_fk=gt_fk)
+    kin = prepare_reward_inputs(sim_qpos, sim_qvel, kin_qpos, sim_qvel, zeros, sim_fk=sim_fk, target_fk=kin_fk)
+    errors = {
+        "hp": (cam[:, :3] - camera_input[:, :3]).square().sum(-1),
+        "hq": rot.quat_angle_between(cam[:, 3:], camera_input[:, 3:]).square(),
+        "jv_gt": joint_velocity_error(gt),
+        "jr_gt": joint_rotation_error(gt) / NUM_BODIES,
+        "jr_dyna": joint_rotation_error(kin) / NUM_BODIES,
+        "jp_dyna": joint_position_error(kin) / NUM_BODIES,
+    }
+    terms = {k: torch.exp(-getattr(scales, k) * e) for k, e in errors.items()}
+    return sum(getattr(weights, k) * r for k, r in terms.items()), terms
+
+
+@dataclass
+class DynaConfig:
+    """Dynamics-regulated training; defaults are the paper's where it gives them (PPO: gamma 0.95, value
+    lr 3e-4, clip 0.2, 10 epochs; its batch is 10,000 samples, ours ``num_envs * steps`` = 2,048 for two
+    CPU cores). Ours: the PPO policy lr is 1e-5 with an approx-KL stop at 0.05 - at the paper's 5e-4 one
+    minibatch moved the mean by many stds (approx-KL ~10^3 with std 0.04 in 144 dimensions) - and the SL
+    update has its own Adam at ``sl_lr``."""
+
+    num_envs: int = 32
+    steps: int = 64  # steps per environment per iteration
+    iterations: int = 1000
+    rl: bool = True  # False: SL on the simulated states only (the paper's "without RL" ablation)
+    sl_epochs: int = 10  # SL passes over each batch (Alg. 2)
+    sl_weight: float = 1.0  # scale of L_SL in its update
+    sl_minibatch: int = 512
+    max_episode: int = 300  # frames before an episode is cut (bootstrapped)
+    warmup_frames: int = 30  # ground-truth contexts run through the GRU before an episode's first step
+    terminate_gt_m: float = 0.5  # mean joint distance from the ground truth that ends an episode
+    failsafe_m: float = 0.5  # mean joint distance simulated vs kinematic that ends it (test-time fail-safe)
+    fall_height: float = FALL_PELVIS_HEIGHT
+    value_hidden: tuple[int, ...] = (512, 256)
+    grad_clip: float = 1.0  # SL update's gradient norm clip
+    checkpoint_minutes: float = 5.0
+    validate_every: int = 20  # iterations between closed-loop checks (0: never)
+    validate_sequences: int = 8  # training sequences of the check (spread over actions)
+    seed: int = 0
+    uhc: str = "checkpoints/uhc/uhc_mcp.pt"  # controller checkpoint, or "expert"
+    init: str | None = None  # SL checkpoint to start from (Alg. 2's optional warm start)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    loss: LossWeights = field(default_factory=LossWeights)
+    sl_lr: float = 2e-4  # Adam of the SL update (its own optimizer; the SL run used 5e-4)
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(policy_lr=1e-5, value_lr=3e-4, batch_size=2048,
+                                                              num_epochs=10, minibatch_size=512, target_kl=0.05))
+    reward_weights: DynaRewardWeights = field(default_factory=DynaRewardWeights)
+    reward_scales: DynaRewardScales = field(default_factory=DynaRewardScales)
+
+
+def dyna_config_from_dict(d: dict) -> DynaConfig:
+    """Inverse of ``dataclasses.asdict`` for :class:`DynaConfig`; unknown keys are an error."""
+    d = dict(d)
+    net = {k: tuple(v) if isinstance(v, list) else v for k, v in d.pop("network", {}).items()}
+    try:
+        return DynaConfig(network=NetworkConfig(**net), loss=LossWeights(**d.pop("loss", {})),
+                          ppo=PPOConfig(**d.pop("ppo", {})),
+                          reward_weights=DynaRewardWeights(**d.pop("reward_weights", {})),
+                          reward_scales=DynaRewardScales(**d.pop("reward_scales", {})),
+                          value_hidden=tuple(d.pop("value_hidden", (512, 256))), **d)
+    except TypeError as exc:
+        raise KinpolyError(f"not a dynamics-regulated training config ({exc})") from None
+
+
+class _Track:
+    """One training sequence as the environments read it (float64 numpy, torch FK cached)."""
+
+    def __init__(self, seq: EgoSequence):
+        self.seq = seq
+        self.qpos = seq.qpos
+        self.qvel = seq.clip().qvel()
+        self.fk = reference_fk(seq.qpos)
+        rest = np.tile([0.0, 0, 0, 1, 0, 0, 0], (seq.num_frames, 1))
+        self.camera = seq.head_pose_input
+        self.object_input = rest if seq.object_pose_input is None else seq.object_pose_input
+        self.object_true = rest if seq.object_pose is None else seq.object_pose
+        self.static = object_static(seq.object_class, seq.object_size if seq.object_class else None)
+
+    def __len__(self) -> int:
+        return len(self.qpos)
+
+    def objects(self, frame: int) -> tuple:
+        if not self.seq.object_class:
+            return ()
+        pose = self.object_true[frame]
+        return (make_object(self.seq.object_class, pos=pose[:3], quat=pose[3:], size=self.seq.object_size),)
+
+
+class DynaEnvs:
+    """``num_envs`` copies of Alg. 2's inner loop (see the module docstring), stepped together.
+
+    ``contexts()`` gives ``c_t`` (N, 107) of the current simulated poses and ``hidden`` (N, H) the GRU
+    states; ``step(actions, next_hidden)`` applies one sampled ``pi_step`` action per environment and
+    returns the rewards and what the SL loss needs; ended episodes restart at once.
+    """
+
+    def __init__(self, tracks: Sequence[_Track], step_policy: StepPolicy, controller, config: DynaConfig,
+                 rng: np.random.Generator):
+        if not tracks:
+            raise KinpolyError("no training sequences")
+        self.tracks, self.policy, self.controller, self.cfg, self.rng = list(tracks), step_policy, controller, config, rng
+        n = config.num_envs
+        self.eligible = np.flatnonzero([len(tr) >= 3 for tr in self.tracks])
+        if self.eligible.size == 0:
+            raise KinpolyError("every training sequence is shorter than 3 frames")
+        self.sims: list[HumanoidSim | None] = [None] * n
+        self.experts: list = [None] * n
+        self.track = np.zeros(n, dtype=int)
+        self.t = np.zeros(n, dtype=int)
+        self.length = np.zeros(n, dtype=int)
+        self.kin_prev = np.zeros((n, NQ))
+        self.hidden = step_policy.initial_hidden(n)
+        self.episode_return = np.zeros(n)
+        self.finished: list[dict] = []  # episodes ended since the last call to ``pop_finished``
+        for i in range(n):
+            self._reset(i)
+
+    # -- episodes ---------------------------------------------------------------------------------
+    def _reset(self, i: int) -> None:
+        k = int(self.rng.choice(self.eligible))
+        tr = self.tracks[k]
+        t0 = int(self.rng.integers(0, len(tr) - 2))
+        objects = tr.objects(t0)
+        sim = HumanoidSim(objects=objects)
+        sim.reset(tr.qpos[t0], tr.qvel[t0])
+        self.sims[i] = sim
+        if isinstance(self.controller, ComputedTorqueExpert):  # the teacher plans with the scene's object
+            self.experts[i] = ComputedTorqueExpert(self.controller.config, objects) if objects else self.controller
+        self.track[i], self.t[i], self.length[i] = k, t0, 0
+        self.kin_prev[i] = sim.qpos
+        self.hidden[i] = self._warm_hidden(tr, t0)[0]
+        self.episode_return[i] = 0.0
+
+    @torch.no_grad()
+    def _warm_hidden(self, tr: _Track, t0: int) -> torch.Tensor:
+        h = self.policy.initial_hidden(1)
+        s = max(0, t0 - self.cfg.warmup_frames)
+        if t0 > s:
+            frames = np.arange(s, t0)
+            c = _contexts([tr], np.zeros(len(frames), dtype=int), frames, torch.as_tensor(tr.qpos[s:t0]))
+            for row in c.to(h.dtype):
+                h = self.policy.gru(self.policy.norm(row[None]), h)
+        return h
+
+    def pop_finished(self) -> list[dict]:
+        out, self.finished = self.finished, []
+        return out
+
+    # -- stepping ---------------------------------------------------------------------------------
+    def qpos(self) -> np.ndarray:
+        return np.array([s.qpos for s in self.sims])
+
+    def _sim_fk(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """MuJoCo's body positions (N, 24, 3) and quaternions (N, 24, 4) of the simulated humanoids."""
+        return (torch.as_tensor(np.array([s.body_positions() for s in self.sims])),
+                torch.as_tensor(np.array([s.body_quaternions() for s in self.sims])))
+
+    def contexts(self) -> torch.Tensor:
+        """``c_t`` (N, 107) float32 of each environment's simulated pose and its sequence's inputs."""
+        return _contexts(self.tracks, self.track, self.t, torch.as_tensor(self.qpos())).float()
+
+    @torch.no_grad()
+    def step(self, actions: torch.Tensor, next_hidden: torch.Tensor) -> dict:
+        """One control step of every environment with ``actions`` (N, 144) and the GRU states after
+        them. Returns per environment: ``reward`` (N,), ``terms`` {name: (N,)}, ``terminated`` /
+        ``truncated`` (N,) bool, ``final_context`` (N, 107; for truncated ones, the state they were cut
+        in), ``q_input`` (N, 76) the simulated pose the action was taken from, ``gt_next`` (N, 76),
+        ``object_next`` (N, 7) the true object pose and ``object_present`` (N,) for the SL loss."""
+        cfg, n = self.cfg, len(self.sims)
+        q_sim = self.qpos()
+        v_sim = np.array([s.qvel for s in self.sims])
+        q_kin = t_finite(torch.as_tensor(q_sim), actions.double(), DT)
+        kin_fk = forward_kinematics(q_kin)
+        q_kin_np = q_kin.numpy()
+        sim_fk = self._sim_fk()
+        if isinstance(self.controller, ComputedTorqueExpert):
+            vel = [forward_differences(np.stack([a, b]), DT)[0] for a, b in zip(self.kin_prev, q_kin_np)]
+            pd, residual = zip(*(control(e, q_sim[i], v_sim[i], q_kin_np[i], vel[i])
+                                 for i, e in enumerate(self.experts)))
+        else:
+            pd, residual = policy_control(self.controller, q_sim, v_sim, q_kin_np, sim_fk, kin_fk)
+        for i, sim in enumerate(self.sims):
+            sim.step(pd[i], residual[i])
+        nxt = self.t + 1
+        q_next = torch.as_tensor(self.qpos())
+        v_next = torch.as_tensor(np.array([s.qvel for s in self.sims]))
+        sim_fk = self._sim_fk()
+        trs = [self.tracks[k] for k in self.track]
+        gt_q = torch.as_tensor(np.array([tr.qpos[t] for tr, t in zip(trs, nxt)]))
+        gt_v = torch.as_tensor(np.array([tr.qvel[t] for tr, t in zip(trs, nxt)]))
+        gt_fk = (torch.stack([tr.fk[0][t] for tr, t in zip(trs, nxt)]), torch.stack([tr.fk[1][t] for tr, t in zip(trs, nxt)]))
+        cam = torch.as_tensor(np.array([tr.camera[t] for tr, t in zip(trs, nxt)]))
+        reward, terms = dyna_reward(q_next, v_next, sim_fk, cam, gt_q, gt_v, gt_fk, q_kin, kin_fk,
+                                    cfg.reward_weights, cfg.reward_scales)
+        d_gt = torch.linalg.norm(sim_fk[0] - gt_fk[0], dim=-1).mean(-1).numpy()
+        d_kin = torch.linalg.norm(sim_fk[0] - kin_fk[0], dim=-1).mean(-1).numpy()
+        diverged = np.array([s.diverged for s in self.sims])
+        failed = (diverged | ~(d_gt <= cfg.terminate_gt_m) | ~(d_kin <= cfg.failsafe_m)
+                  | (q_next[:, 2].numpy() < cfg.fall_height))
+        at_end = nxt >= np.array([len(tr) - 1 for tr in trs])
+        terminated = failed | at_end
+        truncated = ~terminated & (self.length + 1 >= cfg.max_episode)
+        out = {"reward": reward.float(), "terms": {k: v.float() for k, v in terms.items()},
+               "terminated": torch.as_tensor(terminated), "truncated": torch.as_tensor(truncated),
+               "q_input": torch.as_tensor(q_sim), "gt_next": gt_q,
+               "object_next": torch.as_tensor(np.array([tr.object_true[t] for tr, t in zip(trs, nxt)])),
+               "object_present": torch.as_tensor(np.array([tr.static[0] for tr in trs]))}
+        self.t, self.length = nxt, self.length + 1
+        self.kin_prev = q_kin_np
+        self.hidden = next_hidden.clone()
+        self.episode_return += reward.numpy()
+        out["final_context"] = _contexts(self.tracks, self.track, np.minimum(nxt, [len(tr) - 1 for tr in trs]),
+                                         q_next).float()
+        for i in np.flatnonzero(terminated | truncated):
+            self.finished.append({"length": int(self.length[i]), "return": float(self.episode_return[i]),
+                                  "failed": bool(failed[i]), "action": trs[i].seq.action})
+            self._reset(i)
+        return out
+
+
+def _contexts(tracks: Sequence[_Track], which: np.ndarray, frames: np.ndarray, qpos: torch.Tensor) -> torch.Tensor:
+    """``c_t`` (B, 107) float64 of poses ``qpos`` (B, 76) at frame ``frames[b]`` of track ``which[b]``
+    (a track's last frame has no next input: its own is used)."""
+    rows = [(tracks[k], t, min(t + 1, len(tracks[k]) - 1)) for k, t in zip(which, frames)]
+    gather = lambda name, nxt: torch.as_tensor(np.array([getattr(tr, name)[n if nxt else t] for tr, t, n in rows]))  # noqa: E731
+    static = torch.as_tensor(np.array([tr.static for tr, _, _ in rows]))
+    return context(qpos.double(), gather("camera", False), gather("camera", True), gather("object_input", True),
+                   static, DT)
+
+
+class _PPOView(nn.Module):
+    """``pi_step`` as ``rl.ppo`` sees a policy: ``obs`` = [c_t (107), GRU state (H)]."""
+
+    def __init__(self, step_policy: StepPolicy):
+        super().__init__()
+        self.step_policy = step_policy
+
+    def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        return self.step_policy.log_prob(obs[:, :CONTEXT_DIM], actions, obs[:, CONTEXT_DIM:])[0]
+
+    def entropy(self) -> torch.Tensor:
+        return self.step_policy.entropy()
+
+
+class _Value(nn.Module):
+    """V([c_t, h_t]) (S,): an MLP on pi_step's normalized context and its GRU state."""
+
+    def __init__(self, step_policy: StepPolicy, hidden: tuple[int, ...]):
+        super().__init__()
+        self.net = MLP(CONTEXT_DIM + step_policy.hidden_size, tuple(hidden), 1, nn.SiLU)
+        self._norm = [step_policy.norm]  # shared, frozen; a list keeps it out of this module's state
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        c = self._norm[0](obs[:, :CONTEXT_DIM])
+        return self.net(torch.cat([c, obs[:, CONTEXT_DIM:]], dim=-1)).squeeze(-1)
+
+
+def _load_dyna(path: Path) -> dict:
+    saved = load_checkpoint(path)
+    if saved.get("format") != DYNA_FORMAT:
+        raise KinpolyError("holds a supervised run, not a dynamics-regulated one (resume it with --mode sl)", path)
+    return saved
+
+
+def _validation_sequences(seqs: Sequence[EgoSequence], n: int) -> list[EgoSequence]:
+    """``n`` training sequences spread over actions: round-robin over the actions in name order."""
+    by_action: dict[str, list[EgoSequence]] = {}
+    for s in sorted(seqs, key=lambda s: s.name):
+        by_action.setdefault(s.action, []).append(s)
+    out, i = [], 0
+    while len(out) < min(n, len(seqs)):
+        for group in by_action.values():
+            if i < len(group) and len(out) < n:
+                out.append(group[i])
+        i += 1
+    return out
+
+
+class DynaTrainer:
+    """Alg. 2 on a folder (or list) of EgoSequences; run folder: ``config.json``, ``checkpoint.pt``
+    (format ``kinpoly-kin-dyna``: both policies, the value net, both optimizers, the iteration, samples,
+    the random state and the best check so far; ``kin.supervised.load_policies`` reads it), ``best.pt``
+    (the iteration with the fewest fail-safe resets in the closed-loop check, then the lowest MPJPE) and
+    ``tb/`` (TensorBoard: reward and each term, episode length and failures, PPO diagnostics, L_SL and
+    its terms, samples/s, the check's numbers)."""
+
+    def __init__(self, data: str | Path | Sequence[EgoSequence], run_dir: str | Path,
+                 config: DynaConfig | None = None, resume: bool = False, progress: bool = True):
+        self.run_dir = Path(run_dir)
+        self.progress = progress
+        ckpt = self.run_dir / "checkpoint.pt"
+        saved = None
+        if resume:
+            saved = _load_dyna(ckpt)
+            config = dyna_config_from_dict(saved["config"])
+        elif ckpt.exists():
+            raise KinpolyError("already holds a run; resume it or choose another folder", self.run_dir)
+        cfg = config or DynaConfig()
+        seqs = [load_sequence(f) for f in sequence_files(data)] if isinstance(data, (str, Path)) else list(data)
+        if not seqs:
+            raise KinpolyError("no training sequences", data if isinstance(data, (str, Path)) else None)
+        warm = None
+        if saved is None and cfg.init:
+            warm = load_checkpoint(Path(cfg.init) / "checkpoint.pt" if Path(cfg.init).is_dir() else Path(cfg.init))
+            cfg.network = NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                           for k, v in warm["config"]["network"].items()})
+        self.config = cfg
+        torch.manual_seed(cfg.seed)
+        self.init_policy, self.step_policy = build_policies(cfg.network)
+        source = saved or warm
+        if source is not None:
+            self.init_policy.load_state_dict(float_state(source["init_policy"]))
+            self.step_policy.load_state_dict(float_state(source["step_policy"]))
+        else:
+            fit_normalizers(self.init_policy, self.step_policy, SequenceBank(seqs))
+        self.controller = load_controller(cfg.uhc)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.value = _Value(self.step_policy, cfg.value_hidden)
+        self.ppo = PPO(_PPOView(self.step_policy), self.value, cfg.ppo)
+        self.sl_optimizer = torch.optim.Adam(self.step_policy.parameters(), lr=cfg.sl_lr)
+        self.iteration, self.samples, self.best = 0, 0, None
+        if saved is not None:
+            self.value.load_state_dict(saved["value"])
+            self.ppo.policy_optimizer.load_state_dict(saved["policy_optimizer"])
+            self.ppo.value_optimizer.load_state_dict(saved["value_optimizer"])
+            self.sl_optimizer.load_state_dict(saved["sl_optimizer"])
+            self.rng.bit_generator.state = saved["rng_state"]
+            self.iteration, self.samples, self.best = int(saved["step"]), int(saved["samples"]), saved.get("best")
+        self.validation = _validation_sequences(seqs, cfg.validate_sequences)
+        self.envs = DynaEnvs([_Track(s) for s in seqs], self.step_policy, self.controller, cfg, self.rng)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with atomic_path(self.run_dir / "config.json") as tmp:
+            tmp.write_text(json.dumps(asdict(cfg), indent=1))
+
+    # -- checkpoints --------------------------------------------------------------------------------
+    def _payload(self) -> dict:
+        return {"format": DYNA_FORMAT, "config": asdict(self.config), "step": self.iteration, "samples": self.samples,
+                "init_policy": self.init_policy.state_dict(), "step_policy": self.step_policy.state_dict(),
+                "value": self.value.state_dict(), "policy_optimizer": self.ppo.policy_optimizer.state_dict(),
+                "value_optimizer": self.ppo.value_optimizer.state_dict(),
+                "sl_optimizer": self.sl_optimizer.state_dict(), "rng_state": self.rng.bit_generator.state,
+                "best": self.best}
+
+    def save(self, name: str = "checkpoint.pt") -> Path:
+        path = self.run_dir / name
+        with atomic_path(path) as tmp:
+            torch.save(self._payload(), tmp)
+        return path
+
+    # -- one iteration ------------------------------------------------------------------------------
+    def collect(self) -> tuple[dict, dict, dict]:
+        """``steps`` transitions of every environment: the PPO batch (flat), the SL batch, statistics."""
+        cfg, envs = self.config, self.envs
+        keys = ("obs", "actions", "log_probs", "values", "rewards", "terminated", "truncated", "final_values",
+                "q_input", "gt_next", "object_next", "object_present")
+        buf = {k: [] for k in keys}
+        term_sums = {k: 0.0 for k in REWARD_TERMS}
+        for _ in range(cfg.steps):
+            c = envs.contexts()
+            h = envs.hidden
+            with torch.no_grad():
+                dist, h_next = self.step_policy.distribution(c, h)
+                action = dist.sample()
+                obs = torch.cat([c, h], dim=-1)
+                value = self.value(obs)
+            out = envs.step(action, h_next)
+            with torch.no_grad():
+                final_values = self.value(torch.cat([out["final_context"], h_next], dim=-1))
+            for k, v in (("obs", obs), ("actions", action), ("log_probs", dist.log_prob(action).sum(-1)),
+                         ("values", value), ("rewards", out["reward"]), ("terminated", out["terminated"]),
+                         ("truncated", out["truncated"]), ("final_values", final_values)):
+                buf[k].append(v)
+            for k in ("q_input", "gt_next", "object_next", "object_present"):
+                buf[k].append(out[k])
+            for k in REWARD_TERMS:
+                term_sums[k] += float(out["terms"][k].mean())
+        with torch.no_grad():
+            last = self.value(torch.cat([envs.contexts(), envs.hidden], dim=-1))
+        stacked = {k: torch.stack(v) for k, v in buf.items()}
+        adv, ret = compute_gae(stacked["rewards"], stacked["values"], stacked["terminated"], last,
+                               cfg.ppo.gamma, cfg.ppo.gae_lambda, stacked["truncated"], stacked["final_values"])
+        flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731
+        ppo_batch = {k: flat(stacked[k]) for k in ("obs", "actions", "log_probs", "values")}
+        ppo_batch.update(advantages=flat(adv), returns=flat(ret))
+        sl_batch = {k: flat(stacked[k]) for k in ("obs", "q_input", "gt_next", "object_next", "object_present")}
+        stats = {"reward": float(stacked["rewards"].mean()),
+                 **{f"r_{k}": v / cfg.steps for k, v in term_sums.items()}}
+        return ppo_batch, sl_batch, stats
+
+    def sl_update(self, batch: dict) -> dict:
+        """``sl_epochs`` passes of ``L_SL`` over the collected states (one step from each stored GRU
+        state): the mean action from the simulated pose integrated, against the next ground truth."""
+        cfg = self.config
+        opt = self.sl_optimizer
+        n = batch["obs"].shape[0]
+        totals, steps = {}, 0
+        for _ in range(cfg.sl_epochs):
+            for idx in torch.randperm(n).split(cfg.sl_minibatch):
+                obs = batch["obs"][idx]
+                mean, _ = self.step_policy.mean(obs[:, :CONTEXT_DIM], obs[:, CONTEXT_DIM:])
+                pred = t_finite(batch["q_input"][idx].float(), mean, DT)
+                loss, terms = supervised_loss(pred, batch["gt_next"][idx].float(), batch["object_next"][idx].float(),
+                                              batch["object_present"][idx].float(), cfg.loss)
+                opt.zero_grad(set_to_none=True)
+                (cfg.sl_weight * loss).backward()
+                grad = nn.utils.clip_grad_norm_(self.step_policy.parameters(), cfg.grad_clip)
+                if torch.isfinite(grad):
+                    opt.step()
+                for k, v in {"sl_loss": loss, **{f"sl_{k}": t for k, t in terms.items()}}.items():
+                    totals[k] = totals.get(k, 0.0) + float(v.detach())
+                steps += 1
+        return {k: v / steps for k, v in totals.items()}
+
+    def update(self) -> dict:
+        t0 = time.perf_counter()
+        self.step_policy.train()
+        ppo_batch, sl_batch, stats = self.collect()
+        t_collect = time.perf_counter() - t0
+        if self.config.rl:
+            stats.update(self.ppo.update(ppo_batch))
+        t_rl = time.perf_counter() - t0 - t_collect
+        stats.update(self.sl_update(sl_batch))
+        stats.update(collect_s=t_collect, rl_s=t_rl, sl_s=time.perf_counter() - t0 - t_collect - t_rl)
+        n = ppo_batch["obs"].shape[0]
+        self.samples += n
+        self.iteration += 1
+        episodes = self.envs.pop_finished()
+        if episodes:
+            stats.update(episode_length=float(np.mean([e["length"] for e in episodes])),
+                         episode_failed=float(np.mean([e["failed"] for e in episodes])))
+        elapsed = time.perf_counter() - t0
+        stats.update(step=self.iteration, samples=self.samples, samples_per_s=n / elapsed,
+                     collect_samples_per_s=n / t_collect)
+        if self.config.validate_every and self.iteration % self.config.validate_every == 0:
+            stats.update(self.validate())
+        return stats
+
+    def validate(self) -> dict:
+        """The test-time closed loop (``kinpoly.estimate``, mean actions, fail-safe) on the check's
+        sequences: resets per sequence, MPJPE, S_inter; writes ``best.pt`` when it improves."""
+        from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
+
+        self.step_policy.eval()
+        cfg = EstimateConfig(failsafe_m=self.config.failsafe_m, fall_height=self.config.fall_height)
+        rows = []
+        for seq in self.validation:
+            result = estimate(self.init_policy, self.step_policy, self.controller, **estimate_sequence_inputs(seq),
+                              config=cfg)
+            rows.append(result_metrics(seq, result))
+        self.step_policy.train()
+        check = {"val_resets": float(np.mean([r["resets"] for r in rows])),
+                 "val_mpjpe_mm": float(np.mean([r["mpjpe_mm"] for r in rows])),
+                 "val_s_inter": float(np.mean([bool(r["s_inter"]) for r in rows]))}
+        key = (check["val_resets"], check["val_mpjpe_mm"])
+        if self.best is None or key < tuple(self.best["key"]):
+            self.best = {"key": list(key), "iteration": self.iteration, **check}
+            self.save("best.pt")
+        return check
+
+    def train(self, iterations: int | None = None, max_minutes: float | None = None) -> list[dict]:
+        cfg = self.config
+        stop = cfg.iterations if iterations is None else min(cfg.iterations, self.iteration + iterations)
+        with TrainingLoop(self.run_dir, "kin_dyna", self.save, self.iteration, stop, cfg.checkpoint_minutes,
+                          max_minutes, self.progress, "kin dyna", "it") as loop:
+            while loop.running():
+                row = self.update()
+                loop.record(self.iteration, row, reward=f"{row['reward']:.3f}", sl=f"{row['sl_loss']:.3f}",
+                            sps=f"{row['samples_per_s']:.0f}")
+        return loop.history

@@ -1,0 +1,174 @@
+"""Dynamics-regulated training (kin/dyna.py): the reward terms, the environments' episodes, a short run
+end to end (RL + SL and SL only), checkpoint, best.pt, resume, load_policies, the CLI."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, replace
+
+import numpy as np
+import pytest
+import torch
+from test_kin_context import make_sequence
+from test_kin_supervised import TINY
+
+from kinpoly.cli.main import main
+from kinpoly.errors import KinpolyError
+from kinpoly.geometry import rotations as rot
+from kinpoly.humanoid.fk import forward_kinematics
+from kinpoly.kin.dyna import (REWARD_TERMS, DynaConfig, DynaEnvs, DynaTrainer, _Track, dyna_config_from_dict,
+                              dyna_reward)
+from kinpoly.kin.networks import build_policies
+from kinpoly.kin.supervised import load_policies
+from kinpoly.scene.camera import head_camera_pose
+from kinpoly.scene.sequence import save_sequence
+from kinpoly.uhc.expert import ComputedTorqueExpert
+
+torch.set_num_threads(1)
+
+
+def _config(**kw) -> DynaConfig:
+    base = dict(num_envs=2, steps=4, iterations=2, validate_every=2, validate_sequences=1, sl_epochs=2,
+                sl_minibatch=4, uhc="expert", network=TINY, seed=3, warmup_frames=5)
+    base.update(kw)
+    return DynaConfig(**base)
+
+
+def _sequences():
+    return [make_sequence(24, seed=0), make_sequence(20, seed=1, with_object=False)]
+
+
+def _reward_inputs(seq, frames):
+    q = torch.as_tensor(seq.qpos[frames])
+    v = torch.as_tensor(seq.clip().qvel()[frames])
+    cam = torch.as_tensor(head_camera_pose(seq.qpos[frames]))
+    return q, v, forward_kinematics(q), cam
+
+
+def test_every_reward_term_is_one_at_the_truth_and_drops_when_its_quantity_is_off():
+    seq = make_sequence(10, seed=2, with_object=False)
+    q, v, fk, cam = _reward_inputs(seq, np.arange(2, 6))
+    total, terms = dyna_reward(q, v, fk, cam, q, v, fk, q, fk)
+    assert tuple(terms) == REWARD_TERMS == ("hp", "hq", "jv_gt", "jr_gt", "jr_dyna", "jp_dyna")
+    torch.testing.assert_close(total, torch.ones(4, dtype=total.dtype))
+    for value in terms.values():
+        torch.testing.assert_close(value, torch.ones(4, dtype=value.dtype))
+
+    cam_off = cam.clone()
+    cam_off[:, 0] += 0.1  # the input camera 10 cm away: only hp drops, to exp(-45 * 0.01)
+    _, t = dyna_reward(q, v, fk, cam_off, q, v, fk, q, fk)
+    assert t["hp"].numpy() == pytest.approx(np.exp(-0.45)) and t["hq"].numpy() == pytest.approx(1.0)
+    cam_off = cam.clone()
+    cam_off[:, 3:] = rot.quat_mul(rot.axis_angle_to_quat(torch.tensor([0.0, 0.0, 0.2], dtype=q.dtype)), cam[:, 3:])
+    assert dyna_reward(q, v, fk, cam_off, q, v, fk, q, fk)[1]["hq"].numpy() == pytest.approx(np.exp(-45 * 0.04))
+
+    bent = q.clone()
+    bent[:, 7] += 0.3  # the first hip bent by 0.3 rad in the kinematic target (the leg below it moves)
+    _, t = dyna_reward(q, v, fk, cam, q, v, fk, bent, forward_kinematics(bent))
+    assert (t["jr_dyna"] < 1).all() and (t["jp_dyna"] < 1).all()
+    assert t["jr_gt"].numpy() == pytest.approx(1.0) and t["hp"].numpy() == pytest.approx(1.0)
+    _, t = dyna_reward(q, v, fk, cam, bent, v, forward_kinematics(bent), q, fk)  # ... or in the ground truth
+    assert (t["jr_gt"] < 1).all() and t["jr_dyna"].numpy() == pytest.approx(1.0)
+    faster = v + 1.0
+    _, t = dyna_reward(q, v, fk, cam, q, faster, fk, q, fk)
+    assert t["jv_gt"].numpy() == pytest.approx(np.exp(-0.005 * 75))
+
+
+def test_environments_start_in_the_ground_truth_and_end_episodes_on_drift():
+    seqs = _sequences()
+    _, step = build_policies(TINY)
+    cfg = _config(num_envs=3, terminate_gt_m=0.5)
+    envs = DynaEnvs([_Track(s) for s in seqs], step, ComputedTorqueExpert(), cfg, np.random.default_rng(0))
+    for i in range(3):
+        tr = envs.tracks[envs.track[i]]
+        np.testing.assert_allclose(envs.sims[i].qpos[7:], tr.qpos[envs.t[i], 7:], atol=1e-9)
+    assert envs.contexts().shape == (3, 107) and envs.hidden.shape == (3, TINY.step_hidden)
+    # an untrained pi_step holds the pose: its mean action keeps the humanoid near the truth for a step
+    c = envs.contexts()
+    mean, h = step.mean(c, envs.hidden)
+    out = envs.step(mean.detach(), h.detach())
+    assert out["reward"].shape == (3,) and set(out["terms"]) == set(REWARD_TERMS)
+    assert out["q_input"].shape == (3, 76) and out["gt_next"].shape == (3, 76) and out["object_next"].shape == (3, 7)
+    # a target 1 m away (root at 30 m/s for a frame): the fail-safe condition ends every episode
+    from kinpoly.kin.integrate import ROOT_LINVEL
+
+    wild = torch.zeros(3, 144)
+    wild[:, ROOT_LINVEL] = torch.tensor([30.0, 0.0, 0.0])
+    out = envs.step(wild, envs.hidden)
+    assert out["terminated"].all() and not out["truncated"].any()
+    finished = envs.pop_finished()
+    assert len(finished) == 3 and all(e["failed"] for e in finished) and envs.length.tolist() == [0, 0, 0]
+
+
+def test_a_short_run_executes_end_to_end_and_resumes(tmp_path):
+    seqs = _sequences()
+    run = tmp_path / "run"
+    trainer = DynaTrainer(seqs, run, _config(), progress=False)
+    before = {k: v.clone() for k, v in trainer.step_policy.state_dict().items()}
+    history = trainer.train()
+    assert [r["step"] for r in history] == [1, 2] and trainer.samples == 16
+    for row in history:
+        assert np.isfinite(row["reward"]) and np.isfinite(row["sl_loss"]) and "approx_kl" in row
+        assert all(f"r_{k}" in row for k in REWARD_TERMS)
+    assert "val_resets" in history[-1] and (run / "best.pt").is_file()
+    assert any(not torch.equal(v, before[k]) for k, v in trainer.step_policy.state_dict().items())
+    saved = json.loads((run / "config.json").read_text())
+    assert dyna_config_from_dict(saved) == trainer.config
+    init, step, cfg = load_policies(run)
+    assert isinstance(cfg, DynaConfig) and not step.training
+    torch.testing.assert_close(step.state_dict()["head.0.weight"], trainer.step_policy.state_dict()["head.0.weight"])
+
+    resumed = DynaTrainer(seqs, run, resume=True, progress=False)
+    assert resumed.iteration == 2 and resumed.samples == 16
+    resumed.config.iterations = 3
+    assert [r["step"] for r in resumed.train()] == [3]
+    with pytest.raises(KinpolyError, match="already holds a run"):
+        DynaTrainer(seqs, run, _config(), progress=False)
+
+
+def test_without_rl_only_the_sl_update_runs(tmp_path):
+    trainer = DynaTrainer(_sequences(), tmp_path / "run", _config(rl=False, iterations=1, validate_every=0),
+                          progress=False)
+    row = trainer.train()[0]
+    assert "approx_kl" not in row and np.isfinite(row["sl_loss"])
+
+
+def test_warm_start_takes_the_sl_networks(tmp_path):
+    from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
+
+    sl = SupervisedTrainer(_sequences(), tmp_path / "sl", SLConfig(window_min=10, window_max=12, batch_size=2,
+                                                                   iterations=1, network=TINY), progress=False)
+    sl.train()
+    cfg = _config(init=str(tmp_path / "sl"), network=replace(TINY, step_hidden=8), iterations=0)
+    trainer = DynaTrainer(_sequences(), tmp_path / "dyna", cfg, progress=False)
+    assert trainer.config.network == TINY  # sizes come from the warm start
+    torch.testing.assert_close(trainer.step_policy.state_dict()["gru.weight_hh"], sl.step_policy.state_dict()["gru.weight_hh"])
+
+
+def test_cli_trains_dyna_and_refuses_to_resume_the_wrong_kind(tmp_path, capsys):
+    from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
+
+    data = tmp_path / "seqs"
+    data.mkdir()
+    for s in _sequences():
+        save_sequence(s, data / f"{s.name}.npz")
+    sl_run = tmp_path / "sl"
+    SupervisedTrainer(_sequences(), sl_run, SLConfig(window_min=10, window_max=12, network=TINY),
+                      progress=False).save()
+    assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(sl_run), "--resume"]) == 2
+    assert "holds a supervised run" in capsys.readouterr().err
+    run = tmp_path / "dyna"
+    DynaTrainer(_sequences(), run, _config(iterations=1, validate_every=0), progress=False).save()
+    assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(run), "--resume", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["iteration"] == 1 and result["samples"] == 8
+    assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(tmp_path / "x"),
+                 "--uhc", str(tmp_path / "missing.pt")]) == 2
+    assert "missing.pt: checkpoint not found" in capsys.readouterr().err
+
+
+def test_config_round_trip():
+    cfg = _config()
+    assert dyna_config_from_dict(json.loads(json.dumps(asdict(cfg)))) == cfg
+    with pytest.raises(KinpolyError, match="not a dynamics-regulated training config"):
+        dyna_config_from_dict({"bogus": 1})
