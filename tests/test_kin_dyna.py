@@ -172,3 +172,20 @@ def test_config_round_trip():
     assert dyna_config_from_dict(json.loads(json.dumps(asdict(cfg)))) == cfg
     with pytest.raises(KinpolyError, match="not a dynamics-regulated training config"):
         dyna_config_from_dict({"bogus": 1})
+
+
+def test_ray_actors_collect_the_batches_and_training_runs(tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False)
+    try:
+        trainer = DynaTrainer(_sequences(), tmp_path / "run", _config(iterations=1, validate_every=0, workers=2),
+                              progress=False)
+        row = trainer.train()[0]
+        assert trainer.samples == 2 * 2 * 4 and np.isfinite(row["sl_loss"]) and np.isfinite(row["reward"])
+        assert trainer.collector is None  # the actors are stopped when training ends
+        resumed = DynaTrainer(_sequences(), tmp_path / "run", resume=True, progress=False, workers=1)
+        resumed.config.iterations = 2
+        resumed.train()
+        assert resumed.samples == 16 + 8 and resumed.config.workers == 1
+    finally:
+        ray.shutdown()

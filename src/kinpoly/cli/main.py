@@ -204,7 +204,8 @@ def _kin_train_dyna(args) -> None:
         config = DynaConfig(iterations=args.iterations or DynaConfig().iterations, seed=args.seed, rl=not args.no_rl,
                             uhc=_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"),
                             init=args.init, num_envs=args.envs)
-    trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json)
+    trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json,
+                          workers=args.workers, ray_address=args.ray_address)
     if args.resume and args.iterations:
         trainer.config.iterations = args.iterations
     history = trainer.train(max_minutes=args.minutes)
@@ -674,7 +675,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--uhc", default=None, help="dyna: controller checkpoint or 'expert' (default: the shipped one)")
     sp.add_argument("--init", default=None, help="dyna: SL checkpoint to start from (Alg. 2's warm start)")
     sp.add_argument("--no-rl", action="store_true", help="dyna: SL on the simulated states only (no PPO)")
-    sp.add_argument("--envs", type=int, default=32, help="dyna: environments stepped together")
+    sp.add_argument("--envs", type=int, default=32, help="dyna: environments stepped together (per Ray actor)")
+    sp.add_argument("--workers", type=int, default=None, help="dyna: Ray rollout actors (default 0: in this process)")
+    sp.add_argument("--ray-address", default=None, help="dyna: Ray cluster for the actors (default: a local Ray)")
     sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")
     sp.add_argument("--batch", type=int, default=16, help="windows per update")
     sp.add_argument("--small", action="store_true", help="smaller networks than the paper's (GRU 256)")

@@ -30,7 +30,9 @@ Choices where the paper leaves room (ours):
   simulated head camera and the input camera, the velocity error the UHC's ``|qvel - qvel^|^2``.
 
 The environments are stepped in this process (per-environment MuJoCo models, since each sequence has its
-own object, and the controller batched over all of them). Run folder and resume as the SL trainer's.
+own object, and the controller batched over all of them), or on Ray actors (``workers``, ``ray_address``),
+each owning ``num_envs`` of them, the learner gathering their batches. Run folder and resume as the SL
+trainer's.
 """
 
 from __future__ import annotations
@@ -153,6 +155,8 @@ class DynaConfig:
     validate_every: int = 20  # iterations between closed-loop checks (0: never)
     validate_sequences: int = 8  # training sequences of the check (spread over actions)
     seed: int = 0
+    workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
+    ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
     uhc: str = "checkpoints/uhc/uhc_mcp.pt"  # controller checkpoint, or "expert"
     init: str | None = None  # SL checkpoint to start from (Alg. 2's optional warm start)
     network: NetworkConfig = field(default_factory=NetworkConfig)
@@ -344,6 +348,111 @@ def _contexts(tracks: Sequence[_Track], which: np.ndarray, frames: np.ndarray, q
                    static, DT)
 
 
+def collect(envs: DynaEnvs, step_policy: StepPolicy, value: nn.Module, steps: int, gamma: float,
+            gae_lambda: float) -> tuple[dict, dict, dict, list[dict]]:
+    """``steps`` sampled transitions of every environment: the PPO batch (flat: ``obs`` = [c_t, h_t],
+    actions, log-probs, values, GAE advantages and returns), the SL batch (``obs``, the simulated input
+    pose, the next ground truth and object), mean reward statistics, and the episodes that ended."""
+    keys = ("obs", "actions", "log_probs", "values", "rewards", "terminated", "truncated", "final_values",
+            "q_input", "gt_next", "object_next", "object_present")
+    buf = {k: [] for k in keys}
+    term_sums = {k: 0.0 for k in REWARD_TERMS}
+    for _ in range(steps):
+        c, h = envs.contexts(), envs.hidden
+        with torch.no_grad():
+            dist, h_next = step_policy.distribution(c, h)
+            action = dist.sample()
+            obs = torch.cat([c, h], dim=-1)
+            v = value(obs)
+        out = envs.step(action, h_next)
+        with torch.no_grad():
+            final_values = value(torch.cat([out["final_context"], h_next], dim=-1))
+        for k, x in (("obs", obs), ("actions", action), ("log_probs", dist.log_prob(action).sum(-1)),
+                     ("values", v), ("rewards", out["reward"]), ("terminated", out["terminated"]),
+                     ("truncated", out["truncated"]), ("final_values", final_values)):
+            buf[k].append(x)
+        for k in ("q_input", "gt_next", "object_next", "object_present"):
+            buf[k].append(out[k])
+        for k in REWARD_TERMS:
+            term_sums[k] += float(out["terms"][k].mean())
+    with torch.no_grad():
+        last = value(torch.cat([envs.contexts(), envs.hidden], dim=-1))
+    stacked = {k: torch.stack(x) for k, x in buf.items()}
+    adv, ret = compute_gae(stacked["rewards"], stacked["values"], stacked["terminated"], last, gamma, gae_lambda,
+                           stacked["truncated"], stacked["final_values"])
+    flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731
+    ppo_batch = {k: flat(stacked[k]) for k in ("obs", "actions", "log_probs", "values")}
+    ppo_batch.update(advantages=flat(adv), returns=flat(ret))
+    sl_batch = {k: flat(stacked[k]) for k in ("obs", "q_input", "gt_next", "object_next", "object_present")}
+    stats = {"reward": float(stacked["rewards"].mean()), **{f"r_{k}": x / steps for k, x in term_sums.items()}}
+    return ppo_batch, sl_batch, stats, envs.pop_finished()
+
+
+class DynaWorker:
+    """A Ray actor's side: its own environments (``num_envs`` of them), controller and network copies;
+    ``collect(weights)`` loads the learner's weights and returns :func:`collect`'s output as numpy."""
+
+    def __init__(self, sequences: Sequence[EgoSequence], config: DynaConfig, seed: int):
+        torch.set_num_threads(1)
+        torch.manual_seed(seed)
+        _, self.step_policy = build_policies(config.network)
+        self.value = _Value(self.step_policy, config.value_hidden)
+        self.config = config
+        self.envs = DynaEnvs([_Track(s) for s in sequences], self.step_policy, load_controller(config.uhc), config,
+                             np.random.default_rng(seed))
+
+    def ready(self) -> bool:
+        return True
+
+    def collect(self, weights: dict) -> tuple:
+        self.step_policy.load_state_dict(weights["step_policy"])
+        self.value.load_state_dict(weights["value"])
+        cfg = self.config
+        ppo_batch, sl_batch, stats, episodes = collect(self.envs, self.step_policy, self.value, cfg.steps,
+                                                       cfg.ppo.gamma, cfg.ppo.gae_lambda)
+        numpy = lambda b: {k: v.numpy() for k, v in b.items()}  # noqa: E731
+        return numpy(ppo_batch), numpy(sl_batch), stats, episodes
+
+
+class DynaRayCollector:
+    """``workers`` :class:`DynaWorker` actors on a local Ray (or the cluster at ``address``; ``workers`` 0
+    there: one per CPU). Actor ``w`` seeds its environments with ``seed + 1 + w``."""
+
+    def __init__(self, sequences: Sequence[EgoSequence], config: DynaConfig, workers: int, address: str | None = None):
+        from kinpoly.rl.ray_workers import import_ray
+
+        ray = self._ray = import_ray()
+        if workers < 0 or (workers == 0 and address is None):
+            raise KinpolyError(f"workers must be >= 1 (or 0 with a Ray address), got {workers}")
+        self._owns_ray = not ray.is_initialized()
+        if self._owns_ray:
+            try:
+                ray.init(address=address) if address else ray.init(num_cpus=workers, include_dashboard=False)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                raise KinpolyError(f"cannot start or reach Ray at {address or 'a local instance'}: {exc}") from exc
+        workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        seqs_ref, cfg_ref = ray.put(list(sequences)), ray.put(config)
+        actor = ray.remote(DynaWorker).options(num_cpus=1)
+        self.actors = [actor.remote(seqs_ref, cfg_ref, config.seed + 1 + w) for w in range(workers)]
+        ray.get([a.ready.remote() for a in self.actors])
+
+    def collect(self, step_policy: StepPolicy, value: nn.Module) -> tuple[dict, dict, dict, list[dict]]:
+        ray = self._ray
+        weights = ray.put({"step_policy": step_policy.state_dict(), "value": value.state_dict()})
+        results = ray.get([a.collect.remote(weights) for a in self.actors])
+        cat = lambda i: {k: torch.from_numpy(np.concatenate([r[i][k] for r in results])) for k in results[0][i]}  # noqa: E731
+        stats = {k: float(np.mean([r[2][k] for r in results])) for k in results[0][2]}  # equal samples per actor
+        return cat(0), cat(1), stats, [e for r in results for e in r[3]]
+
+    def close(self) -> None:
+        for a in self.actors:
+            self._ray.kill(a)
+        self.actors = []
+        if self._owns_ray:
+            self._ray.shutdown()
+            self._owns_ray = False
+
+
 class _PPOView(nn.Module):
     """``pi_step`` as ``rl.ppo`` sees a policy: ``obs`` = [c_t (107), GRU state (H)]."""
 
@@ -393,7 +502,8 @@ def _validation_sequences(seqs: Sequence[EgoSequence], n: int) -> list[EgoSequen
 
 
 class DynaTrainer:
-    """Alg. 2 on a folder (or list) of EgoSequences; run folder: ``config.json``, ``checkpoint.pt``
+    """Alg. 2 on a folder (or list) of EgoSequences (``workers`` / ``ray_address`` replace the config's);
+    run folder: ``config.json``, ``checkpoint.pt``
     (format ``kinpoly-kin-dyna``: both policies, the value net, both optimizers, the iteration, samples,
     the random state and the best check so far; ``kin.supervised.load_policies`` reads it), ``best.pt``
     (the iteration with the fewest fail-safe resets in the closed-loop check, then the lowest MPJPE) and
@@ -401,7 +511,8 @@ class DynaTrainer:
     its terms, samples/s, the check's numbers)."""
 
     def __init__(self, data: str | Path | Sequence[EgoSequence], run_dir: str | Path,
-                 config: DynaConfig | None = None, resume: bool = False, progress: bool = True):
+                 config: DynaConfig | None = None, resume: bool = False, progress: bool = True,
+                 workers: int | None = None, ray_address: str | None = None):
         self.run_dir = Path(run_dir)
         self.progress = progress
         ckpt = self.run_dir / "checkpoint.pt"
@@ -412,6 +523,10 @@ class DynaTrainer:
         elif ckpt.exists():
             raise KinpolyError("already holds a run; resume it or choose another folder", self.run_dir)
         cfg = config or DynaConfig()
+        if workers is not None:  # a resumed run may move to another number of actors or another cluster
+            cfg.workers = workers
+        if ray_address is not None:
+            cfg.ray_address = ray_address
         seqs = [load_sequence(f) for f in sequence_files(data)] if isinstance(data, (str, Path)) else list(data)
         if not seqs:
             raise KinpolyError("no training sequences", data if isinstance(data, (str, Path)) else None)
@@ -443,7 +558,7 @@ class DynaTrainer:
             self.rng.bit_generator.state = saved["rng_state"]
             self.iteration, self.samples, self.best = int(saved["step"]), int(saved["samples"]), saved.get("best")
         self.validation = _validation_sequences(seqs, cfg.validate_sequences)
-        self.envs = DynaEnvs([_Track(s) for s in seqs], self.step_policy, self.controller, cfg, self.rng)
+        self.sequences, self.envs, self.collector = seqs, None, None  # built at the first collection
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(self.run_dir / "config.json") as tmp:
             tmp.write_text(json.dumps(asdict(cfg), indent=1))
@@ -464,44 +579,17 @@ class DynaTrainer:
         return path
 
     # -- one iteration ------------------------------------------------------------------------------
-    def collect(self) -> tuple[dict, dict, dict]:
-        """``steps`` transitions of every environment: the PPO batch (flat), the SL batch, statistics."""
-        cfg, envs = self.config, self.envs
-        keys = ("obs", "actions", "log_probs", "values", "rewards", "terminated", "truncated", "final_values",
-                "q_input", "gt_next", "object_next", "object_present")
-        buf = {k: [] for k in keys}
-        term_sums = {k: 0.0 for k in REWARD_TERMS}
-        for _ in range(cfg.steps):
-            c = envs.contexts()
-            h = envs.hidden
-            with torch.no_grad():
-                dist, h_next = self.step_policy.distribution(c, h)
-                action = dist.sample()
-                obs = torch.cat([c, h], dim=-1)
-                value = self.value(obs)
-            out = envs.step(action, h_next)
-            with torch.no_grad():
-                final_values = self.value(torch.cat([out["final_context"], h_next], dim=-1))
-            for k, v in (("obs", obs), ("actions", action), ("log_probs", dist.log_prob(action).sum(-1)),
-                         ("values", value), ("rewards", out["reward"]), ("terminated", out["terminated"]),
-                         ("truncated", out["truncated"]), ("final_values", final_values)):
-                buf[k].append(v)
-            for k in ("q_input", "gt_next", "object_next", "object_present"):
-                buf[k].append(out[k])
-            for k in REWARD_TERMS:
-                term_sums[k] += float(out["terms"][k].mean())
-        with torch.no_grad():
-            last = self.value(torch.cat([envs.contexts(), envs.hidden], dim=-1))
-        stacked = {k: torch.stack(v) for k, v in buf.items()}
-        adv, ret = compute_gae(stacked["rewards"], stacked["values"], stacked["terminated"], last,
-                               cfg.ppo.gamma, cfg.ppo.gae_lambda, stacked["truncated"], stacked["final_values"])
-        flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731
-        ppo_batch = {k: flat(stacked[k]) for k in ("obs", "actions", "log_probs", "values")}
-        ppo_batch.update(advantages=flat(adv), returns=flat(ret))
-        sl_batch = {k: flat(stacked[k]) for k in ("obs", "q_input", "gt_next", "object_next", "object_present")}
-        stats = {"reward": float(stacked["rewards"].mean()),
-                 **{f"r_{k}": v / cfg.steps for k, v in term_sums.items()}}
-        return ppo_batch, sl_batch, stats
+    def collect(self) -> tuple[dict, dict, dict, list[dict]]:
+        """One iteration's transitions: in this process, or from every Ray actor (concatenated; each
+        actor computed GAE along its own environments' time axis, which is exact)."""
+        cfg = self.config
+        if cfg.workers or cfg.ray_address:
+            if self.collector is None:
+                self.collector = DynaRayCollector(self.sequences, cfg, cfg.workers, cfg.ray_address)
+            return self.collector.collect(self.step_policy, self.value)
+        if self.envs is None:
+            self.envs = DynaEnvs([_Track(s) for s in self.sequences], self.step_policy, self.controller, cfg, self.rng)
+        return collect(self.envs, self.step_policy, self.value, cfg.steps, cfg.ppo.gamma, cfg.ppo.gae_lambda)
 
     def sl_update(self, batch: dict) -> dict:
         """``sl_epochs`` passes of ``L_SL`` over the collected states (one step from each stored GRU
@@ -530,7 +618,7 @@ class DynaTrainer:
     def update(self) -> dict:
         t0 = time.perf_counter()
         self.step_policy.train()
-        ppo_batch, sl_batch, stats = self.collect()
+        ppo_batch, sl_batch, stats, episodes = self.collect()
         t_collect = time.perf_counter() - t0
         if self.config.rl:
             stats.update(self.ppo.update(ppo_batch))
@@ -540,7 +628,6 @@ class DynaTrainer:
         n = ppo_batch["obs"].shape[0]
         self.samples += n
         self.iteration += 1
-        episodes = self.envs.pop_finished()
         if episodes:
             stats.update(episode_length=float(np.mean([e["length"] for e in episodes])),
                          episode_failed=float(np.mean([e["failed"] for e in episodes])))
@@ -578,8 +665,13 @@ class DynaTrainer:
         stop = cfg.iterations if iterations is None else min(cfg.iterations, self.iteration + iterations)
         with TrainingLoop(self.run_dir, "kin_dyna", self.save, self.iteration, stop, cfg.checkpoint_minutes,
                           max_minutes, self.progress, "kin dyna", "it") as loop:
-            while loop.running():
-                row = self.update()
-                loop.record(self.iteration, row, reward=f"{row['reward']:.3f}", sl=f"{row['sl_loss']:.3f}",
-                            sps=f"{row['samples_per_s']:.0f}")
+            try:
+                while loop.running():
+                    row = self.update()
+                    loop.record(self.iteration, row, reward=f"{row['reward']:.3f}", sl=f"{row['sl_loss']:.3f}",
+                                sps=f"{row['samples_per_s']:.0f}")
+            finally:
+                if self.collector is not None:
+                    self.collector.close()
+                    self.collector = None
         return loop.history
