@@ -1,31 +1,128 @@
-"""Speed of the causal closed loop of ``kinpoly estimate`` on one core, beside the physics alone.
+"""Speed of the causal closed loop of ``kinpoly estimate`` on one core: the fast path (numpy mirrors,
+the default), the torch reference path (``EstimateConfig(fast=False)``) and the physics alone.
 
 For one egocentric sequence (default: the demo's, ``src/kinpoly/data/demo_avoid.npz``) it times
 ``kinpoly.estimate.estimate`` (pi_init, then per frame: T_AC -> pi_step -> T_finite -> controller
-observation -> controller -> 15 physics substeps -> fail-safe check) and, for the same number of frames,
-the physics alone (``HumanoidSim.step`` with the kinematic targets the loop produced, no networks).
-torch and MuJoCo run on one thread. Medians of ``--repeats``; the paper's 50 FPS is printed beside.
+observation -> controller -> 15 physics substeps -> fail-safe check) by both paths and, for the same
+number of frames, the physics alone (``HumanoidSim.step`` with the kinematic targets the loop produced,
+no networks). torch and MuJoCo run on one thread; the repeats alternate the paths so that a noisy
+machine slows both alike. Medians of ``--repeats``; the ratio is fast / torch of the same run; the
+paper's 50 FPS is printed beside, and frames per CPU second of the loop (``*_fps_cpu``: on a shared,
+time-sliced core the wall clock also counts the other processes' slices). Pin it to one core on a
+shared machine: ``taskset -c 1 python ...``.
 
-Run: ``python benchmarks/estimate_fps.py [--sequence SEQ.npz] [--kin CKPT] [--uhc CKPT] [--repeats 3] [--json]``.
+``--breakdown`` adds, per path, the loop's CPU time per frame by stage (each stage's callables wrapped
+in a timer for one extra run, which the timers slow by a few per cent; nested stages are indented and
+included in their parent).
+
+Run: ``python benchmarks/estimate_fps.py [--sequence SEQ.npz] [--kin CKPT] [--uhc CKPT|expert]
+[--repeats 3] [--breakdown] [--json]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
+from collections import defaultdict
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import torch
 
-from kinpoly.estimate import estimate, estimate_sequence_inputs
+import kinpoly.estimate as est
+import kinpoly.uhc.evaluate as uhc_evaluate
+from kinpoly.estimate import EstimateConfig, StreamingEstimator, estimate_sequence_inputs, stream
+from kinpoly.kin import fast as kin_fast
+from kinpoly.kin.networks import StepPolicy
 from kinpoly.kin.supervised import load_policies
+from kinpoly.rl.fast import GaussianMean
+from kinpoly.rl.networks import GaussianPolicy
 from kinpoly.scene.sequence import load_sequence
 from kinpoly.sim.simulator import HumanoidSim
+from kinpoly.uhc import fast as uhc_fast
 from kinpoly.uhc.evaluate import load_controller
 
 ROOT = Path(__file__).resolve().parents[1]
+
+#: (label, owner, attribute) of each timed stage per path; a label's leading spaces mark nesting
+STAGES = {
+    "fast": [
+        ("T_AC (kin.fast.context)", kin_fast, "context"),
+        ("pi_step (GRU + MLP)", kin_fast.StepPolicyMean, "__call__"),
+        ("T_finite", kin_fast, "t_finite"),
+        ("target velocity", kin_fast, "forward_difference"),
+        ("target FK (mj_kinematics)", uhc_fast.BodyKinematics, "__call__"),
+        ("controller", uhc_fast, "control"),
+        ("  observation", uhc_fast, "observation"),
+        ("  MCP forward", GaussianMean, "__call__"),
+    ],
+    "torch": [
+        ("T_AC (kin.context.context)", est, "context"),
+        ("pi_step (GRU + MLP)", StepPolicy, "mean"),
+        ("T_finite", est, "t_finite"),
+        ("target velocity", est, "forward_differences"),
+        ("target FK (torch)", est, "forward_kinematics"),
+        ("controller", est, "control"),
+        ("  observation", uhc_evaluate, "observation"),
+        ("  MCP forward", GaussianPolicy, "mean"),
+    ],
+}
+COMMON = [
+    ("sim body read-back (+ mj_fwdPosition)", HumanoidSim, "body_positions"),
+    ("sim body read-back (+ mj_fwdPosition)", HumanoidSim, "body_quaternions"),
+    ("physics (HumanoidSim.step)", HumanoidSim, "step"),
+    ("fail-safe reset (HumanoidSim.reset)", HumanoidSim, "reset"),
+    ("record (object pose, contacts)", est.StreamingEstimator, "_record"),
+]
+
+
+def run(init, step, controller, inputs: dict, fast: bool):
+    """``estimate`` by one path: its result and the loop's CPU seconds (the estimator is built first,
+    outside both clocks, as ``EstimateResult.seconds`` leaves it out)."""
+    estimator = StreamingEstimator(init, step, controller, inputs["object_class"], inputs["object_size"],
+                                   EstimateConfig(fast=fast))
+    cpu = time.process_time()
+    result = stream(estimator, inputs["camera"], inputs["object_pose"])
+    return result, time.process_time() - cpu
+
+
+def physics_fps(seq, kin_qpos: np.ndarray) -> tuple[float, float]:
+    """Frames per wall and per CPU second of the physics alone, driven to the loop's kinematic poses."""
+    sim = HumanoidSim(objects=() if not seq.object_class else (seq.scene_object(),))
+    sim.reset(kin_qpos[0])
+    start, cpu = time.perf_counter(), time.process_time()
+    for q in kin_qpos[1:]:
+        sim.step(q[7:])
+    frames = len(kin_qpos) - 1
+    return frames / (time.perf_counter() - start), frames / (time.process_time() - cpu)
+
+
+def breakdown(init, step, controller, inputs: dict, fast: bool) -> dict[str, float]:
+    """CPU ms per frame by stage (one run with every stage's callable wrapped in a CPU-time timer)."""
+    totals: dict[str, float] = defaultdict(float)
+
+    def timed(label, fn):
+        def wrapper(*args, **kwargs):
+            start = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                totals[label] += time.process_time() - start
+        return wrapper
+
+    with contextlib.ExitStack() as stack:
+        for label, owner, name in STAGES["fast" if fast else "torch"] + COMMON:
+            stack.enter_context(mock.patch.object(owner, name, timed(label, getattr(owner, name))))
+        result, cpu_seconds = run(init, step, controller, inputs, fast)
+    frames = result.num_frames
+    out = {label: 1e3 * totals[label] / frames for label, _, _ in STAGES["fast" if fast else "torch"] + COMMON}
+    top = sum(v for k, v in out.items() if not k.startswith(" "))
+    out["other (loop glue, pi_init, model build)"] = 1e3 * cpu_seconds / frames - top
+    out["total"] = 1e3 * cpu_seconds / frames
+    return out
 
 
 def main() -> None:
@@ -34,30 +131,49 @@ def main() -> None:
     parser.add_argument("--kin", default=str(ROOT / "checkpoints" / "kin" / "kin_sl.pt"))
     parser.add_argument("--uhc", default=str(ROOT / "checkpoints" / "uhc" / "uhc_mcp.pt"))
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--breakdown", action="store_true")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)
     seq = load_sequence(args.sequence)
     init, step, _ = load_policies(args.kin)
     controller = load_controller(args.uhc)
-    loop, physics = [], []
+    inputs = estimate_sequence_inputs(seq)
+    fps: dict[str, list[float]] = {name: [] for name in ("fast", "torch", "physics", "fast_cpu", "torch_cpu",
+                                                         "physics_cpu")}
+    resets = {}
     for _ in range(args.repeats):
-        result = estimate(init, step, controller, **estimate_sequence_inputs(seq))
-        loop.append(result.fps)
-        sim = HumanoidSim(objects=() if not seq.object_class else (seq.scene_object(),))
-        sim.reset(result.kin_qpos[0])
-        start = time.perf_counter()
-        for q in result.kin_qpos[1:]:
-            sim.step(q[7:])
-        physics.append((len(result.kin_qpos) - 1) / (time.perf_counter() - start))
-    out = {"sequence": seq.name, "frames": seq.num_frames, "closed_loop_fps": round(float(np.median(loop)), 1),
-           "physics_only_fps": round(float(np.median(physics)), 1), "paper_fps": 50,
-           "controller": Path(args.uhc).name, "resets": len(result.resets)}
+        for name in ("fast", "torch"):
+            result, cpu_seconds = run(init, step, controller, inputs, fast=name == "fast")
+            fps[name].append(result.fps)
+            fps[f"{name}_cpu"].append(result.num_frames / cpu_seconds)
+            resets[name] = len(result.resets)
+        wall, cpu = physics_fps(seq, result.kin_qpos)
+        fps["physics"].append(wall)
+        fps["physics_cpu"].append(cpu)
+    med = {k: float(np.median(v)) for k, v in fps.items()}
+    out = {"sequence": seq.name, "frames": seq.num_frames, "controller": Path(args.uhc).name,
+           "fast_fps": round(med["fast"], 1), "torch_fps": round(med["torch"], 1),
+           "fast_over_torch": round(med["fast"] / med["torch"], 2), "physics_only_fps": round(med["physics"], 1),
+           # frames per CPU second of the loop: what a shared, time-sliced core does not inflate
+           "fast_fps_cpu": round(med["fast_cpu"], 1), "torch_fps_cpu": round(med["torch_cpu"], 1),
+           "physics_only_fps_cpu": round(med["physics_cpu"], 1),
+           "paper_fps": 50, "resets_fast": resets["fast"], "resets_torch": resets["torch"],
+           "runs_fps": {k: [round(x, 1) for x in v] for k, v in fps.items()}}
+    if args.breakdown:
+        out["ms_per_frame"] = {name: {k: round(v, 3) for k, v in breakdown(init, step, controller, inputs,
+                                                                           name == "fast").items()}
+                               for name in ("fast", "torch")}
     if args.json:
         print(json.dumps(out))
         return
     for k, v in out.items():
-        print(f"{k:>18}: {v}")
+        if k != "ms_per_frame":
+            print(f"{k:>18}: {v}")
+    for name, stages in out.get("ms_per_frame", {}).items():
+        print(f"\n{name} path, CPU ms per frame:")
+        for k, v in stages.items():
+            print(f"  {k:<42} {v:7.3f}")
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from kinpoly.geometry import fast as rf
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.humanoid.hinges import hinge_to_matrix, matrix_to_hinge
-from kinpoly.humanoid.skeleton import NQ, NUM_JOINTS, NV
+from kinpoly.humanoid.skeleton import NUM_JOINTS, NV
 from kinpoly.kin import fast as kf
 from kinpoly.kin.context import context, object_static
 from kinpoly.kin.integrate import ACTION_DIM, t_finite
@@ -33,7 +33,7 @@ from kinpoly.kin.networks import StepPolicy
 from kinpoly.kin.supervised import load_policies
 from kinpoly.motion.clip import forward_differences
 from kinpoly.rl import fast as nf
-from kinpoly.rl.networks import GaussianPolicy, MLPMean, RunningNorm
+from kinpoly.rl.networks import GaussianPolicy, MCPMean, MLPMean, RunningNorm
 from kinpoly.scene.sequence import load_sequence
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc import fast as uf
@@ -213,9 +213,12 @@ def test_networks_equal_their_modules(shipped):
     norm = RunningNorm(OBS_DIM)
     norm.update(torch.randn(200, OBS_DIM, dtype=torch.float64) * 2)
     mlp = GaussianPolicy(MLPMean(OBS_DIM, 75, (64, 32), torch.nn.Tanh), 75, obs_norm=norm)
+    # MCPs of other shapes: one hidden layer and a bare composer; no hidden layer at all, ReLU
+    mcp_small = GaussianPolicy(MCPMean(OBS_DIM, 75, 3, (16,), ()), 75, obs_norm=norm)
+    mcp_flat = GaussianPolicy(MCPMean(OBS_DIM, 75, 4, (), (8,), torch.nn.ReLU), 75)
     cell = torch.nn.GRUCell(20, 12)
     x = rng.normal(0, 3, size=(4, OBS_DIM)).astype(np.float32)
-    for policy in (shipped[1], mlp):
+    for policy in (shipped[1], mlp, mcp_small, mcp_flat):
         fast = nf.GaussianMean(policy)
         with torch.no_grad():
             ref = policy.mean(torch.as_tensor(x)).numpy()

@@ -148,16 +148,22 @@ class _TorchPath:
 class _FastPath:
     """The same calls by their numpy mirrors (``kin.fast``, ``uhc.fast``), FK by MuJoCo's kinematics."""
 
-    controller = staticmethod(uhc_fast.controller_mean)
+    @staticmethod
+    def controller(controller):
+        """The teacher itself or the numpy mirror of a learned policy's mean (``uhc.fast.controller_mean``)."""
+        return uhc_fast.controller_mean(controller)
 
     def start(self, sim: HumanoidSim) -> None:
+        """FK of the targets by MuJoCo's kinematics on a scratch copy of the simulation's model."""
         self.fk = uhc_fast.BodyKinematics(sim.model, sim.layout.humanoid_body_ids)
 
     @staticmethod
     def velocity(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
         return kin_fast.forward_difference(q0, q1, DT)
 
-    control = staticmethod(uhc_fast.control)
+    @staticmethod
+    def control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk) -> tuple[np.ndarray, np.ndarray]:
+        return uhc_fast.control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk)
 
 
 class StreamingEstimator:
@@ -264,7 +270,8 @@ class StreamingEstimator:
         self.sim = HumanoidSim(objects=objects)
         self.sim.reset(q0)
         self._path.start(self.sim)
-        self._hidden = self.step_policy.initial_hidden(1) if self._step_mean is None else self._step_mean.initial_hidden()
+        fast_step = self._step_mean
+        self._hidden = self.step_policy.initial_hidden(1) if fast_step is None else fast_step.initial_hidden()
         self._record(q0, q0)
 
     @torch.no_grad()

@@ -46,7 +46,9 @@ _GIMBAL_LOCK = 1e-6
 
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     """The unit quaternion (4,) of ``q`` (4,)."""
-    return q / max(math.sqrt(float(q @ q)), _EPS)
+    w, x, y, z = q.tolist()
+    n = max(math.sqrt(w * w + x * x + y * y + z * z), _EPS)
+    return np.array([w / n, x / n, y / n, z / n])
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
@@ -97,25 +99,27 @@ def quat_to_6d(q: np.ndarray) -> np.ndarray:
 
 def axis_angle_to_quat(aa: np.ndarray) -> np.ndarray:
     """Quaternion (4,) of an axis-angle vector (3,)."""
-    th2 = float(aa @ aa)
+    x, y, z = aa.tolist()
+    th2 = x * x + y * y + z * z
     if th2 < _SMALL_ANGLE_SQ:
         k, w = 0.5 - th2 / 48.0 + th2 * th2 / 3840.0, 1.0 - th2 / 8.0 + th2 * th2 / 384.0
     else:
         th = math.sqrt(th2)
         k, w = math.sin(0.5 * th) / th, math.cos(0.5 * th)
-    return np.array([w, k * aa[0], k * aa[1], k * aa[2]])
+    return np.array([w, k * x, k * y, k * z])
 
 
 def quat_to_axis_angle(q: np.ndarray) -> np.ndarray:
     """Axis-angle vector (3,) (angle in [0, pi]) of a quaternion (4,)."""
-    q = quat_standardize(quat_normalize(q))
-    w, v = float(q[0]), q[1:]
-    s2 = float(v @ v)
+    w, x, y, z = quat_standardize(quat_normalize(q)).tolist()
+    s2 = x * x + y * y + z * z
     if s2 < _SMALL_ANGLE_SQ:
         u = s2 / (w * w)
-        return v * (2.0 / w * (1.0 - u / 3.0 + u * u / 5.0))
-    s = math.sqrt(s2)
-    return v * (2.0 * math.atan2(s, w) / s)
+        k = 2.0 / w * (1.0 - u / 3.0 + u * u / 5.0)
+    else:
+        s = math.sqrt(s2)
+        k = 2.0 * math.atan2(s, w) / s
+    return np.array([x * k, y * k, z * k])
 
 
 # ---------------------------------------------------------------------------
@@ -191,7 +195,8 @@ class EulerOrders:
         # matrix_to_euler reads R[i,i], R[i,j], R[i,k], R[j,k], R[k,k], R[k,j], R[j,j]: flat indices (7, N)
         i, j, kk = axes.T
         r9 = np.arange(n) * 9
-        self._read = np.stack([r9 + 3 * a + b for a, b in ((i, i), (i, j), (i, kk), (j, kk), (kk, kk), (kk, j), (j, j))])
+        pairs = ((i, i), (i, j), (i, kk), (j, kk), (kk, kk), (kk, j), (j, j))
+        self._read = np.stack([r9 + 3 * a + b for a, b in pairs])
         self._parity = np.where((j - i) % 3 == 1, 1.0, -1.0)
 
     def to_matrix(self, angles: np.ndarray) -> np.ndarray:

@@ -114,7 +114,8 @@ class MCP:
         composer = _layers(mcp.composer)
         comp_w, comp_b = composer[0]
         self.split = p * h0
-        self.first_w = np.ascontiguousarray(np.concatenate([weights[0].transpose(1, 0, 2).reshape(n_in, -1), comp_w], 1))
+        stacked = weights[0].transpose(1, 0, 2).reshape(n_in, -1)  # (in, P * h0), primitive-major
+        self.first_w = np.ascontiguousarray(np.concatenate([stacked, comp_w], 1))
         self.first_b = np.concatenate([biases[0].ravel(), comp_b])
         self.composer_rest = composer[1:]
         self.p = p
@@ -171,5 +172,4 @@ class GRUCell:
         gh = h @ self.w_hh + self.b_hh
         rz = expit(gi[:2 * n] + gh[:2 * n])
         new = np.tanh(gi[2 * n:] + rz[:n] * gh[2 * n:])
-        z = rz[n:]
-        return (1 - z) * new + z * h
+        return (h - new) * rz[n:] + new  # (1 - z) n + z h, in torch's order
