@@ -42,6 +42,7 @@ from kinpoly.uhc.expert import ComputedTorqueExpert
 from kinpoly.uhc.observation import OBS_DIM, observation
 
 from conftest import random_qpos
+from test_kin_context import make_sequence
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
@@ -277,3 +278,21 @@ def test_estimate_of_the_demo_by_both_paths(demo, shipped):
     np.testing.assert_allclose(fast.kin_qpos, ref.kin_qpos, rtol=0, atol=1e-4)
     np.testing.assert_allclose(fast.object_pose, ref.object_pose, rtol=0, atol=1e-4)
     np.testing.assert_array_equal(fast.object_contact, ref.object_contact)
+
+
+def test_post_processing_mode_and_the_teacher_by_both_paths(demo):
+    """``regulated=False`` (pi_step on its own poses): the kinematic motion agrees over the whole demo
+    (its simulated motion, never reset there, drifts apart chaotically, as on the torch path against a
+    1e-7 perturbation of itself: not compared);
+    the model-based teacher on a short walk with a chair: the same motion and resets."""
+    init, step, _ = load_policies(KIN)
+    controller = load_controller(UHC)
+    inputs = estimate_sequence_inputs(demo)
+    post = [estimate(init, step, controller, **inputs, config=EstimateConfig(regulated=False, fast=fast))
+            for fast in (True, False)]
+    np.testing.assert_allclose(post[0].kin_qpos, post[1].kin_qpos, rtol=0, atol=1e-4)
+    seq = make_sequence(20, seed=3)
+    walk = [estimate(init, step, ComputedTorqueExpert(), **estimate_sequence_inputs(seq),
+                     config=EstimateConfig(fast=fast)) for fast in (True, False)]
+    assert walk[0].resets == walk[1].resets
+    np.testing.assert_allclose(walk[0].sim_qpos, walk[1].sim_qpos, rtol=0, atol=1e-4)

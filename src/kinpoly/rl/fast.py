@@ -108,21 +108,21 @@ class MCP:
 
     def __init__(self, mcp: MCPMean):
         self.act = activation(mcp.activation)
-        weights = [_array(w) for w in mcp.primitive_weights]  # (P, in, out) each
+        weights = [w.detach().cpu().numpy() for w in mcp.primitive_weights]  # (P, in, out) each, views
         biases = [_array(b)[:, 0] for b in mcp.primitive_biases]  # (P, out) each
         p, n_in, h0 = weights[0].shape
         composer = _layers(mcp.composer)
         comp_w, comp_b = composer[0]
         self.split = p * h0
         stacked = weights[0].transpose(1, 0, 2).reshape(n_in, -1)  # (in, P * h0), primitive-major
-        self.first_w = np.ascontiguousarray(np.concatenate([stacked, comp_w], 1))
+        self.first_w = np.concatenate([stacked, comp_w], 1)
         self.first_b = np.concatenate([biases[0].ravel(), comp_b])
         self.composer_rest = composer[1:]
         self.p = p
-        self.middle = list(zip(weights[1:-1], biases[1:-1]))
+        self.middle = [(w.copy(), b) for w, b in zip(weights[1:-1], biases[1:-1])]
         self.single_layer = len(weights) == 1
         if not self.single_layer:
-            self.last_w = np.ascontiguousarray(weights[-1].reshape(-1, weights[-1].shape[-1]))  # (P * h, act)
+            self.last_w = weights[-1].reshape(-1, weights[-1].shape[-1]).copy()  # (P * h, act)
             self.last_b = biases[-1]
 
     def __call__(self, x: Array) -> Array:
