@@ -20,7 +20,9 @@ The closed loop, one frame at a time and causal:
 The per-frame calls of steps 2 and 3 run by default on their numpy mirrors (``kin.fast``, ``uhc.fast``:
 the same formulas on one frame, without torch's per-call overhead; MuJoCo's kinematics for the
 kinematic pose's body positions); ``EstimateConfig(fast=False)`` runs the torch reference modules.
-The two agree to float32 rounding per call (``tests/test_fastpath.py``).
+The two agree to float32 rounding per call and, on the demo sequence, to 5e-5 with the same resets
+(``tests/test_fastpath.py``); a simulation that runs long without a reset amplifies such differences
+chaotically on either path, as it does a 1e-7 perturbation of the torch path itself.
 
 ``StreamingEstimator`` is the loop with one ``push`` per camera frame (it returns the frames it could
 finish: none until ``K`` frames have arrived, then every frame up to the newest); ``estimate`` runs it
