@@ -189,3 +189,15 @@ def test_ray_actors_collect_the_batches_and_training_runs(tmp_path):
         assert resumed.samples == 16 + 8 and resumed.config.workers == 1
     finally:
         ray.shutdown()
+
+
+def test_episodes_can_start_as_test_time_does_from_pi_init_at_rest():
+    seqs = _sequences()
+    _, step = build_policies(TINY)
+    first = [s.qpos[0] + 0.01 for s in seqs]
+    envs = DynaEnvs([_Track(s, q) for s, q in zip(seqs, first)], step, ComputedTorqueExpert(),
+                    _config(num_envs=2, init_start_prob=1.0), np.random.default_rng(0))
+    assert envs.t.tolist() == [0, 0]
+    for i in range(2):
+        np.testing.assert_allclose(envs.sims[i].qpos[7:], first[envs.track[i]][7:], atol=1e-9)
+        assert np.abs(envs.sims[i].qvel).max() == 0.0 and envs.hidden[i].abs().max() == 0.0

@@ -13,9 +13,11 @@ such transitions, then
 
 Choices where the paper leaves room (ours):
 
-* Episodes start at a random frame of a random training sequence in the ground-truth state (pose,
-  finite-difference velocity, the object at its true pose there); ``pi_step``'s GRU state is warmed up
-  on the ground-truth contexts of the up to :attr:`DynaConfig.warmup_frames` frames before it. They end
+* Episodes start either as test time (and Alg. 2) does - frame 0 of a random training sequence, the
+  humanoid at rest in ``pi_init``'s pose, fraction ``init_start_prob`` - or at a random frame in the
+  ground-truth state (pose, finite-difference velocity, the object at its true pose there), with
+  ``pi_step``'s GRU state warmed up on the ground-truth contexts of the up to
+  :attr:`DynaConfig.warmup_frames` frames before it. They end
   (terminal) when the simulated pose drifts from the ground truth (mean joint distance >
   ``terminate_gt_m``), when the test-time fail-safe would fire (simulated vs kinematic > ``failsafe_m``,
   pelvis below ``fall_height``, diverged physics), or at the sequence's end; they are cut (bootstrapped
@@ -146,6 +148,7 @@ class DynaConfig:
     sl_minibatch: int = 512
     max_episode: int = 300  # frames before an episode is cut (bootstrapped)
     warmup_frames: int = 30  # ground-truth contexts run through the GRU before an episode's first step
+    init_start_prob: float = 0.5  # episodes that start as test time does: frame 0, pi_init's pose at rest
     terminate_gt_m: float = 0.5  # mean joint distance from the ground truth that ends an episode
     failsafe_m: float = 0.5  # mean joint distance simulated vs kinematic that ends it (test-time fail-safe)
     fall_height: float = FALL_PELVIS_HEIGHT
@@ -185,8 +188,9 @@ def dyna_config_from_dict(d: dict) -> DynaConfig:
 class _Track:
     """One training sequence as the environments read it (float64 numpy, torch FK cached)."""
 
-    def __init__(self, seq: EgoSequence):
+    def __init__(self, seq: EgoSequence, first_pose: np.ndarray | None = None):
         self.seq = seq
+        self.first_pose = first_pose  # pi_init's estimate of frame 0 (76,), where test time starts
         self.qpos = seq.qpos
         self.qvel = seq.clip().qvel()
         self.fk = reference_fk(seq.qpos)
@@ -239,10 +243,14 @@ class DynaEnvs:
     def _reset(self, i: int) -> None:
         k = int(self.rng.choice(self.eligible))
         tr = self.tracks[k]
-        t0 = int(self.rng.integers(0, len(tr) - 2))
+        from_init = tr.first_pose is not None and self.rng.random() < self.cfg.init_start_prob
+        t0 = 0 if from_init else int(self.rng.integers(0, len(tr) - 2))
         objects = tr.objects(t0)
         sim = HumanoidSim(objects=objects)
-        sim.reset(tr.qpos[t0], tr.qvel[t0])
+        if from_init:  # as at test time: pi_init's first pose, at rest
+            sim.reset(tr.first_pose)
+        else:
+            sim.reset(tr.qpos[t0], tr.qvel[t0])
         self.sims[i] = sim
         if isinstance(self.controller, ComputedTorqueExpert):  # the teacher plans with the scene's object
             self.experts[i] = ComputedTorqueExpert(self.controller.config, objects) if objects else self.controller
@@ -392,14 +400,15 @@ class DynaWorker:
     """A Ray actor's side: its own environments (``num_envs`` of them), controller and network copies;
     ``collect(weights)`` loads the learner's weights and returns :func:`collect`'s output as numpy."""
 
-    def __init__(self, sequences: Sequence[EgoSequence], config: DynaConfig, seed: int):
+    def __init__(self, sequences: Sequence[EgoSequence], first_poses: Sequence[np.ndarray], config: DynaConfig,
+                 seed: int):
         torch.set_num_threads(1)
         torch.manual_seed(seed)
         _, self.step_policy = build_policies(config.network)
         self.value = _Value(self.step_policy, config.value_hidden)
         self.config = config
-        self.envs = DynaEnvs([_Track(s) for s in sequences], self.step_policy, load_controller(config.uhc), config,
-                             np.random.default_rng(seed))
+        self.envs = DynaEnvs([_Track(s, q) for s, q in zip(sequences, first_poses)], self.step_policy,
+                             load_controller(config.uhc), config, np.random.default_rng(seed))
 
     def ready(self) -> bool:
         return True
@@ -418,7 +427,8 @@ class DynaRayCollector:
     """``workers`` :class:`DynaWorker` actors on a local Ray (or the cluster at ``address``; ``workers`` 0
     there: one per CPU). Actor ``w`` seeds its environments with ``seed + 1 + w``."""
 
-    def __init__(self, sequences: Sequence[EgoSequence], config: DynaConfig, workers: int, address: str | None = None):
+    def __init__(self, sequences: Sequence[EgoSequence], first_poses: Sequence[np.ndarray], config: DynaConfig,
+                 workers: int, address: str | None = None):
         from kinpoly.rl.ray_workers import import_ray
 
         ray = self._ray = import_ray()
@@ -431,9 +441,9 @@ class DynaRayCollector:
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 raise KinpolyError(f"cannot start or reach Ray at {address or 'a local instance'}: {exc}") from exc
         workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        seqs_ref, cfg_ref = ray.put(list(sequences)), ray.put(config)
+        refs = ray.put(list(sequences)), ray.put(list(first_poses)), ray.put(config)
         actor = ray.remote(DynaWorker).options(num_cpus=1)
-        self.actors = [actor.remote(seqs_ref, cfg_ref, config.seed + 1 + w) for w in range(workers)]
+        self.actors = [actor.remote(*refs, config.seed + 1 + w) for w in range(workers)]
         ray.get([a.ready.remote() for a in self.actors])
 
     def collect(self, step_policy: StepPolicy, value: nn.Module) -> tuple[dict, dict, dict, list[dict]]:
@@ -506,7 +516,7 @@ class DynaTrainer:
     run folder: ``config.json``, ``checkpoint.pt``
     (format ``kinpoly-kin-dyna``: both policies, the value net, both optimizers, the iteration, samples,
     the random state and the best check so far; ``kin.supervised.load_policies`` reads it), ``best.pt``
-    (the iteration with the fewest fail-safe resets in the closed-loop check, then the lowest MPJPE) and
+    (the iteration with the highest S_inter in the closed-loop check, then the lowest MPJPE) and
     ``tb/`` (TensorBoard: reward and each term, episode length and failures, PPO diagnostics, L_SL and
     its terms, samples/s, the check's numbers)."""
 
@@ -585,11 +595,22 @@ class DynaTrainer:
         cfg = self.config
         if cfg.workers or cfg.ray_address:
             if self.collector is None:
-                self.collector = DynaRayCollector(self.sequences, cfg, cfg.workers, cfg.ray_address)
+                self.collector = DynaRayCollector(self.sequences, self._first_poses(), cfg, cfg.workers,
+                                                  cfg.ray_address)
             return self.collector.collect(self.step_policy, self.value)
         if self.envs is None:
-            self.envs = DynaEnvs([_Track(s) for s in self.sequences], self.step_policy, self.controller, cfg, self.rng)
+            tracks = [_Track(s, q) for s, q in zip(self.sequences, self._first_poses())]
+            self.envs = DynaEnvs(tracks, self.step_policy, self.controller, cfg, self.rng)
         return collect(self.envs, self.step_policy, self.value, cfg.steps, cfg.ppo.gamma, cfg.ppo.gae_lambda)
+
+    @torch.no_grad()
+    def _first_poses(self) -> list[np.ndarray]:
+        """pi_init's first-frame pose of every training sequence (pi_init is not trained here)."""
+        out = []
+        for seq in self.sequences:
+            w = SequenceBank([seq]).window([0], [0], min(seq.num_frames, self.init_policy.frames))
+            out.append(self.init_policy.qpos(w.camera, w.object_input, w.object_static, DT)[0].double().numpy())
+        return out
 
     def sl_update(self, batch: dict) -> dict:
         """``sl_epochs`` passes of ``L_SL`` over the collected states (one step from each stored GRU
@@ -654,7 +675,7 @@ class DynaTrainer:
         check = {"val_resets": float(np.mean([r["resets"] for r in rows])),
                  "val_mpjpe_mm": float(np.mean([r["mpjpe_mm"] for r in rows])),
                  "val_s_inter": float(np.mean([bool(r["s_inter"]) for r in rows]))}
-        key = (check["val_resets"], check["val_mpjpe_mm"])
+        key = (-check["val_s_inter"], check["val_mpjpe_mm"])
         if self.best is None or key < tuple(self.best["key"]):
             self.best = {"key": list(key), "iteration": self.iteration, **check}
             self.save("best.pt")
