@@ -17,8 +17,8 @@ resets are counted).
 
 Training - a deviation from EgoPose: the original learns this policy by reinforcement learning in the
 simulator, per dataset. Ours is trained supervised, by behaviour cloning: input the ground-truth state
-of frame ``t`` (with a little Gaussian noise on its root position and joint angles, so that the policy
-sees states off the demonstrations and learns to steer back - DART, Laskey et al. 2017) and the inputs,
+of frame ``t`` (with Gaussian noise on its root position, root orientation and joint angles, so that the
+policy sees states off the demonstrations and learns to steer back - DART, Laskey et al. 2017) and the inputs,
 target the ground-truth pose of ``t + 1``, loss ``L_SL`` (``kin.supervised.supervised_loss``).
 """
 

@@ -53,7 +53,8 @@ class BaselineConfig:
     mlp: tuple[int, ...] = (256,)  # MLP after the GRU
     activation: str = "relu"
     init_frames: int = 30  # egopose: frames its pi_init reads (1 s, as Kin_poly's)
-    state_noise: float = 0.03  # egopose: std of the noise on the cloned state's root position (m), joints (rad)
+    state_noise: float = 0.1  # egopose: std of the noise on the cloned state: root position (m), root turn and
+    #                           joint angles (rad)
     window_min: int = 60  # shortest training window (frames)
     window_max: int = 120  # longest; each batch draws one length in [min, max]
     batch_size: int = 16  # windows per update
@@ -108,9 +109,11 @@ def model_loss(model: nn.ModuleDict, cfg: BaselineConfig, window: Window,
     noise = None
     if rng is not None and cfg.state_noise > 0:
         b, length = window.qpos.shape[:2]
-        noise = np.zeros((b, length - 1, NQ))
-        noise[..., :3] = rng.normal(0.0, cfg.state_noise, (b, length - 1, 3))
-        noise[..., 7:] = rng.normal(0.0, cfg.state_noise, (b, length - 1, NQ - 7))
+        # root position (m) and joint angles (rad) by state_noise; the root quaternion's components by
+        # half of it, which turns the root (heading included) by about state_noise rad
+        scale = np.full(NQ, cfg.state_noise)
+        scale[3:7] *= 0.5
+        noise = rng.normal(0.0, 1.0, (b, length - 1, NQ)) * scale
     return egopose_loss(model["init"], model["step"], window, noise, cfg.loss)
 
 
