@@ -69,6 +69,20 @@ def test_cli_eval_prints_a_markdown_table_with_a_limit(setup, capsys):
     assert "kinematic replay" in out and "| 1 |" in out
 
 
+def test_clean_inputs_replace_the_noisy_camera_and_detections(setup, capsys):
+    from kinpoly.evaluation import clean_inputs
+
+    seq = make_sequence(14, seed=0)
+    clean = clean_inputs(seq)
+    assert not np.allclose(seq.head_pose_input, seq.head_pose)
+    np.testing.assert_array_equal(clean.head_pose_input, seq.head_pose)
+    np.testing.assert_array_equal(clean.object_pose_input, seq.object_pose)
+    args = _args(setup, "kin_sl") + ["--json"]
+    assert main(args) == 0 and main(args + ["--clean-inputs"]) == 0
+    noisy, clean_report = (json.loads(line) for line in capsys.readouterr().out.splitlines())
+    assert noisy["methods"]["kin_sl"]["e_root"] != clean_report["methods"]["kin_sl"]["e_root"]
+
+
 def test_markdown_table_shows_missing_values_as_dashes():
     row = {k: None for k in ROW_KEYS} | {"per_action": {"loco": None}, "resets_per_seq": 0.0, "sequences": 0}
     table = markdown_table({"methods": {"posereg": row}})

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +46,8 @@ from kinpoly.kin.supervised import estimate_sequence, load_policies
 from kinpoly.metrics import summary
 from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
 
-__all__ = ["KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "markdown_table", "method_runner", "evaluation_files"]
+__all__ = ["KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "clean_inputs", "markdown_table", "method_runner",
+           "evaluation_files"]
 
 #: method name -> its Table row label
 METHODS: dict[str, str] = {
@@ -119,10 +121,17 @@ def _report_row(rows: list[dict]) -> dict:
     return out
 
 
+def clean_inputs(seq: EgoSequence) -> EgoSequence:
+    """The sequence with noise-free inputs: the ground-truth head camera for the VIO camera and the true
+    object pose for the detections (what the noise model, ``scene.noise``, was applied to)."""
+    return replace(seq, head_pose_input=seq.head_pose, object_pose_input=seq.object_pose)
+
+
 def evaluate(data: str | Path, runners: Mapping[str, Runner], limit: int | None = None,
-             progress: bool = False) -> dict:
+             progress: bool = False, clean: bool = False) -> dict:
     """Every method of ``runners`` (name -> :func:`method_runner`) on the test sequences of ``data``
-    (:func:`evaluation_files`); the report of the module docstring."""
+    (:func:`evaluation_files`); the report of the module docstring. ``clean``: every method reads
+    :func:`clean_inputs` instead of the noisy ones (for the noisy-vs-clean camera comparison)."""
     if not runners:
         raise KinpolyError("no methods to evaluate")
     files = evaluation_files(data, limit)
@@ -133,6 +142,8 @@ def evaluate(data: str | Path, runners: Mapping[str, Runner], limit: int | None 
         files = tqdm(files, desc="eval", unit="seq")
     for path in files:
         seq = load_sequence(path)
+        if clean:
+            seq = clean_inputs(seq)
         for name, run in runners.items():
             rows[name].append(result_metrics(seq, run(seq)))
     return {"methods": {name: _report_row(r) for name, r in rows.items()}}

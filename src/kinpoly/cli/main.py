@@ -321,7 +321,7 @@ def cmd_eval(args) -> None:
     if any(m not in KINEMATIC for m in methods):
         controller = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
     runners = {m: method_runner(m, checkpoints.get(m), controller) for m in methods}
-    report = evaluate(args.data, runners, limit=args.limit, progress=not args.json)
+    report = evaluate(args.data, runners, limit=args.limit, progress=not args.json, clean=args.clean_inputs)
     print(json.dumps(report) if args.json else markdown_table(report))
 
 
@@ -722,6 +722,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--egopose", help="egopose weights (default: the shipped checkpoints/baselines/egopose.pt)")
     sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_mcp.pt)")
     sp.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most N run")
+    sp.add_argument("--clean-inputs", action="store_true",
+                    help="feed the ground-truth camera and object instead of the noisy VIO/detector inputs")
 
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
                          ).add_subparsers(dest="sub", required=True)
