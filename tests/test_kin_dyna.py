@@ -126,6 +126,17 @@ def test_a_short_run_executes_end_to_end_and_resumes(tmp_path):
         DynaTrainer(seqs, run, _config(), progress=False)
 
 
+def test_rollout_updates_add_alg1_steps_on_pi_step_only(tmp_path):
+    trainer = DynaTrainer(_sequences(), tmp_path / "run", _config(iterations=1, validate_every=0, rollout_updates=2,
+                                                                  rollout_batch=2, rollout_window=(10, 12)),
+                          progress=False)
+    init_before = {k: v.clone() for k, v in trainer.init_policy.state_dict().items()}
+    row = trainer.train()[0]
+    assert np.isfinite(row["rollout_loss"]) and row["rollout_loss"] > 0
+    for k, v in trainer.init_policy.state_dict().items():
+        assert torch.equal(v, init_before[k]), k
+
+
 def test_without_rl_only_the_sl_update_runs(tmp_path):
     trainer = DynaTrainer(_sequences(), tmp_path / "run", _config(rl=False, iterations=1, validate_every=0),
                           progress=False)

@@ -203,7 +203,8 @@ def _kin_train_dyna(args) -> None:
             raise KinpolyError("--small sizes a fresh network; a dynamics-regulated run takes its sizes from --init")
         config = DynaConfig(iterations=args.iterations or DynaConfig().iterations, seed=args.seed, rl=not args.no_rl,
                             uhc=_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"),
-                            init=args.init, num_envs=args.envs)
+                            init=args.init, num_envs=args.envs, rollout_updates=args.rollout_updates,
+                            terminate_gt_m=args.terminate_gt)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json,
                           workers=args.workers, ray_address=args.ray_address)
     if args.resume and args.iterations:
@@ -676,6 +677,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--init", default=None, help="dyna: SL checkpoint to start from (Alg. 2's warm start)")
     sp.add_argument("--no-rl", action="store_true", help="dyna: SL on the simulated states only (no PPO)")
     sp.add_argument("--envs", type=int, default=32, help="dyna: environments stepped together (per Ray actor)")
+    sp.add_argument("--rollout-updates", type=int, default=0,
+                    help="dyna: Alg. 1 updates on ground-truth windows per iteration (holds the kinematic estimate)")
+    sp.add_argument("--terminate-gt", type=float, default=0.5,
+                    help="dyna: mean joint distance (m) from the ground truth that ends an episode")
     sp.add_argument("--workers", type=int, default=None, help="dyna: Ray rollout actors (default 0: in this process)")
     sp.add_argument("--ray-address", default=None, help="dyna: Ray cluster for the actors (default: a local Ray)")
     sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")

@@ -26,6 +26,10 @@ Choices where the paper leaves room (ours):
   SL loss are computed one step from that stored state (gradients do not flow through earlier steps).
   The value net reads the normalized context and the GRU state.
 * ``pi_init`` is not trained here (Alg. 2's SL step also updates it; ours keeps the warm start's).
+* Optionally (``rollout_updates``) each iteration also takes Alg. 1 steps on ground-truth windows: the
+  one-step SL targets from simulated states far from the truth ask for large corrections, and on their
+  own they wore the kinematic estimate down (kinematic-only MPJPE on training sequences rose from 103 to
+  263-315 mm within 150 iterations); the Alg. 1 loss holds it.
 * Reward errors: ``r = sum_k w_k exp(-s_k e_k)`` with the paper's weights and scales; the joint-rotation
   and joint-position errors are per-body *means* of squared angles (rad^2) / distances (m^2) over the
   24 bodies (world frame, FK), the camera errors squared distance (m^2) / angle (rad^2) between the
@@ -57,7 +61,7 @@ from kinpoly.kin.context import CONTEXT_DIM, DT, context, object_static
 from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
 from kinpoly.kin.supervised import (DYNA_FORMAT, LossWeights, SequenceBank, fit_normalizers, load_checkpoint,
-                                    supervised_loss)
+                                    supervised_loss, window_loss)
 from kinpoly.motion.clip import forward_differences
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.rl.networks import MLP
@@ -146,6 +150,9 @@ class DynaConfig:
     sl_epochs: int = 10  # SL passes over each batch (Alg. 2)
     sl_weight: float = 1.0  # scale of L_SL in its update
     sl_minibatch: int = 512
+    rollout_updates: int = 0  # Alg. 1 updates (kinematic rollouts of ground-truth windows) per iteration
+    rollout_batch: int = 16  # windows per such update
+    rollout_window: tuple[int, int] = (60, 120)  # their length range (frames)
     max_episode: int = 300  # frames before an episode is cut (bootstrapped)
     warmup_frames: int = 30  # ground-truth contexts run through the GRU before an episode's first step
     init_start_prob: float = 0.5  # episodes that start as test time does: frame 0, pi_init's pose at rest
@@ -180,7 +187,8 @@ def dyna_config_from_dict(d: dict) -> DynaConfig:
                           ppo=PPOConfig(**d.pop("ppo", {})),
                           reward_weights=DynaRewardWeights(**d.pop("reward_weights", {})),
                           reward_scales=DynaRewardScales(**d.pop("reward_scales", {})),
-                          value_hidden=tuple(d.pop("value_hidden", (512, 256))), **d)
+                          value_hidden=tuple(d.pop("value_hidden", (512, 256))),
+                          rollout_window=tuple(d.pop("rollout_window", (60, 120))), **d)
     except TypeError as exc:
         raise KinpolyError(f"not a dynamics-regulated training config ({exc})") from None
 
@@ -569,6 +577,7 @@ class DynaTrainer:
             self.iteration, self.samples, self.best = int(saved["step"]), int(saved["samples"]), saved.get("best")
         self.validation = _validation_sequences(seqs, cfg.validate_sequences)
         self.sequences, self.envs, self.collector = seqs, None, None  # built at the first collection
+        self._bank = None  # the sequences as windows for rollout_update, built at its first call
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(self.run_dir / "config.json") as tmp:
             tmp.write_text(json.dumps(asdict(cfg), indent=1))
@@ -636,6 +645,28 @@ class DynaTrainer:
                 steps += 1
         return {k: v / steps for k, v in totals.items()}
 
+    def rollout_update(self) -> dict:
+        """``rollout_updates`` steps of Alg. 1's loss (``kin.supervised.window_loss``: pi_step fed its own
+        poses through ground-truth windows), on pi_step only: keeps the kinematic estimate that the
+        one-step corrections learned from simulated states would otherwise wear away."""
+        cfg = self.config
+        if self._bank is None:
+            self._bank = SequenceBank(self.sequences)
+        totals = {}
+        for _ in range(cfg.rollout_updates):
+            lo, hi = cfg.rollout_window
+            length = min(int(self.rng.integers(lo, hi + 1)), int(self._bank.lengths.max()))
+            loss, _ = window_loss(self.init_policy, self.step_policy, self._bank.sample(self.rng, cfg.rollout_batch,
+                                                                                        length), cfg.loss)
+            self.sl_optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad = nn.utils.clip_grad_norm_(self.step_policy.parameters(), cfg.grad_clip)
+            if torch.isfinite(grad):
+                self.sl_optimizer.step()
+            totals["rollout_loss"] = totals.get("rollout_loss", 0.0) + loss.item() / cfg.rollout_updates
+        self.init_policy.zero_grad(set_to_none=True)
+        return totals
+
     def update(self) -> dict:
         t0 = time.perf_counter()
         self.step_policy.train()
@@ -645,6 +676,7 @@ class DynaTrainer:
             stats.update(self.ppo.update(ppo_batch))
         t_rl = time.perf_counter() - t0 - t_collect
         stats.update(self.sl_update(sl_batch))
+        stats.update(self.rollout_update())
         stats.update(collect_s=t_collect, rl_s=t_rl, sl_s=time.perf_counter() - t0 - t_collect - t_rl)
         n = ppo_batch["obs"].shape[0]
         self.samples += n
