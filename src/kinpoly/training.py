@@ -7,8 +7,22 @@ import math
 import signal
 import threading
 import time
+from pathlib import Path
 
 import torch
+
+from kinpoly.errors import KinpolyError
+
+
+def open_run(run_dir: Path, resume: bool, load) -> dict | None:
+    """The checkpoint of the run in ``run_dir`` to resume (``load(run_dir / "checkpoint.pt")``), or None
+    for a new run; a new run in a folder that already holds one is refused."""
+    ckpt = Path(run_dir) / "checkpoint.pt"
+    if resume:
+        return load(ckpt)
+    if ckpt.exists():
+        raise KinpolyError("already holds a run; resume it or choose another folder", run_dir)
+    return None
 
 
 class StopOnTerm:

@@ -33,8 +33,8 @@ from kinpoly.humanoid.skeleton import NQ
 from kinpoly.kin.networks import ACTIVATIONS, InitPolicy
 from kinpoly.kin.supervised import LossWeights, SequenceBank, Window, fit_normalizers
 from kinpoly.motion.fileio import atomic_path
-from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
-from kinpoly.training import TrainingLoop, float_state, half_parameters
+from kinpoly.scene.sequence import EgoSequence, load_sequences
+from kinpoly.training import TrainingLoop, float_state, half_parameters, open_run
 
 __all__ = ["FORMAT", "METHODS", "BaselineConfig", "BaselineTrainer", "build_model", "config_from_dict",
            "export_baseline", "load_baseline", "model_loss", "run_baseline"]
@@ -180,16 +180,12 @@ class BaselineTrainer:
                  config: BaselineConfig | None = None, resume: bool = False, progress: bool = True):
         self.run_dir = Path(run_dir)
         self.progress = progress
-        ckpt = self.run_dir / "checkpoint.pt"
-        saved = None
-        if resume:
-            saved = _load_checkpoint(ckpt)
+        saved = open_run(self.run_dir, resume, _load_checkpoint)
+        if saved is not None:
             config = config_from_dict(saved["config"])
-        elif ckpt.exists():
-            raise KinpolyError("already holds a run; resume it or choose another folder", self.run_dir)
         self.config = cfg = config or BaselineConfig()
         _check_config(cfg)
-        sequences = [load_sequence(f) for f in sequence_files(data)] if isinstance(data, (str, Path)) else list(data)
+        sequences = load_sequences(data)
         self.bank = SequenceBank(sequences)
         if self.bank.lengths.max() < cfg.window_min:
             raise KinpolyError(f"no training sequence has window_min = {cfg.window_min} frames "

@@ -59,7 +59,7 @@ from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.humanoid.skeleton import NQ
 from kinpoly.kin.context import CONTEXT_DIM, DT, context, object_static
 from kinpoly.kin.integrate import t_finite
-from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
+from kinpoly.kin.networks import NetworkConfig, StepPolicy, build_policies
 from kinpoly.kin.supervised import (DYNA_FORMAT, LossWeights, SequenceBank, fit_normalizers, load_checkpoint,
                                     supervised_loss, window_loss)
 from kinpoly.motion.clip import forward_differences
@@ -68,9 +68,9 @@ from kinpoly.rl.networks import MLP
 from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
 from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.objects import make_object
-from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
+from kinpoly.scene.sequence import EgoSequence, load_sequences
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim
-from kinpoly.training import TrainingLoop, float_state
+from kinpoly.training import TrainingLoop, float_state, open_run
 from kinpoly.uhc.env import reference_fk
 from kinpoly.uhc.evaluate import control, load_controller, policy_control
 from kinpoly.uhc.expert import ComputedTorqueExpert
@@ -302,7 +302,7 @@ class DynaEnvs:
         ``truncated`` (N,) bool, ``final_context`` (N, 107; for truncated ones, the state they were cut
         in), ``q_input`` (N, 76) the simulated pose the action was taken from, ``gt_next`` (N, 76),
         ``object_next`` (N, 7) the true object pose and ``object_present`` (N,) for the SL loss."""
-        cfg, n = self.cfg, len(self.sims)
+        cfg = self.cfg
         q_sim = self.qpos()
         v_sim = np.array([s.qvel for s in self.sims])
         q_kin = t_finite(torch.as_tensor(q_sim), actions.double(), DT)
@@ -533,19 +533,15 @@ class DynaTrainer:
                  workers: int | None = None, ray_address: str | None = None):
         self.run_dir = Path(run_dir)
         self.progress = progress
-        ckpt = self.run_dir / "checkpoint.pt"
-        saved = None
-        if resume:
-            saved = _load_dyna(ckpt)
+        saved = open_run(self.run_dir, resume, _load_dyna)
+        if saved is not None:
             config = dyna_config_from_dict(saved["config"])
-        elif ckpt.exists():
-            raise KinpolyError("already holds a run; resume it or choose another folder", self.run_dir)
         cfg = config or DynaConfig()
         if workers is not None:  # a resumed run may move to another number of actors or another cluster
             cfg.workers = workers
         if ray_address is not None:
             cfg.ray_address = ray_address
-        seqs = [load_sequence(f) for f in sequence_files(data)] if isinstance(data, (str, Path)) else list(data)
+        seqs = load_sequences(data)
         if not seqs:
             raise KinpolyError("no training sequences", data if isinstance(data, (str, Path)) else None)
         warm = None

@@ -39,8 +39,8 @@ from kinpoly.kin.context import DT, context, init_context, object_static, pose_i
 from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
 from kinpoly.motion.fileio import atomic_path
-from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
-from kinpoly.training import TrainingLoop, float_state, half_parameters
+from kinpoly.scene.sequence import EgoSequence, load_sequences
+from kinpoly.training import TrainingLoop, float_state, half_parameters, open_run
 
 __all__ = [
     "LOSS_TERMS",
@@ -439,12 +439,6 @@ def export_policies(checkpoint: str | Path, out: str | Path, **extra) -> Path:
     return Path(out)
 
 
-def _sequences(data: str | Path | Sequence[EgoSequence]) -> list[EgoSequence]:
-    if isinstance(data, (str, Path)):
-        return [load_sequence(f) for f in sequence_files(data)]
-    return list(data)
-
-
 class SupervisedTrainer:
     """Alg. 1 on a folder (or list) of EgoSequences, with the run folder of the module docstring.
 
@@ -456,18 +450,15 @@ class SupervisedTrainer:
                  config: SLConfig | None = None, resume: bool = False, progress: bool = True):
         self.run_dir = Path(run_dir)
         self.progress = progress
-        ckpt = self.run_dir / "checkpoint.pt"
-        saved = None
-        if resume:
-            saved = load_checkpoint(ckpt)
+        saved = open_run(self.run_dir, resume, load_checkpoint)
+        if saved is not None:
             if saved["format"] != SL_FORMAT:
-                raise KinpolyError("holds a dynamics-regulated run; resume it with --mode dyna", ckpt)
+                raise KinpolyError("holds a dynamics-regulated run; resume it with --mode dyna",
+                                   self.run_dir / "checkpoint.pt")
             config = config_from_dict(saved["config"])
-        elif ckpt.exists():
-            raise KinpolyError("already holds a run; resume it or choose another folder", self.run_dir)
         self.config = cfg = config or SLConfig()
         _check_config(cfg)
-        self.bank = SequenceBank(_sequences(data))
+        self.bank = SequenceBank(load_sequences(data))
         if self.bank.lengths.max() < cfg.window_min:
             raise KinpolyError(f"no training sequence has window_min = {cfg.window_min} frames "
                                f"(the longest has {self.bank.lengths.max()}); lower window_min")

@@ -195,6 +195,13 @@ def load_sequence(path: str | Path) -> EgoSequence:
         path=str(path))
 
 
+def load_sequences(data) -> list[EgoSequence]:
+    """The sequences of a folder or file (:func:`sequence_files`), or a given sequence list as a list."""
+    if isinstance(data, (str, Path)):
+        return [load_sequence(f) for f in sequence_files(data)]
+    return list(data)
+
+
 def sequence_files(folder: str | Path) -> list[Path]:
     """The sequence files of a folder (recursively, sorted); an empty or missing folder is an error."""
     folder = Path(folder)
