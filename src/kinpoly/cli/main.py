@@ -204,7 +204,7 @@ def _kin_train_dyna(args) -> None:
         config = DynaConfig(iterations=args.iterations or DynaConfig().iterations, seed=args.seed, rl=not args.no_rl,
                             uhc=_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"),
                             init=args.init, num_envs=args.envs, rollout_updates=args.rollout_updates,
-                            terminate_gt_m=args.terminate_gt)
+                            terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json,
                           workers=args.workers, ray_address=args.ray_address)
     if args.resume and args.iterations:
@@ -679,6 +679,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--envs", type=int, default=32, help="dyna: environments stepped together (per Ray actor)")
     sp.add_argument("--rollout-updates", type=int, default=0,
                     help="dyna: Alg. 1 updates on ground-truth windows per iteration (holds the kinematic estimate)")
+    sp.add_argument("--sl-epochs", type=int, default=10, help="dyna: SL passes over each collected batch")
     sp.add_argument("--terminate-gt", type=float, default=0.5,
                     help="dyna: mean joint distance (m) from the ground truth that ends an episode")
     sp.add_argument("--workers", type=int, default=None, help="dyna: Ray rollout actors (default 0: in this process)")

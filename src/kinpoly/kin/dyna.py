@@ -26,6 +26,12 @@ Choices where the paper leaves room (ours):
   SL loss are computed one step from that stored state (gradients do not flow through earlier steps).
   The value net reads the normalized context and the GRU state.
 * ``pi_init`` is not trained here (Alg. 2's SL step also updates it; ours keeps the warm start's).
+* The SL target from a simulated state (``sl_correction`` < 1, ours): the paper's target is the next
+  ground-truth pose itself, which from a simulated pose 0.2 m or 15 degrees per joint away asks for the
+  whole gap in one 1/30 s step; learned as is, it wrecked the kinematic estimate within one iteration
+  (Alg. 1 loss on training windows 1.5 -> 10, ``/work`` notes of the issue). Ours is the ground truth's own
+  motion of that frame, applied to the simulated pose, plus ``sl_correction`` (0.2) of the remaining gap
+  (:func:`sl_target`): a correction the controller can follow, closing the gap over a few frames.
 * Optionally (``rollout_updates``) each iteration also takes Alg. 1 steps on ground-truth windows: the
   one-step SL targets from simulated states far from the truth ask for large corrections, and on their
   own they wore the kinematic estimate down (kinematic-only MPJPE on training sequences rose from 103 to
@@ -58,7 +64,7 @@ from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.humanoid.skeleton import NQ
 from kinpoly.kin.context import CONTEXT_DIM, DT, context, object_static
-from kinpoly.kin.integrate import t_finite
+from kinpoly.kin.integrate import t_finite, t_finite_inverse
 from kinpoly.kin.networks import NetworkConfig, StepPolicy, build_policies
 from kinpoly.kin.supervised import (DYNA_FORMAT, LossWeights, SequenceBank, fit_normalizers, load_checkpoint,
                                     supervised_loss, window_loss)
@@ -150,7 +156,9 @@ class DynaConfig:
     sl_epochs: int = 10  # SL passes over each batch (Alg. 2)
     sl_weight: float = 1.0  # scale of L_SL in its update
     sl_minibatch: int = 512
+    sl_correction: float = 0.2  # SL target: the ground truth's own motion plus this fraction of the gap (1: the paper's)
     rollout_updates: int = 0  # Alg. 1 updates (kinematic rollouts of ground-truth windows) per iteration
+    rollout_lr: float = 2e-4  # their Adam (its own optimizer)
     rollout_batch: int = 16  # windows per such update
     rollout_window: tuple[int, int] = (60, 120)  # their length range (frames)
     max_episode: int = 300  # frames before an episode is cut (bootstrapped)
@@ -171,7 +179,7 @@ class DynaConfig:
     init: str | None = None  # SL checkpoint to start from (Alg. 2's optional warm start)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     loss: LossWeights = field(default_factory=LossWeights)
-    sl_lr: float = 2e-4  # Adam of the SL update (its own optimizer; the SL run used 5e-4)
+    sl_lr: float = 5e-5  # Adam of the SL update (its own optimizer; the SL run used 5e-4, which here wrecks it)
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(policy_lr=1e-5, value_lr=3e-4, batch_size=2048,
                                                               num_epochs=10, minibatch_size=512, target_kl=0.05))
     reward_weights: DynaRewardWeights = field(default_factory=DynaRewardWeights)
@@ -339,6 +347,7 @@ class DynaEnvs:
         out = {"reward": reward.float(), "terms": {k: v.float() for k, v in terms.items()},
                "terminated": torch.as_tensor(terminated), "truncated": torch.as_tensor(truncated),
                "q_input": torch.as_tensor(q_sim), "gt_next": gt_q,
+               "gt_now": torch.as_tensor(np.array([tr.qpos[t] for tr, t in zip(trs, self.t)])),
                "object_next": torch.as_tensor(np.array([tr.object_true[t] for tr, t in zip(trs, nxt)])),
                "object_present": torch.as_tensor(np.array([tr.static[0] for tr in trs]))}
         self.t, self.length = nxt, self.length + 1
@@ -352,6 +361,19 @@ class DynaEnvs:
                                   "failed": bool(failed[i]), "action": trs[i].seq.action})
             self._reset(i)
         return out
+
+
+@torch.no_grad()
+def sl_target(q_input: torch.Tensor, gt_now: torch.Tensor, gt_next: torch.Tensor, correction: float) -> torch.Tensor:
+    """The SL target pose (B, 76) from a simulated pose ``q_input``: ``T_finite`` of the ground truth's own
+    action from ``gt_now`` to ``gt_next`` plus ``correction`` times the rest of the way to ``gt_next``
+    (in action space); ``correction`` = 1 is ``gt_next`` itself (the paper's loss)."""
+    if correction >= 1.0:
+        return gt_next
+    q_input, gt_now, gt_next = q_input.double(), gt_now.double(), gt_next.double()
+    own = t_finite_inverse(gt_now, gt_next, DT)
+    full = t_finite_inverse(q_input, gt_next, DT)
+    return t_finite(q_input, own + correction * (full - own), DT)
 
 
 def _contexts(tracks: Sequence[_Track], which: np.ndarray, frames: np.ndarray, qpos: torch.Tensor) -> torch.Tensor:
@@ -370,7 +392,7 @@ def collect(envs: DynaEnvs, step_policy: StepPolicy, value: nn.Module, steps: in
     actions, log-probs, values, GAE advantages and returns), the SL batch (``obs``, the simulated input
     pose, the next ground truth and object), mean reward statistics, and the episodes that ended."""
     keys = ("obs", "actions", "log_probs", "values", "rewards", "terminated", "truncated", "final_values",
-            "q_input", "gt_next", "object_next", "object_present")
+            "q_input", "gt_now", "gt_next", "object_next", "object_present")
     buf = {k: [] for k in keys}
     term_sums = {k: 0.0 for k in REWARD_TERMS}
     for _ in range(steps):
@@ -387,7 +409,7 @@ def collect(envs: DynaEnvs, step_policy: StepPolicy, value: nn.Module, steps: in
                      ("values", v), ("rewards", out["reward"]), ("terminated", out["terminated"]),
                      ("truncated", out["truncated"]), ("final_values", final_values)):
             buf[k].append(x)
-        for k in ("q_input", "gt_next", "object_next", "object_present"):
+        for k in ("q_input", "gt_now", "gt_next", "object_next", "object_present"):
             buf[k].append(out[k])
         for k in REWARD_TERMS:
             term_sums[k] += float(out["terms"][k].mean())
@@ -399,7 +421,7 @@ def collect(envs: DynaEnvs, step_policy: StepPolicy, value: nn.Module, steps: in
     flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731
     ppo_batch = {k: flat(stacked[k]) for k in ("obs", "actions", "log_probs", "values")}
     ppo_batch.update(advantages=flat(adv), returns=flat(ret))
-    sl_batch = {k: flat(stacked[k]) for k in ("obs", "q_input", "gt_next", "object_next", "object_present")}
+    sl_batch = {k: flat(stacked[k]) for k in ("obs", "q_input", "gt_now", "gt_next", "object_next", "object_present")}
     stats = {"reward": float(stacked["rewards"].mean()), **{f"r_{k}": x / steps for k, x in term_sums.items()}}
     return ppo_batch, sl_batch, stats, envs.pop_finished()
 
@@ -563,12 +585,15 @@ class DynaTrainer:
         self.value = _Value(self.step_policy, cfg.value_hidden)
         self.ppo = PPO(_PPOView(self.step_policy), self.value, cfg.ppo)
         self.sl_optimizer = torch.optim.Adam(self.step_policy.parameters(), lr=cfg.sl_lr)
+        self.rollout_optimizer = torch.optim.Adam(self.step_policy.parameters(), lr=cfg.rollout_lr)
         self.iteration, self.samples, self.best = 0, 0, None
         if saved is not None:
             self.value.load_state_dict(saved["value"])
             self.ppo.policy_optimizer.load_state_dict(saved["policy_optimizer"])
             self.ppo.value_optimizer.load_state_dict(saved["value_optimizer"])
             self.sl_optimizer.load_state_dict(saved["sl_optimizer"])
+            if "rollout_optimizer" in saved:
+                self.rollout_optimizer.load_state_dict(saved["rollout_optimizer"])
             self.rng.bit_generator.state = saved["rng_state"]
             self.iteration, self.samples, self.best = int(saved["step"]), int(saved["samples"]), saved.get("best")
         self.validation = _validation_sequences(seqs, cfg.validate_sequences)
@@ -584,7 +609,8 @@ class DynaTrainer:
                 "init_policy": self.init_policy.state_dict(), "step_policy": self.step_policy.state_dict(),
                 "value": self.value.state_dict(), "policy_optimizer": self.ppo.policy_optimizer.state_dict(),
                 "value_optimizer": self.ppo.value_optimizer.state_dict(),
-                "sl_optimizer": self.sl_optimizer.state_dict(), "rng_state": self.rng.bit_generator.state,
+                "sl_optimizer": self.sl_optimizer.state_dict(),
+                "rollout_optimizer": self.rollout_optimizer.state_dict(), "rng_state": self.rng.bit_generator.state,
                 "best": self.best}
 
     def save(self, name: str = "checkpoint.pt") -> Path:
@@ -628,8 +654,10 @@ class DynaTrainer:
             for idx in torch.randperm(n).split(cfg.sl_minibatch):
                 obs = batch["obs"][idx]
                 mean, _ = self.step_policy.mean(obs[:, :CONTEXT_DIM], obs[:, CONTEXT_DIM:])
-                pred = t_finite(batch["q_input"][idx].float(), mean, DT)
-                loss, terms = supervised_loss(pred, batch["gt_next"][idx].float(), batch["object_next"][idx].float(),
+                q_input = batch["q_input"][idx]
+                pred = t_finite(q_input.float(), mean, DT)
+                target = sl_target(q_input, batch["gt_now"][idx], batch["gt_next"][idx], cfg.sl_correction)
+                loss, terms = supervised_loss(pred, target.float(), batch["object_next"][idx].float(),
                                               batch["object_present"][idx].float(), cfg.loss)
                 opt.zero_grad(set_to_none=True)
                 (cfg.sl_weight * loss).backward()
@@ -654,11 +682,11 @@ class DynaTrainer:
             length = min(int(self.rng.integers(lo, hi + 1)), int(self._bank.lengths.max()))
             loss, _ = window_loss(self.init_policy, self.step_policy, self._bank.sample(self.rng, cfg.rollout_batch,
                                                                                         length), cfg.loss)
-            self.sl_optimizer.zero_grad(set_to_none=True)
+            self.rollout_optimizer.zero_grad(set_to_none=True)
             loss.backward()
             grad = nn.utils.clip_grad_norm_(self.step_policy.parameters(), cfg.grad_clip)
             if torch.isfinite(grad):
-                self.sl_optimizer.step()
+                self.rollout_optimizer.step()
             totals["rollout_loss"] = totals.get("rollout_loss", 0.0) + loss.item() / cfg.rollout_updates
         self.init_policy.zero_grad(set_to_none=True)
         return totals
