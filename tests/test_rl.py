@@ -213,7 +213,7 @@ def test_ppo_learns_toy_reach_task():
     assert history[0] < -0.6 and np.mean(history[-5:]) > -0.25, history  # std 0.3 alone costs 0.18
     assert 1.0 <= stats["mean_episode_length"] <= 5.0
     assert np.isfinite(train_stats["approx_kl"]) and 0.0 <= train_stats["clip_fraction"] <= 1.0
-    assert elapsed < 20.0, elapsed
+    assert elapsed < 60.0, elapsed  # about 10 s alone; only a pathological slowdown fails (shared CI cores)
 
 
 def test_ppo_stops_its_epochs_at_the_kl_target():
