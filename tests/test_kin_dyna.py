@@ -212,3 +212,19 @@ def test_episodes_can_start_as_test_time_does_from_pi_init_at_rest():
     for i in range(2):
         np.testing.assert_allclose(envs.sims[i].qpos[7:], first[envs.track[i]][7:], atol=1e-9)
         assert np.abs(envs.sims[i].qvel).max() == 0.0 and envs.hidden[i].abs().max() == 0.0
+
+
+def test_sl_target_is_the_truth_at_full_correction_and_its_own_motion_at_none():
+    from kinpoly.kin.dyna import sl_target
+
+    seq = make_sequence(12, seed=4, with_object=False)
+    q = torch.as_tensor(seq.qpos)
+    now, nxt = q[2:8], q[3:9]
+    off = now.clone()
+    off[:, :2] += 0.1  # the simulated pose 14 cm off the truth
+    torch.testing.assert_close(sl_target(off, now, nxt, 1.0), nxt)
+    torch.testing.assert_close(sl_target(now, now, nxt, 0.0), nxt)  # from the truth both agree
+    moved = sl_target(off, now, nxt, 0.0)  # the truth's own step, from where the humanoid is
+    torch.testing.assert_close(moved[:, :2] - off[:, :2], nxt[:, :2] - now[:, :2])
+    part = sl_target(off, now, nxt, 0.25)
+    torch.testing.assert_close(part[:, :2], moved[:, :2] + 0.25 * (nxt[:, :2] - moved[:, :2]))

@@ -26,16 +26,16 @@ Choices where the paper leaves room (ours):
   SL loss are computed one step from that stored state (gradients do not flow through earlier steps).
   The value net reads the normalized context and the GRU state.
 * ``pi_init`` is not trained here (Alg. 2's SL step also updates it; ours keeps the warm start's).
-* The SL target from a simulated state (``sl_correction`` < 1, ours): the paper's target is the next
-  ground-truth pose itself, which from a simulated pose 0.2 m or 15 degrees per joint away asks for the
-  whole gap in one 1/30 s step; learned as is, it wrecked the kinematic estimate within one iteration
-  (Alg. 1 loss on training windows 1.5 -> 10, ``/work`` notes of the issue). Ours is the ground truth's own
-  motion of that frame, applied to the simulated pose, plus ``sl_correction`` (0.2) of the remaining gap
-  (:func:`sl_target`): a correction the controller can follow, closing the gap over a few frames.
-* Optionally (``rollout_updates``) each iteration also takes Alg. 1 steps on ground-truth windows: the
-  one-step SL targets from simulated states far from the truth ask for large corrections, and on their
-  own they wore the kinematic estimate down (kinematic-only MPJPE on training sequences rose from 103 to
-  263-315 mm within 150 iterations); the Alg. 1 loss holds it.
+* The SL target from a simulated state is the paper's, the next ground-truth pose (``sl_correction`` = 1).
+  From a simulated pose far from the truth it asks for the whole gap in one 1/30 s step, and it wears the
+  policy's *kinematic* estimate down (pi_step fed its own poses: Alg. 1 loss on training windows 1.5 -> 10
+  after one iteration; kinematic-only MPJPE on training sequences 103 -> 263-315 mm in 150 iterations)
+  while the closed loop improves. Two options soften it, off by default because within our budget they
+  slowed the closed loop's progress (fail-safe resets on the check fell 138 -> 65-94 per sequence in 100
+  iterations, against 138 -> 10 with the defaults): ``sl_correction`` < 1 (:func:`sl_target`: the ground
+  truth's own motion of that frame applied to the simulated pose, plus that fraction of the remaining
+  gap) and ``rollout_updates`` (Alg. 1 steps on ground-truth windows each iteration, which hold the
+  kinematic estimate).
 * Reward errors: ``r = sum_k w_k exp(-s_k e_k)`` with the paper's weights and scales; the joint-rotation
   and joint-position errors are per-body *means* of squared angles (rad^2) / distances (m^2) over the
   24 bodies (world frame, FK), the camera errors squared distance (m^2) / angle (rad^2) between the
@@ -156,7 +156,7 @@ class DynaConfig:
     sl_epochs: int = 10  # SL passes over each batch (Alg. 2)
     sl_weight: float = 1.0  # scale of L_SL in its update
     sl_minibatch: int = 512
-    sl_correction: float = 0.2  # SL target: the ground truth's own motion plus this fraction of the gap (1: the paper's)
+    sl_correction: float = 1.0  # SL target: the ground truth's own motion plus this fraction of the gap (1: the paper's)
     rollout_updates: int = 0  # Alg. 1 updates (kinematic rollouts of ground-truth windows) per iteration
     rollout_lr: float = 2e-4  # their Adam (its own optimizer)
     rollout_batch: int = 16  # windows per such update
@@ -179,7 +179,7 @@ class DynaConfig:
     init: str | None = None  # SL checkpoint to start from (Alg. 2's optional warm start)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     loss: LossWeights = field(default_factory=LossWeights)
-    sl_lr: float = 5e-5  # Adam of the SL update (its own optimizer; the SL run used 5e-4, which here wrecks it)
+    sl_lr: float = 2e-4  # Adam of the SL update (its own optimizer; the SL run used 5e-4)
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(policy_lr=1e-5, value_lr=3e-4, batch_size=2048,
                                                               num_epochs=10, minibatch_size=512, target_kl=0.05))
     reward_weights: DynaRewardWeights = field(default_factory=DynaRewardWeights)
