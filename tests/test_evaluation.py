@@ -116,8 +116,9 @@ def test_cli_eval_bad_inputs_exit_2_naming_the_problem(setup, tmp_path, capsys):
     assert f"{missing}: baseline checkpoint not found" in capsys.readouterr().err
     assert main(["eval", "--data", str(setup / "test"), "--methods", "kin_sl", "--sl-checkpoint", str(missing)]) == 2
     assert f"{missing}: checkpoint not found" in capsys.readouterr().err
-    assert main(["eval", "--data", str(setup / "test"), "--methods", "kin_poly", "--uhc", "expert"]) == 2
-    assert "kin_poly needs a checkpoint (--checkpoint" in capsys.readouterr().err
+    assert main(["eval", "--data", str(setup / "test"), "--methods", "kin_poly", "--uhc", "expert",
+                 "--checkpoint", str(missing)]) == 2  # (without --checkpoint: the shipped kin_dyna.pt)
+    assert f"{missing}: checkpoint not found" in capsys.readouterr().err
     assert main(_args(setup, "posereg,magic")) == 2
     assert "unknown method 'magic'" in capsys.readouterr().err
     assert main(_args(setup, "egopose") + ["--egopose", str(setup / "posereg")]) == 2

@@ -314,8 +314,9 @@ def cmd_eval(args) -> None:
 
     torch.set_num_threads(1)  # the loops run one frame at a time, where one core is fastest
     methods = [m for m in args.methods.split(",") if m]
-    sl = args.sl_checkpoint or str(SHIPPED_KIN)
-    checkpoints = {"kin_poly": args.checkpoint, "dyna_no_rl": args.dyna_no_rl, "kin_sl": sl, "sl_post": sl,
+    sl = args.sl_checkpoint or str(SHIPPED_KIN_SL)
+    checkpoints = {"kin_poly": args.checkpoint or str(SHIPPED_KIN), "dyna_no_rl": args.dyna_no_rl or str(SHIPPED_KIN_NO_RL),
+                   "kin_sl": sl, "sl_post": sl,
                    "posereg": args.posereg or str(SHIPPED_BASELINES / "posereg.pt"),
                    "egopose": args.egopose or str(SHIPPED_BASELINES / "egopose.pt")}
     controller = None
@@ -449,7 +450,11 @@ def _parse_object(spec: str, index: int = 0):
     return make_object(cls, (values[0], values[1], 0.0), quat, name=f"{cls}_{index}")
 
 
-SHIPPED_KIN = SHIPPED_UHC.parents[1] / "kin" / "kin_sl.pt"
+#: the shipped kinematic policies: dynamics-regulated (Alg. 2; what estimate/demo run), the same without
+#: its RL part (Table 2's ablation) and the supervised one (Alg. 1) they started from
+SHIPPED_KIN = SHIPPED_UHC.parents[1] / "kin" / "kin_dyna.pt"
+SHIPPED_KIN_NO_RL = SHIPPED_KIN.with_name("kin_dyna_no_rl.pt")
+SHIPPED_KIN_SL = SHIPPED_KIN.with_name("kin_sl.pt")
 #: the shipped baselines (posereg.pt, egopose.pt), from `kinpoly baselines train` + `export`
 SHIPPED_BASELINES = SHIPPED_UHC.parents[1] / "baselines"
 
@@ -656,7 +661,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--sequence", help="an egocentric sequence (its input camera and detected object; its "
                     "ground truth gives the metrics)")
     sp.add_argument("--out", required=True, help="result .npz (AMASS-style + kinematic motion, object, resets)")
-    sp.add_argument("--kin", help="kinematic policy checkpoint (default: the shipped checkpoints/kin/kin_sl.pt)")
+    sp.add_argument("--kin", help="kinematic policy checkpoint (default: the shipped checkpoints/kin/kin_dyna.pt)")
     sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_mcp.pt)")
     sp.add_argument("--post", action="store_true", help="the kinematic policy reads its own poses, the controller "
                     "only follows (the paper's 'SL + controller as post-processing' ablation)")
@@ -720,8 +725,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--data", required=True, help="folder of egocentric test sequences (e.g. ego/test)")
     sp.add_argument("--methods", default="kin_poly,kin_sl,posereg,egopose",
                     help="comma-separated: kin_poly, dyna_no_rl, sl_post, kin_sl, posereg, egopose")
-    sp.add_argument("--checkpoint", help="kin_poly: a dynamics-regulated kinematic policy")
-    sp.add_argument("--dyna-no-rl", help="dyna_no_rl: a kinematic policy trained dynamics-regulated without RL")
+    sp.add_argument("--checkpoint", help="kin_poly: a dynamics-regulated kinematic policy "
+                    "(default: the shipped checkpoints/kin/kin_dyna.pt)")
+    sp.add_argument("--dyna-no-rl", help="dyna_no_rl: a kinematic policy trained dynamics-regulated without RL "
+                    "(default: the shipped checkpoints/kin/kin_dyna_no_rl.pt)")
     sp.add_argument("--sl-checkpoint", help="kin_sl, sl_post: a supervised kinematic policy "
                     "(default: the shipped checkpoints/kin/kin_sl.pt)")
     sp.add_argument("--posereg", help="posereg weights (default: the shipped checkpoints/baselines/posereg.pt)")
