@@ -63,6 +63,25 @@ def test_beta_and_learning_rate_schedules_and_config_round_trip():
     assert distill_config_from_dict(dataclasses.asdict(cfg)) == cfg
 
 
+def test_validation_clips_take_half_from_the_fastest_quarter():
+    from kinpoly.motion.clip import MotionClip
+    from kinpoly.uhc.distill import validation_clips
+
+    clips = []
+    for i in range(8):  # clip i walks at 0.1 * i m/s
+        q = np.zeros((10, 76))
+        q[:, 3] = 1.0
+        q[:, 2] = 0.9
+        q[:, 0] = 0.1 * i * np.arange(10) / 30.0
+        clips.append(MotionClip(q, name=f"c{i}"))
+    picked = validation_clips(clips, 4, 0.5, seed=0)
+    names = {c.name for c in picked}
+    assert len(picked) == 4 and len(names) == 4
+    assert {"c6", "c7"} <= names  # the fastest quarter (2 of 8 clips), both
+    assert validation_clips(clips, 4, 0.5, seed=0) == picked  # a fixed choice
+    assert {c.name for c in validation_clips(clips, 3, 0.0, seed=1)}.isdisjoint({"c6", "c7"})
+
+
 def test_replay_buffer_wraps_around():
     buf = ReplayBuffer(5)
     buf.add(np.ones((3, 640)), np.ones((3, 75)))

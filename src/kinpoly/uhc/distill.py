@@ -48,6 +48,23 @@ from kinpoly.training import TrainingLoop
 from kinpoly.uhc.train import PolicyConfig, TrainConfig, build_networks
 
 
+def validation_clips(clips: list, n: int, moving: float, seed: int) -> list:
+    """``n`` training clips for the closed-loop check, a fixed random choice: ``round(moving * n)`` of them
+    from the fastest quarter by mean horizontal root speed (locomotion, where the student fails; a random
+    choice is mostly standing clips, which saturate at 100% and stop telling checkpoints apart: a
+    checkpoint chosen that way scored 83.8% held-out against its predecessor's 94.6%), the rest from the
+    other clips."""
+    rng = np.random.default_rng(seed)
+    speed = np.array([np.linalg.norm(c.qvel()[:, :2], axis=1).mean() for c in clips])
+    order = np.argsort(-speed, kind="stable")
+    fast, rest = order[:max(1, len(clips) // 4)], order[max(1, len(clips) // 4):]
+    fast, rest = list(rng.permutation(fast)), list(rng.permutation(rest))
+    k = min(len(fast), int(round(moving * n)))
+    pick = fast[:k] + rest[:n - k]
+    pick += fast[k:k + n - len(pick)]  # too few other clips: more fast ones
+    return [clips[i] for i in sorted(pick)]
+
+
 @dataclass
 class DistillConfig:
     n_envs: int = 64
@@ -64,6 +81,7 @@ class DistillConfig:
     lr_final_fraction: float = 0.1
     validate_every: int = 20  # iterations between closed-loop checks on training clips (0: never)
     validation_clips: int = 16  # training clips (a fixed random choice) run from their first frame
+    validation_moving: float = 0.5  # the fraction of them drawn from the fastest quarter (mean root speed)
     checkpoint_minutes: float = 5.0
     seed: int = 0
     expert: ExpertConfig = field(default_factory=ExpertConfig)
@@ -146,8 +164,7 @@ class Distiller:
         refs.probabilities = weight / weight.sum()
         self.expert = ComputedTorqueExpert(cfg.expert)
         self.buffer = ReplayBuffer(cfg.buffer_size)
-        pick = np.random.default_rng(cfg.seed).permutation(len(clips))[:cfg.validation_clips]
-        self.validation = [clips[i] for i in sorted(pick)]
+        self.validation = validation_clips(clips, cfg.validation_clips, cfg.validation_moving, cfg.seed)
         self.best = saved.get("best") if saved is not None else None
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(self.run_dir / "config.json") as tmp:
