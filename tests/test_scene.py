@@ -119,3 +119,15 @@ def test_registry_and_unknown_class():
 def test_duplicate_names_rejected():
     with pytest.raises(KinpolyError, match="unique"):
         HumanoidSim(objects=(push_box(), push_box()))
+
+
+def test_head_camera_from_known_body_poses_equals_the_fk_one():
+    import torch
+
+    from kinpoly.humanoid.fk import forward_kinematics
+    from kinpoly.scene.camera import head_camera_from_bodies, head_camera_pose
+
+    q = np.random.default_rng(3).normal(size=(6, 76)) * 0.5
+    q[:, 3:7] /= np.linalg.norm(q[:, 3:7], axis=1, keepdims=True)
+    got = head_camera_from_bodies(*forward_kinematics(torch.as_tensor(q))).numpy()
+    np.testing.assert_allclose(got, head_camera_pose(q), atol=1e-12)

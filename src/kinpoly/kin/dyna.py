@@ -72,7 +72,7 @@ from kinpoly.motion.clip import forward_differences
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.rl.networks import MLP
 from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
-from kinpoly.scene.camera import head_camera_pose
+from kinpoly.scene.camera import head_camera_from_bodies
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim
@@ -124,7 +124,7 @@ def dyna_reward(sim_qpos: torch.Tensor, sim_qvel: torch.Tensor, sim_fk, camera_i
     ``sim_qvel`` (N, 75) with its FK ``sim_fk`` (positions (N, 24, 3), quaternions (N, 24, 4)); the input
     camera of that frame (N, 7); the ground truth's pose, velocity and FK; the kinematic target
     ``kin_qpos`` (N, 76) and its FK. Returns ``(total (N,), {term: r_term (N,) in (0, 1]})``."""
-    cam = torch.as_tensor(head_camera_pose(sim_qpos.numpy()), dtype=sim_qpos.dtype)
+    cam = head_camera_from_bodies(sim_fk[0], sim_fk[1]).to(sim_qpos.dtype)
     camera_input = camera_input.to(sim_qpos.dtype)
     zeros = torch.zeros(sim_qpos.shape[0], 6, dtype=sim_qpos.dtype)
     gt = prepare_reward_inputs(sim_qpos, sim_qvel, gt_qpos, gt_qvel, zeros, sim_fk=sim_fk, target_fk=gt_fk)
@@ -459,18 +459,10 @@ class DynaRayCollector:
 
     def __init__(self, sequences: Sequence[EgoSequence], first_poses: Sequence[np.ndarray], config: DynaConfig,
                  workers: int, address: str | None = None):
-        from kinpoly.rl.ray_workers import import_ray
+        from kinpoly.rl.ray_workers import start_ray
 
-        ray = self._ray = import_ray()
-        if workers < 0 or (workers == 0 and address is None):
-            raise KinpolyError(f"workers must be >= 1 (or 0 with a Ray address), got {workers}")
-        self._owns_ray = not ray.is_initialized()
-        if self._owns_ray:
-            try:
-                ray.init(address=address) if address else ray.init(num_cpus=workers, include_dashboard=False)
-            except (ConnectionError, RuntimeError, ValueError) as exc:
-                raise KinpolyError(f"cannot start or reach Ray at {address or 'a local instance'}: {exc}") from exc
-        workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        ray, self._owns_ray, workers = start_ray(workers, address)
+        self._ray = ray
         refs = ray.put(list(sequences)), ray.put(list(first_poses)), ray.put(config)
         actor = ray.remote(DynaWorker).options(num_cpus=1)
         self.actors = [actor.remote(*refs, config.seed + 1 + w) for w in range(workers)]

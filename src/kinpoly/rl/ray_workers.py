@@ -45,6 +45,28 @@ def import_ray():
     return ray
 
 
+def start_ray(workers: int, address: str | None = None, cpus_per_worker: int = 1) -> tuple[Any, bool, int]:
+    """Ray for ``workers`` actors: connected to ``address``, or a local Ray of ``workers * cpus_per_worker``
+    CPUs started here; a Ray already initialized in this process is used as it is. Returns ``ray``,
+    whether this call started it (the caller then shuts it down) and the number of actors (``workers``;
+    0 with an address: one per ``cpus_per_worker`` CPUs of the cluster)."""
+    ray = import_ray()
+    if workers < 0 or (workers == 0 and address is None):
+        raise KinpolyError(f"workers must be >= 1 (or 0 with a Ray address), got {workers}")
+    owns = not ray.is_initialized()
+    if owns:
+        try:
+            if address is None:
+                ray.init(num_cpus=workers * cpus_per_worker, include_dashboard=False)
+            else:
+                ray.init(address=address)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise KinpolyError(f"cannot start or reach Ray at {address or 'a local instance'}: {exc}") from exc
+    if workers == 0:
+        workers = max(1, int(ray.cluster_resources().get("CPU", 1) // cpus_per_worker))
+    return ray, owns, workers
+
+
 class RolloutWorker:
     """One actor's state: an environment, network copies and the unfinished episodes (see the module
     docstring). ``make_env(seed=...)`` returns an env with ``reset() -> (obs, info)``, ``step`` as in
@@ -112,21 +134,8 @@ class RayCollector:
 
     def __init__(self, make_env: Callable[..., Any], policy: nn.Module, value: nn.Module, workers: int,
                  seed: int = 0, address: str | None = None, cpus_per_worker: int = 1):
-        ray = import_ray()
-        self._ray = ray
-        if workers < 0 or (workers == 0 and address is None):
-            raise KinpolyError(f"workers must be >= 1 (or 0 with a Ray address), got {workers}")
-        self._owns_ray = not ray.is_initialized()
-        if self._owns_ray:
-            try:
-                if address is None:
-                    ray.init(num_cpus=workers * cpus_per_worker, include_dashboard=False)
-                else:
-                    ray.init(address=address)
-            except (ConnectionError, RuntimeError, ValueError) as exc:
-                raise KinpolyError(f"cannot start or reach Ray at {address or 'a local instance'}: {exc}") from exc
-        if workers == 0:
-            workers = max(1, int(ray.cluster_resources().get("CPU", 1) // cpus_per_worker))
+        self._ray, self._owns_ray, workers = start_ray(workers, address, cpus_per_worker)
+        ray = self._ray
         self.workers = workers
         # The factory (with its clips) and the networks go into the object store once, not once per actor;
         # Ray hands each actor the stored values.

@@ -8,6 +8,7 @@ generated model) and its orientation is the head body's: x forward, y left, z up
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics_np
@@ -23,3 +24,11 @@ def head_camera_pose(qpos: np.ndarray, offset=HEAD_CAMERA_OFFSET) -> np.ndarray:
     r = mats[:, HEAD]
     p = pos[:, HEAD] + r @ np.asarray(offset, dtype=np.float64)
     return np.concatenate([p, rot.quat_standardize(rot.matrix_to_quat(r))], axis=1)
+
+
+def head_camera_from_bodies(body_pos: torch.Tensor, body_quat: torch.Tensor, offset=HEAD_CAMERA_OFFSET) -> torch.Tensor:
+    """:func:`head_camera_pose` of known body poses (positions (N, 24, 3), quaternions (N, 24, 4) wxyz,
+    MuJoCo order, torch) without running FK again -> camera poses (N, 7)."""
+    q = body_quat[:, HEAD]
+    off = torch.as_tensor(np.asarray(offset, dtype=np.float64), dtype=q.dtype).expand(q.shape[0], 3)
+    return torch.cat([body_pos[:, HEAD] + rot.quat_apply(q, off), rot.quat_standardize(q)], dim=-1)
