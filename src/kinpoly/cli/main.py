@@ -145,13 +145,21 @@ def cmd_uhc_distill(args) -> None:
     from kinpoly.uhc.distill import DistillConfig, Distiller
     from kinpoly.uhc.train import PolicyConfig
 
+    from kinpoly.scene.sequence import load_sequences
+
     clips, test = _train_split(args)
+    scenes = load_sequences(args.scenes) if args.scenes else []
     config = None
     if not args.resume:
         config = DistillConfig(n_envs=args.envs, iterations=args.iterations or 400, seed=args.seed,
-                               policy=PolicyConfig(kind=args.policy))
+                               policy=PolicyConfig(kind=args.policy), scene_envs=args.scene_envs)
+        if args.lr is not None:
+            config = replace(config, lr=args.lr)
+        if args.expert_decay is not None:
+            config = replace(config, expert_decay_iterations=args.expert_decay)
         config = replace(config, env=replace(config.env, nthread=args.threads))
-    distiller = Distiller(clips, args.run, config, resume=args.resume, progress=not args.json)
+    distiller = Distiller(clips, args.run, config, resume=args.resume, progress=not args.json, scenes=scenes,
+                          init=args.init)
     if args.resume and args.iterations:
         distiller.config.iterations = args.iterations
     try:
@@ -160,7 +168,7 @@ def cmd_uhc_distill(args) -> None:
         distiller.close()
     last = history[-1] if history else {}
     _print({"run": str(args.run), "train_clips": len(clips), "test_clips": len(test),
-            "iteration": distiller.iteration, "bc_loss": last.get("bc_loss"),
+            "scene_sequences": len(scenes), "iteration": distiller.iteration, "bc_loss": last.get("bc_loss"),
             "mean_reward": last.get("mean_reward"), "samples_per_s": last.get("samples_per_s")}, args.json)
 
 
@@ -636,6 +644,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--threads", type=int, default=None, help="physics threads (default: all cores)")
     sp.add_argument("--policy", choices=["mcp", "mlp"], default="mcp")
     sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--scenes", default=None,
+                    help="a folder of egocentric sequences (kinpoly data synth/import; their training split): "
+                         "--scene-envs more environments imitate them with their objects simulated (sit, push, "
+                         "step, avoid); give it again with --resume")
+    sp.add_argument("--scene-envs", type=int, default=32, help="environments in the sequences' scenes")
+    sp.add_argument("--init", default=None,
+                    help="start from this controller's weights (checkpoint.pt, run folder or exported .pt)")
+    sp.add_argument("--lr", type=float, default=None, help="initial learning rate (default 3e-4)")
+    sp.add_argument("--expert-decay", type=int, default=None,
+                    help="iterations over which the teacher's share of the executed actions falls to 0 (default 20)")
     _add_split_args(sp)
 
     sp = add(uhc, "export", cmd_uhc_export, "write a run's networks as a small fp16 weights file")

@@ -421,6 +421,11 @@ class HumanoidSim:
         return self.data.qvel[:NV].copy()
 
     @property
+    def scene_qpos(self) -> np.ndarray:
+        """qpos of the free scene objects (nq - 76,), after the humanoid's (what the teacher plans with)."""
+        return self.data.qpos[NQ:].copy()
+
+    @property
     def diverged(self) -> bool:
         """MuJoCo hit a bad state (NaN/inf qpos, qvel or qacc) and reset itself since the last reset."""
         return self._diverged

@@ -12,6 +12,12 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
 - Start frames are drawn more often where the reference moves fast (``speed_weight``): locomotion is
   where a policy that mimics the teacher goes wrong (it leans on the residual force instead of the
   feet), and standing clips dominate the data.
+- With egocentric sequences (``scenes``), ``scene_envs`` more environments imitate their ground truth
+  in their scenes (``kinpoly.uhc.scene_env``: the chair, the pushed box, the step box, the obstacle are
+  simulated, and the teacher plans with them). Without them the controller never meets an object and
+  fails every push and step-up (0/10, 0/8 test sequences in ``kinpoly data validate``) that the teacher
+  performs (10/10, 8/8).
+- ``init``: start from a trained controller's weights (fine-tuning), e.g. the shipped one.
 - Labels go to a ring buffer of ``buffer_size`` samples; ``updates_per_iteration`` Adam steps on
   minibatches minimise the Huber loss (squared below 1 action unit, linear above: rare large residual
   forces do not swamp the hinge targets) of the policy mean (normalised observations; the normaliser is
@@ -24,8 +30,9 @@ fine-tuning) read it unchanged; this module's own config is under ``distill``. `
 saved iteration with the saved networks, optimizer and config; the buffer is not saved (it refills from
 the resumed policy's own states within a few iterations). The learning rate decays linearly; every
 ``validate_every`` iterations the policy runs ``validation_clips`` training clips from their first frame
-(as ``uhc eval`` does) and the best one so far is copied to ``best.pt`` (model selection never sees the
-held-out split).
+(as ``uhc eval`` does) and, with scenes, ``validation_scenes`` training sequences (S_inter, as ``kinpoly
+data validate``); the best one so far (the success rate, averaged over the two, then MPJPE) is copied to
+``best.pt`` (model selection never sees the held-out split).
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -42,7 +50,9 @@ from kinpoly.errors import KinpolyError
 from kinpoly.motion.clip import MotionClip
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.uhc.env import ACT_DIM, RESIDUAL_SCALE, EnvConfig, VecImitationEnv
+from kinpoly.scene.sequence import EgoSequence
 from kinpoly.uhc.expert import ComputedTorqueExpert, ExpertConfig
+from kinpoly.uhc.scene_env import SceneImitationEnv
 from kinpoly.uhc.observation import OBS_DIM
 from kinpoly.training import TrainingLoop
 from kinpoly.uhc.train import PolicyConfig, TrainConfig, build_networks
@@ -65,6 +75,30 @@ def validation_clips(clips: list, n: int, moving: float, seed: int) -> list:
     return [clips[i] for i in sorted(pick)]
 
 
+def validation_sequences(sequences: Sequence[EgoSequence], n: int, seed: int) -> list[EgoSequence]:
+    """``n`` egocentric training sequences for the closed-loop check, a fixed random choice spread over the
+    actions (as many of each as fit, the remainder to the first actions in alphabetical order)."""
+    rng = np.random.default_rng(seed)
+    by_action: dict[str, list] = {}
+    for seq in sequences:
+        by_action.setdefault(seq.action, []).append(seq)
+    pools = [list(rng.permutation(len(v))) for _, v in sorted(by_action.items())]
+    groups = [v for _, v in sorted(by_action.items())]
+    pick: list[EgoSequence] = []
+    while len(pick) < n and any(pools):
+        for pool, group in zip(pools, groups):
+            if pool and len(pick) < n:
+                pick.append(group[pool.pop(0)])
+    return pick
+
+
+def _speed_weights(refs, speed_weight: float) -> np.ndarray:
+    """Start-frame probabilities ∝ 1 + ``speed_weight`` * horizontal root speed (m/s, clipped at 2)."""
+    speed = np.linalg.norm(refs.qvel[refs.start_frames, :2], axis=1)
+    weight = 1.0 + speed_weight * np.clip(speed, 0.0, 2.0)
+    return weight / weight.sum()
+
+
 @dataclass
 class DistillConfig:
     n_envs: int = 64
@@ -82,6 +116,8 @@ class DistillConfig:
     validate_every: int = 20  # iterations between closed-loop checks on training clips (0: never)
     validation_clips: int = 16  # training clips (a fixed random choice) run from their first frame
     validation_moving: float = 0.5  # the fraction of them drawn from the fastest quarter (mean root speed)
+    scene_envs: int = 32  # environments in the egocentric sequences' scenes (when sequences are given)
+    validation_scenes: int = 10  # training sequences (as many of each action as fit) in the check
     checkpoint_minutes: float = 5.0
     seed: int = 0
     expert: ExpertConfig = field(default_factory=ExpertConfig)
@@ -131,7 +167,8 @@ class Distiller:
     """DAgger from ``ComputedTorqueExpert`` into the controller policy (see the module docstring)."""
 
     def __init__(self, clips: list[MotionClip], run_dir: str | Path, config: DistillConfig | None = None,
-                 resume: bool = False, progress: bool = True):
+                 resume: bool = False, progress: bool = True, scenes: Sequence[EgoSequence] = (),
+                 init: str | Path | None = None):
         self.run_dir = Path(run_dir)
         self.progress = progress
         ckpt = self.run_dir / "checkpoint.pt"
@@ -151,6 +188,13 @@ class Distiller:
         self.policy, self.value, self.norm = build_networks(cfg.policy)
         self.optimizer = torch.optim.Adam(self.policy.mean_net.parameters(), lr=cfg.lr)
         self.iteration = 0
+        if init is not None and saved is None:
+            from kinpoly.uhc.evaluate import load_policy
+
+            try:
+                self.policy.load_state_dict(load_policy(init).state_dict())
+            except RuntimeError as exc:
+                raise KinpolyError(f"its network does not match this run's policy config ({exc})", init) from None
         if saved is not None:
             self.policy.load_state_dict(saved["policy"])
             self.value.load_state_dict(saved["value"])
@@ -158,13 +202,16 @@ class Distiller:
             self.iteration = int(saved["iteration"])
         self.rng = np.random.default_rng(cfg.seed + self.iteration)
         self.env = VecImitationEnv(clips, cfg.n_envs, cfg.env, seed=cfg.seed + self.iteration)
-        refs = self.env.refs
-        speed = np.linalg.norm(refs.qvel[refs.start_frames, :2], axis=1)
-        weight = 1.0 + cfg.speed_weight * np.clip(speed, 0.0, 2.0)
-        refs.probabilities = weight / weight.sum()
+        self.env.refs.probabilities = _speed_weights(self.env.refs, cfg.speed_weight)
+        self.scene_env = None
+        if scenes and cfg.scene_envs > 0:
+            self.scene_env = SceneImitationEnv(scenes, cfg.scene_envs, cfg.env, seed=cfg.seed + 1 + self.iteration,
+                                               expert=cfg.expert)
+            self.scene_env.refs.probabilities = _speed_weights(self.scene_env.refs, cfg.speed_weight)
         self.expert = ComputedTorqueExpert(cfg.expert)
         self.buffer = ReplayBuffer(cfg.buffer_size)
         self.validation = validation_clips(clips, cfg.validation_clips, cfg.validation_moving, cfg.seed)
+        self.validation_scenes = validation_sequences(scenes, cfg.validation_scenes, cfg.seed)
         self.best = saved.get("best") if saved is not None else None
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(self.run_dir / "config.json") as tmp:
@@ -189,10 +236,17 @@ class Distiller:
         as ``uhc eval``); the best policy so far (success rate, then MPJPE) is kept as ``best.pt``."""
         from kinpoly.uhc.evaluate import evaluate_clip, summarize
 
+        from kinpoly.uhc.validate import validate_sequence
+
         self.policy.eval()
         summary = summarize([evaluate_clip(self.policy, c) for c in self.validation])
+        success = summary["success_rate"]
+        if self.validation_scenes:
+            summary["scene_success_rate"] = float(np.mean([validate_sequence(self.policy, s)["success"]
+                                                           for s in self.validation_scenes]))
+            success = 0.5 * (success + summary["scene_success_rate"])
         self.policy.train()
-        score = (summary["success_rate"], -summary["mpjpe_mm"])
+        score = (success, -summary["mpjpe_mm"])
         if self.best is None or score > tuple(self.best["score"]):
             self.best = {"score": list(score), "iteration": self.iteration, **summary}
             ckpt = self.save()
@@ -200,40 +254,52 @@ class Distiller:
                 tmp.write_bytes(ckpt.read_bytes())
         return summary
 
-    def close(self) -> None:
-        self.env.close()
+    def envs(self) -> list[VecImitationEnv]:
+        return [self.env] + ([self.scene_env] if self.scene_env is not None else [])
 
-    def expert_action(self) -> np.ndarray:
+    def close(self) -> None:
+        for env in self.envs():
+            env.close()
+
+    def expert_action(self, env: VecImitationEnv) -> np.ndarray:
         """(N, 75) the expert's action for every environment's current state, in action units."""
-        raw = self.expert.action(*self.env.tracking_state())
+        if isinstance(env, SceneImitationEnv):
+            return env.expert_action()
+        raw = self.expert.action(*env.tracking_state())
         raw[:, 69:] /= RESIDUAL_SCALE
         return raw
 
     @torch.no_grad()
-    def collect(self, obs: np.ndarray, beta: float) -> tuple[np.ndarray, dict]:
-        """One iteration's rollout; labels go to the buffer. Returns the next obs and stats."""
+    def collect(self, obs: list[np.ndarray], beta: float) -> tuple[list[np.ndarray], dict]:
+        """One iteration's rollout in every env (``obs``: each one's current observations); labels go to
+        the buffer. Returns the next observations and stats (``scene_`` ones for the scene envs)."""
         cfg = self.config
-        obs_list, act_list, rewards, ended, terminated_count, student_steps = [], [], [], 0, 0, 0
-        for _ in range(cfg.steps_per_iteration):
-            label = self.expert_action()
-            student = self.policy.mean(torch.as_tensor(obs, dtype=torch.float32)).double().numpy()
-            if cfg.action_noise > 0:
-                student = student + cfg.action_noise * self.rng.standard_normal(student.shape)
-            use_expert = self.rng.random(len(obs)) < beta
-            action = np.where(use_expert[:, None], label, student)
-            obs_list.append(obs)
-            act_list.append(label)
-            obs, reward, terminated, truncated, _ = self.env.step(action)
-            rewards.append(reward)
-            ended += int(np.sum(terminated | truncated))
-            terminated_count += int(np.sum(terminated & ~use_expert))
-            student_steps += int(np.sum(~use_expert))
+        obs_list, act_list, stats = [], [], {}
+        for k, env in enumerate(self.envs()):
+            rewards, ended, terminated_count, student_steps = [], 0, 0, 0
+            o = obs[k]
+            for _ in range(cfg.steps_per_iteration):
+                label = self.expert_action(env)
+                student = self.policy.mean(torch.as_tensor(o, dtype=torch.float32)).double().numpy()
+                if cfg.action_noise > 0:
+                    student = student + cfg.action_noise * self.rng.standard_normal(student.shape)
+                use_expert = self.rng.random(len(o)) < beta
+                action = np.where(use_expert[:, None], label, student)
+                obs_list.append(o)
+                act_list.append(label)
+                o, reward, terminated, truncated, _ = env.step(action)
+                rewards.append(reward)
+                ended += int(np.sum(terminated | truncated))
+                terminated_count += int(np.sum(terminated & ~use_expert))
+                student_steps += int(np.sum(~use_expert))
+            obs[k] = o
+            prefix = "scene_" if isinstance(env, SceneImitationEnv) else ""
+            stats.update({f"{prefix}mean_reward": float(np.mean(rewards)), f"{prefix}episodes_ended": ended,
+                          # early terminations per 1000 steps the policy acted in (a fall-rate proxy)
+                          f"{prefix}student_terminations_per_1000": 1000.0 * terminated_count / max(student_steps, 1)})
         obs_batch = np.concatenate(obs_list)
         self.buffer.add(obs_batch, np.concatenate(act_list))
         self.norm.update(torch.as_tensor(obs_batch))
-        stats = {"mean_reward": float(np.mean(rewards)), "episodes_ended": ended,
-                 # early terminations per 1000 steps the policy acted in (a fall-rate proxy)
-                 "student_terminations_per_1000": 1000.0 * terminated_count / max(student_steps, 1)}
         return obs, stats
 
     def fit(self) -> float:
@@ -254,7 +320,7 @@ class Distiller:
         returns one stats dict per iteration."""
         cfg = self.config
         stop = cfg.iterations if iterations is None else min(cfg.iterations, self.iteration + iterations)
-        obs = self.env.reset()[0]
+        obs = [env.reset()[0] for env in self.envs()]
         with TrainingLoop(self.run_dir, "uhc_distill", self.save, self.iteration, stop, cfg.checkpoint_minutes,
                           max_minutes, self.progress, "uhc distill") as loop:
             while loop.running():
@@ -267,7 +333,7 @@ class Distiller:
                 loss = self.fit()
                 t2 = time.perf_counter()
                 self.iteration += 1
-                samples = cfg.n_envs * cfg.steps_per_iteration
+                samples = sum(env.n for env in self.envs()) * cfg.steps_per_iteration
                 row = {"iteration": self.iteration, "beta": beta, "bc_loss": loss, **stats, "samples": samples,
                        "lr": self.optimizer.param_groups[0]["lr"],
                        "collect_samples_per_s": samples / (t1 - t0), "samples_per_s": samples / (t2 - t0)}

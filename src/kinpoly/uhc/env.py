@@ -107,13 +107,16 @@ class VecImitationEnv:
     def __init__(self, clips: list[MotionClip], n: int, config: EnvConfig = EnvConfig(), seed: int = 0):
         self.refs = ReferenceMotions(clips)
         self.n, self.config = n, config
-        self.sim = BatchedHumanoidSim(n, nthread=config.nthread)
+        self.sim = self._make_sim()
         self.rng = np.random.default_rng(seed)
         self.frame = np.zeros(n, dtype=np.int64)  # absolute index of the current reference frame
         self.steps = np.zeros(n, dtype=np.int64)
         self._qpos = np.zeros((n, NQ))
         self._qvel = np.zeros((n, NQ - 1))
         self._fk = self.refs.fk(np.zeros(n, dtype=np.int64))  # FK of the current simulated poses
+
+    def _make_sim(self):
+        return BatchedHumanoidSim(self.n, nthread=self.config.nthread)
 
     def close(self) -> None:
         self.sim.close()
@@ -128,6 +131,10 @@ class VecImitationEnv:
         self._qpos[idx], self._qvel[idx] = self.refs.qpos[starts], self.refs.qvel[starts]
         start_fk = self.refs.fk(starts)
         self._fk[0][idx], self._fk[1][idx] = start_fk
+        self._place(idx, starts)
+
+    def _place(self, idx: np.ndarray, starts: np.ndarray) -> None:
+        """Put the simulations ``idx`` in the reference state of the frames ``starts``."""
         state = self.sim.get_state()
         state[idx] = compose_state(self.sim.layout, self.sim.model, self._qpos[idx], self._qvel[idx])
         self.sim.set_state(state)

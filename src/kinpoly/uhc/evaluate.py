@@ -77,14 +77,16 @@ class ClipResult:
 
 @torch.no_grad()
 def control(controller, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarray, target_vel: np.ndarray,
-            sim_fk=None, target_fk=None) -> tuple[np.ndarray, np.ndarray]:
+            sim_fk=None, target_fk=None, scene_qpos=None) -> tuple[np.ndarray, np.ndarray]:
     """One control step of a controller (learned policy: its mean action; or the model-based teacher)
     driving the humanoid at ``qpos`` (76,), ``qvel`` (75,) towards ``target`` (76,) moving at
     ``target_vel`` (75,; the teacher uses it, the policy sees only poses). ``sim_fk``/``target_fk``: the
-    FK of ``qpos``/``target`` (each (1, 24, 3), (1, 24, 4)) when known. Returns the PD targets (69,) and
+    FK of ``qpos``/``target`` (each (1, 24, 3), (1, 24, 4)) when known; ``scene_qpos``: the scene objects'
+    current qpos (``HumanoidSim.scene_qpos``; the teacher plans its contacts with them). Returns the PD targets (69,) and
     the residual root force/torque (6,) in N, N m, as ``HumanoidSim.step`` takes them."""
     if isinstance(controller, ComputedTorqueExpert):
-        action = controller.action(qpos, qvel, target, target_vel)[0]
+        scene = None if scene_qpos is None or len(scene_qpos) == 0 else scene_qpos[None]
+        action = controller.action(qpos, qvel, target, target_vel, scene)[0]
         return target[7:] + action[:NU], action[NU:]
     pd, residual = policy_control(controller, qpos[None], qvel[None], target[None], sim_fk, target_fk)
     return pd[0], residual[0]
@@ -123,7 +125,7 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     sim_fk = (ref_fk[0][:1], ref_fk[1][:1])  # the simulation starts in the reference pose
     for t in range(1, clip.num_frames):
         pd, residual = control(policy, qpos, qvel, ref[t], 0.5 * (ref_vel[t - 1] + ref_vel[t]), sim_fk,
-                               (ref_fk[0][t:t + 1], ref_fk[1][t:t + 1]))
+                               (ref_fk[0][t:t + 1], ref_fk[1][t:t + 1]), sim.scene_qpos)
         qpos, qvel = sim.step(pd, residual)
         force.append(float(np.linalg.norm(residual[:3])))
         if sim.diverged or not np.all(np.isfinite(qpos)):

@@ -72,28 +72,36 @@ class ComputedTorqueExpert:
         self._ctrl_high = np.array(self.model.actuator_ctrlrange[:, 1])
 
     def action(self, qpos: np.ndarray, qvel: np.ndarray, target_qpos: np.ndarray,
-               target_qvel: np.ndarray) -> np.ndarray:
+               target_qvel: np.ndarray, scene_qpos: np.ndarray | None = None) -> np.ndarray:
         """(N, 76), (N, 75), (N, 76), (N, 75) -> (N, 75) raw action: PD-target residuals (69) to
         ``target_qpos[:, 7:]`` and the residual root force (N, world) / torque (N m, pelvis frame) (6).
-        Divide the last 6 by ``kinpoly.uhc.env.RESIDUAL_SCALE`` for the environment's action units."""
+        Divide the last 6 by ``kinpoly.uhc.env.RESIDUAL_SCALE`` for the environment's action units.
+        ``scene_qpos`` (N, nq - 76): where the free scene objects are now (``HumanoidSim.scene_qpos``);
+        without it the planning puts them at their initial pose (wrong once a pushed box has moved)."""
         qpos, qvel = np.atleast_2d(qpos), np.atleast_2d(qvel)
         target_qpos, target_qvel = np.atleast_2d(target_qpos), np.atleast_2d(target_qvel)
         if qpos.shape[1] != NQ or qvel.shape[1] != NV or target_qpos.shape != qpos.shape \
                 or target_qvel.shape != qvel.shape:
             raise KinpolyError(f"expert inputs must be (N, 76) qpos and (N, 75) qvel, got {qpos.shape}, "
                                f"{qvel.shape}, {target_qpos.shape}, {target_qvel.shape}")
+        scene = None if scene_qpos is None else np.atleast_2d(scene_qpos)
+        if scene is not None and scene.shape != (len(qpos), self.model.nq - NQ):
+            raise KinpolyError(f"scene_qpos must be ({len(qpos)}, {self.model.nq - NQ}), got {scene.shape}")
         out = np.zeros((len(qpos), 75))
         for i in range(len(qpos)):
-            ctrl, residual = self._one(qpos[i], qvel[i], target_qpos[i], target_qvel[i])
+            ctrl, residual = self._one(qpos[i], qvel[i], target_qpos[i], target_qvel[i],
+                                       None if scene is None else scene[i])
             out[i, :69] = ctrl - target_qpos[i, 7:]
             out[i, 69:] = residual
         return out
 
-    def _one(self, q, v, q_ref, v_ref) -> tuple[np.ndarray, np.ndarray]:
+    def _one(self, q, v, q_ref, v_ref, scene=None) -> tuple[np.ndarray, np.ndarray]:
         m, d, cfg, dt = self.model, self.data, self.config, CONTROL_DT
         nv = m.nv
         d.qpos[:76], d.qvel[:75] = q, v
-        if nv > 75:  # scene objects stay at their initial pose in the planning model (humanoid dofs lead)
+        if scene is not None:
+            d.qpos[76:] = scene
+        if nv > 75:  # scene objects are planned at rest (humanoid dofs lead)
             d.qvel[75:] = 0.0
         dq = np.zeros(nv)
         full_ref = d.qpos.copy()
