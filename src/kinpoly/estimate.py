@@ -141,10 +141,11 @@ class _TorchPath:
         return pos[0].numpy(), quat[0].numpy()
 
     @staticmethod
-    def control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk) -> tuple[np.ndarray, np.ndarray]:
+    def control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk, scene_qpos
+                ) -> tuple[np.ndarray, np.ndarray]:
         """PD targets (69,) and residual (6,): ``uhc.evaluate.control``."""
         fk = lambda x: (torch.as_tensor(x[0][None]), torch.as_tensor(x[1][None]))  # noqa: E731
-        return control(controller, q_sim, qvel, q_kin, target_vel, fk(sim_fk), fk(kin_fk))
+        return control(controller, q_sim, qvel, q_kin, target_vel, fk(sim_fk), fk(kin_fk), scene_qpos)
 
 
 class _FastPath:
@@ -164,8 +165,9 @@ class _FastPath:
         return kin_fast.forward_difference(q0, q1, DT)
 
     @staticmethod
-    def control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk) -> tuple[np.ndarray, np.ndarray]:
-        return uhc_fast.control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk)
+    def control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk, scene_qpos
+                ) -> tuple[np.ndarray, np.ndarray]:
+        return uhc_fast.control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk, scene_qpos)
 
 
 class StreamingEstimator:
@@ -285,7 +287,8 @@ class StreamingEstimator:
         target_vel = path.velocity(q_kin_prev, q_kin)
         kin_fk = path.fk(q_kin)
         sim_fk = (sim.body_positions(), sim.body_quaternions())  # MuJoCo's own, of the current state
-        pd, residual = path.control(self._controller, q_sim, sim.qvel, q_kin, target_vel, sim_fk, kin_fk)
+        pd, residual = path.control(self._controller, q_sim, sim.qvel, q_kin, target_vel, sim_fk, kin_fk,
+                                    sim.scene_qpos)
         sim.step(pd, residual)
         q_next = sim.qpos
         distance = np.linalg.norm(sim.body_positions() - kin_fk[0], axis=-1).mean()

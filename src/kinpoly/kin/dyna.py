@@ -319,7 +319,8 @@ class DynaEnvs:
         sim_fk = self._sim_fk()
         if isinstance(self.controller, ComputedTorqueExpert):
             vel = [forward_differences(np.stack([a, b]), DT)[0] for a, b in zip(self.kin_prev, q_kin_np)]
-            pd, residual = zip(*(control(e, q_sim[i], v_sim[i], q_kin_np[i], vel[i])
+            pd, residual = zip(*(control(e, q_sim[i], v_sim[i], q_kin_np[i], vel[i],
+                                         scene_qpos=self.sims[i].scene_qpos)
                                  for i, e in enumerate(self.experts)))
         else:
             pd, residual = policy_control(self.controller, q_sim, v_sim, q_kin_np, sim_fk, kin_fk)

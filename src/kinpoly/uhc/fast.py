@@ -83,12 +83,13 @@ def controller_mean(controller):
 
 
 def control(controller, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarray, target_vel: np.ndarray,
-            sim_fk: FK, target_fk: FK) -> tuple[np.ndarray, np.ndarray]:
+            sim_fk: FK, target_fk: FK, scene_qpos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``uhc.evaluate.control`` with a :func:`controller_mean`: PD targets (69,) and the residual root
-    force/torque (6,) driving the humanoid at ``qpos``/``qvel`` towards ``target`` (``target_vel`` is
-    the teacher's only)."""
+    force/torque (6,) driving the humanoid at ``qpos``/``qvel`` towards ``target`` (``target_vel`` and
+    the scene objects' ``scene_qpos`` are the teacher's only)."""
     if isinstance(controller, ComputedTorqueExpert):
-        action = controller.action(qpos, qvel, target, target_vel)[0]
+        scene = None if scene_qpos is None or len(scene_qpos) == 0 else scene_qpos[None]
+        action = controller.action(qpos, qvel, target, target_vel, scene)[0]
         return target[7:] + action[:NU], action[NU:]
     action = controller(observation(qpos, qvel, target, sim_fk, target_fk)).astype(np.float64)
     return target[7:] + action[:NU], action[NU:] * RESIDUAL_SCALE
