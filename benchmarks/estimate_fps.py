@@ -129,7 +129,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sequence", default=str(ROOT / "src" / "kinpoly" / "data" / "demo_avoid.npz"))
     parser.add_argument("--kin", default=str(ROOT / "checkpoints" / "kin" / "kin_dyna.pt"))
-    parser.add_argument("--uhc", default=str(ROOT / "checkpoints" / "uhc" / "uhc_mcp.pt"))
+    parser.add_argument("--uhc", default=str(ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"))
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--breakdown", action="store_true")
     parser.add_argument("--json", action="store_true")

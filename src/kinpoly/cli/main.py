@@ -385,7 +385,7 @@ def cmd_data_stats(args) -> None:
 
 
 #: the controller shipped in this checkout (absent from an installed wheel)
-SHIPPED_UHC = Path(__file__).resolve().parents[3] / "checkpoints" / "uhc" / "uhc_mcp.pt"
+SHIPPED_UHC = Path(__file__).resolve().parents[3] / "checkpoints" / "uhc" / "uhc_scene.pt"
 
 
 def cmd_data_validate(args) -> None:
@@ -680,7 +680,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "ground truth gives the metrics)")
     sp.add_argument("--out", required=True, help="result .npz (AMASS-style + kinematic motion, object, resets)")
     sp.add_argument("--kin", help="kinematic policy checkpoint (default: the shipped checkpoints/kin/kin_dyna.pt)")
-    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_mcp.pt)")
+    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_scene.pt)")
     sp.add_argument("--post", action="store_true", help="the kinematic policy reads its own poses, the controller "
                     "only follows (the paper's 'SL + controller as post-processing' ablation)")
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
@@ -751,7 +751,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default: the shipped checkpoints/kin/kin_sl.pt)")
     sp.add_argument("--posereg", help="posereg weights (default: the shipped checkpoints/baselines/posereg.pt)")
     sp.add_argument("--egopose", help="egopose weights (default: the shipped checkpoints/baselines/egopose.pt)")
-    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_mcp.pt)")
+    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_scene.pt)")
     sp.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most N run")
     sp.add_argument("--clean-inputs", action="store_true",
                     help="feed the ground-truth camera and object instead of the noisy VIO/detector inputs")
@@ -778,7 +778,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add(dat, "validate", cmd_data_validate, "run each sequence through the controller (S_inter)")
     sp.add_argument("dir", help="folder of sequences")
     sp.add_argument("--checkpoint", help="controller checkpoint.pt or its run folder, or 'expert' (the "
-                    "model-based teacher) (default: the shipped checkpoints/uhc/uhc_mcp.pt)")
+                    "model-based teacher) (default: the shipped checkpoints/uhc/uhc_scene.pt)")
 
     sp = add(sub, "render", cmd_render, "render one or two motions (or egocentric sequences, with their "
              "object) side by side to an MP4")

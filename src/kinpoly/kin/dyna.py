@@ -175,7 +175,7 @@ class DynaConfig:
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
-    uhc: str = "checkpoints/uhc/uhc_mcp.pt"  # controller checkpoint, or "expert"
+    uhc: str = "checkpoints/uhc/uhc_scene.pt"  # controller checkpoint, or "expert"
     init: str | None = None  # SL checkpoint to start from (Alg. 2's optional warm start)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     loss: LossWeights = field(default_factory=LossWeights)

@@ -129,7 +129,7 @@ def plot_trajectory_overview(paths: dict[str, list[np.ndarray]], out: str | Path
 
 #: the panels of a training curve per kind of run (TensorBoard prefix)
 CURVE_TAGS = {"uhc": ("mean_reward", "mean_episode_length", "reward_jp", "approx_kl"),
-              "uhc_distill": ("bc_loss", "mean_reward", "val_success_rate", "val_mpjpe_mm")}
+              "uhc_distill": ("bc_loss", "mean_reward", "val_success_rate", "val_scene_success_rate", "val_mpjpe_mm")}
 
 
 def plot_training_curve(run_dir: str | Path, out: str | Path, tags: tuple[str, ...] | None = None) -> Path:
