@@ -49,8 +49,8 @@ import torch
 from kinpoly.errors import KinpolyError
 from kinpoly.motion.clip import MotionClip
 from kinpoly.motion.fileio import atomic_path
-from kinpoly.uhc.env import ACT_DIM, RESIDUAL_SCALE, EnvConfig, VecImitationEnv
 from kinpoly.scene.sequence import EgoSequence
+from kinpoly.uhc.env import ACT_DIM, RESIDUAL_SCALE, EnvConfig, VecImitationEnv
 from kinpoly.uhc.expert import ComputedTorqueExpert, ExpertConfig
 from kinpoly.uhc.scene_env import SceneImitationEnv
 from kinpoly.uhc.observation import OBS_DIM
@@ -233,9 +233,9 @@ class Distiller:
 
     def validate(self) -> dict:
         """Closed-loop check on the validation clips (training clips, from their first frame, mean action,
-        as ``uhc eval``); the best policy so far (success rate, then MPJPE) is kept as ``best.pt``."""
+        as ``uhc eval``; with scenes also the validation sequences' S_inter, averaged with it); the best
+        policy so far (success rate, then MPJPE) is kept as ``best.pt``."""
         from kinpoly.uhc.evaluate import evaluate_clip, summarize
-
         from kinpoly.uhc.validate import validate_sequence
 
         self.policy.eval()
