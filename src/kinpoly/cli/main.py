@@ -142,10 +142,9 @@ def cmd_uhc_distill(args) -> None:
     """Train the controller by DAgger from the model-based teacher (checkpoints in --run; --resume)."""
     from dataclasses import replace
 
+    from kinpoly.scene.sequence import load_sequences
     from kinpoly.uhc.distill import DistillConfig, Distiller
     from kinpoly.uhc.train import PolicyConfig
-
-    from kinpoly.scene.sequence import load_sequences
 
     clips, test = _train_split(args)
     scenes = load_sequences(args.scenes) if args.scenes else []
