@@ -85,8 +85,7 @@ def control(controller, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarray, 
     current qpos (``HumanoidSim.scene_qpos``; the teacher plans its contacts with them). Returns the PD targets (69,) and
     the residual root force/torque (6,) in N, N m, as ``HumanoidSim.step`` takes them."""
     if isinstance(controller, ComputedTorqueExpert):
-        scene = None if scene_qpos is None or len(scene_qpos) == 0 else scene_qpos[None]
-        action = controller.action(qpos, qvel, target, target_vel, scene)[0]
+        action = controller.action(qpos, qvel, target, target_vel, scene_qpos)[0]
         return target[7:] + action[:NU], action[NU:]
     pd, residual = policy_control(controller, qpos[None], qvel[None], target[None], sim_fk, target_fk)
     return pd[0], residual[0]

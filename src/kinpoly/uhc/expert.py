@@ -76,17 +76,21 @@ class ComputedTorqueExpert:
         """(N, 76), (N, 75), (N, 76), (N, 75) -> (N, 75) raw action: PD-target residuals (69) to
         ``target_qpos[:, 7:]`` and the residual root force (N, world) / torque (N m, pelvis frame) (6).
         Divide the last 6 by ``kinpoly.uhc.env.RESIDUAL_SCALE`` for the environment's action units.
-        ``scene_qpos`` (N, nq - 76): where the free scene objects are now (``HumanoidSim.scene_qpos``);
-        without it the planning puts them at their initial pose (wrong once a pushed box has moved)."""
+        ``scene_qpos`` (N, nq - 76), or (nq - 76,) for one state: where the free scene objects are now
+        (``HumanoidSim.scene_qpos``; empty without free objects); without it the planning puts them at
+        their initial pose (wrong once a pushed box has moved)."""
         qpos, qvel = np.atleast_2d(qpos), np.atleast_2d(qvel)
         target_qpos, target_qvel = np.atleast_2d(target_qpos), np.atleast_2d(target_qvel)
         if qpos.shape[1] != NQ or qvel.shape[1] != NV or target_qpos.shape != qpos.shape \
                 or target_qvel.shape != qvel.shape:
             raise KinpolyError(f"expert inputs must be (N, 76) qpos and (N, 75) qvel, got {qpos.shape}, "
                                f"{qvel.shape}, {target_qpos.shape}, {target_qvel.shape}")
-        scene = None if scene_qpos is None else np.atleast_2d(scene_qpos)
-        if scene is not None and scene.shape != (len(qpos), self.model.nq - NQ):
-            raise KinpolyError(f"scene_qpos must be ({len(qpos)}, {self.model.nq - NQ}), got {scene.shape}")
+        scene = None
+        if scene_qpos is not None:
+            scene, k = np.asarray(scene_qpos, dtype=np.float64), self.model.nq - NQ
+            if scene.shape not in ((len(qpos), k), (k,) if len(qpos) == 1 else None):
+                raise KinpolyError(f"scene_qpos must be ({len(qpos)}, {k}), got {scene.shape}")
+            scene = scene.reshape(len(qpos), k)
         out = np.zeros((len(qpos), 75))
         for i in range(len(qpos)):
             ctrl, residual = self._one(qpos[i], qvel[i], target_qpos[i], target_qvel[i],

@@ -88,8 +88,7 @@ def control(controller, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarray, 
     force/torque (6,) driving the humanoid at ``qpos``/``qvel`` towards ``target`` (``target_vel`` and
     the scene objects' ``scene_qpos`` are the teacher's only)."""
     if isinstance(controller, ComputedTorqueExpert):
-        scene = None if scene_qpos is None or len(scene_qpos) == 0 else scene_qpos[None]
-        action = controller.action(qpos, qvel, target, target_vel, scene)[0]
+        action = controller.action(qpos, qvel, target, target_vel, scene_qpos)[0]
         return target[7:] + action[:NU], action[NU:]
     action = controller(observation(qpos, qvel, target, sim_fk, target_fk)).astype(np.float64)
     return target[7:] + action[:NU], action[NU:] * RESIDUAL_SCALE

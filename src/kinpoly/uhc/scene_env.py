@@ -78,9 +78,7 @@ class SceneImitationEnv(VecImitationEnv):
         """(N, 75) the teacher's action for every environment's current state, planned in its scene, in
         action units (the residual divided by ``RESIDUAL_SCALE``)."""
         qpos, qvel, target, target_vel = self.tracking_state()
-        raw = np.concatenate([
-            e.action(qpos[i], qvel[i], target[i], target_vel[i],
-                     self.sim.sims[i].scene_qpos[None] if self.sim.sims[i].scene_qpos.size else None)
-            for i, e in enumerate(self.experts)])
+        raw = np.concatenate([e.action(qpos[i], qvel[i], target[i], target_vel[i], self.sim.sims[i].scene_qpos)
+                              for i, e in enumerate(self.experts)])
         raw[:, 69:] /= RESIDUAL_SCALE
         return raw
