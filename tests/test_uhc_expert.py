@@ -176,3 +176,21 @@ def test_ppo_fine_tuning_starts_from_a_distilled_checkpoint(tmp_path):
         assert torch.equal(v, saved["policy"][k])
     assert [h["iteration"] for h in ppo.train()] == [2]  # continues the count of the distilled run
     ppo.close()
+
+
+def test_resuming_with_another_check_set_forgets_the_old_best(tmp_path):
+    torch.set_num_threads(1)
+    run = tmp_path / "run"
+    d = Distiller([_swaying_clip(30)], run, dataclasses.replace(_tiny(2), validate_every=1), progress=False)
+    d.train()
+    d.close()
+    assert d.best["check"] == [c.name for c in d.validation]
+    same = Distiller([_swaying_clip(30)], run, resume=True, progress=False)
+    assert same.best == d.best
+    same.close()
+    other = _swaying_clip(30, amplitude=0.1)
+    other.name = "another_clip"
+    with pytest.warns(UserWarning, match="check set differs"):
+        changed = Distiller([other], run, resume=True, progress=False)
+    assert changed.best is None
+    changed.close()

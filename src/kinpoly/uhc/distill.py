@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -212,7 +213,13 @@ class Distiller:
         self.buffer = ReplayBuffer(cfg.buffer_size)
         self.validation = validation_clips(clips, cfg.validation_clips, cfg.validation_moving, cfg.seed)
         self.validation_scenes = validation_sequences(scenes, cfg.validation_scenes, cfg.seed)
+        self.check = [c.name for c in self.validation] + [s.name for s in self.validation_scenes]
         self.best = saved.get("best") if saved is not None else None
+        if self.best is not None and self.best.get("check") != self.check:
+            # a score measured on another check set cannot be compared with this one's
+            warnings.warn(f"{self.run_dir}: the check set differs from the one best.pt was chosen on; "
+                          "the next check starts a new best", stacklevel=2)
+            self.best = None
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(self.run_dir / "config.json") as tmp:
             tmp.write_text(json.dumps({"distill": asdict(cfg)}, indent=1))
@@ -248,7 +255,7 @@ class Distiller:
         self.policy.train()
         score = (success, -summary["mpjpe_mm"])
         if self.best is None or score > tuple(self.best["score"]):
-            self.best = {"score": list(score), "iteration": self.iteration, **summary}
+            self.best = {"score": list(score), "iteration": self.iteration, "check": self.check, **summary}
             ckpt = self.save()
             with atomic_path(self.run_dir / "best.pt") as tmp:
                 tmp.write_bytes(ckpt.read_bytes())
