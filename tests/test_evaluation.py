@@ -20,7 +20,7 @@ from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
 from kinpoly.scene.sequence import save_sequence
 
 torch.set_num_threads(1)
-ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "sequences"}
+ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "sequences", "per_sequence"}
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +55,10 @@ def test_cli_eval_json_has_every_method_in_the_schema(setup, capsys):
         assert entry["sequences"] == 2 and set(entry["per_action"]) == {"sit", "loco"}
         assert 0.0 <= entry["s_inter"] <= 1.0 and entry["mpjpe_mm"] > 0 and entry["resets_per_seq"] >= 0
         assert all(isinstance(entry[k], float) for k in ROW_KEYS)
+        rows = entry["per_sequence"]
+        assert len(rows) == 2 and {r["action"] for r in rows} == {"sit", "loco"}
+        assert entry["s_inter"] == np.mean([r["s_inter"] for r in rows])
+        assert entry["mpjpe_mm"] == pytest.approx(np.mean([r["mpjpe_mm"] for r in rows]))
     for name in KINEMATIC:
         assert report["methods"][name]["resets_per_seq"] == 0.0
     # the kinematic policy alone and its post-processed run start from the same pi_init but differ

@@ -82,3 +82,22 @@ def test_cli_metrics_plots(capsys, tmp_path):
     names = sorted(p.rsplit("/", 1)[-1] for p in row["plots"])
     assert names == ["contacts.png", "joint_error.png", "root_paths.png"]
     assert all((tmp_path / "plots" / n).stat().st_size > 5000 for n in names)
+
+
+def test_replay_puts_a_moving_object_at_each_frames_pose():
+    from kinpoly.scene.objects import obstacle, push_box
+
+    clip = _standing(4)
+    box = push_box(pos=(0.0, 0.0, 0.3))  # around the standing legs: they penetrate it
+    poses = np.tile([0.0, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0], (4, 1))
+    poses[2:, 0] = 3.0  # pushed 3 m away from frame 2 on
+    still = kinematic_replay(clip, (box,))
+    moved = kinematic_replay(clip, (box,), {box.name: poses})
+    assert np.all(still.penetration > 0.05)
+    np.testing.assert_allclose(moved.penetration[:2], still.penetration[:2])
+    assert np.all(moved.penetration[2:] < 0.005)  # the feet on the floor only
+    assert not moved.object_contact[box.name][2:].any()
+    with pytest.raises(KinpolyError, match=r"shape \(4, 7\)"):
+        kinematic_replay(clip, (box,), {box.name: poses[:3]})
+    with pytest.raises(KinpolyError, match="static"):
+        kinematic_replay(clip, (obstacle(),), {"obstacle": poses})

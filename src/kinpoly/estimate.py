@@ -379,7 +379,7 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     """The paper's per-sequence metrics of an estimate against the sequence's ground truth: S_inter (a
     sequence that needed a fail-safe reset, or whose simulated pelvis ever dropped below 0.3 m, counts
     as failed), E_root, E_mpjpe (mm), E_acc, FS and PT (mm,
-    on the simulated motion; PT by kinematic replay with the object at its first pose: the detected one), E_cam,
+    on the simulated motion; PT by kinematic replay with the object where the simulation had it in each frame), E_cam,
     and the resets."""
     if result.num_frames != seq.num_frames:
         raise KinpolyError(f"the estimate has {result.num_frames} frames, the sequence {seq.num_frames}", seq.path)
@@ -388,7 +388,9 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     has_obj = result.object_pose is not None
     success, _ = interaction_outcome(seq, result.sim_qpos, result.object_pose[:, :3] if has_obj else None,
                                      result.object_contact if has_obj else None, fell)
-    replay = kinematic_replay(sim, (result.scene_object(),) if has_obj else ())
+    obj = result.scene_object() if has_obj else None
+    moves = obj is not None and obj.free
+    replay = kinematic_replay(sim, () if obj is None else (obj,), {obj.name: result.object_pose} if moves else None)
     row = sequence_metrics(result.sim_qpos, seq.qpos, sim.joint_positions(), seq.clip().joint_positions(),
                            foot_pos=replay.toe_pos, depths=replay.penetration, action=seq.action,
                            success=success, pred_cam=head_camera_pose(result.sim_qpos), gt_cam=seq.head_pose)

@@ -25,8 +25,9 @@ overlaps, so a push never succeeds), which the paper does not report (it prints 
 them. A sequence that needed a fail-safe reset, or whose pelvis dropped below 0.3 m, fails S_inter.
 
 The report (:func:`evaluate`) is ``{"methods": {name: {"s_inter", "e_root", "mpjpe_mm", "e_acc",
-"fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "sequences"}}}``; S_inter is a
-fraction (0..1), positions in mm, E_acc in mm/frame^2.
+"fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "sequences", "per_sequence"}}}``
+(``per_sequence``: one row per sequence, ``{"sequence", "action", "s_inter", ..., "resets"}``); S_inter
+is a fraction (0..1) in the summary and a bool per sequence, positions in mm, E_acc in mm/frame^2.
 """
 
 from __future__ import annotations
@@ -118,6 +119,8 @@ def _report_row(rows: list[dict]) -> dict:
     out["per_action"] = {action: entry["s_inter"] for action, entry in sorted(s["per_action"].items())}
     out["resets_per_seq"] = float(np.mean([r["resets"] for r in rows]))
     out["sequences"] = len(rows)
+    out["per_sequence"] = [{"sequence": r["sequence"], "action": r["action"],
+                            **{key: r[key] for key in ROW_KEYS}, "resets": r["resets"]} for r in rows]
     return out
 
 

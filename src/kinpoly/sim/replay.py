@@ -7,11 +7,13 @@ of its MoCap data (FS 2.0 mm, PT 7.2 mm).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
+from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.fk import geom_lowest_z
 from kinpoly.humanoid.mjcf import SceneObject
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES, NQ, NUM_BODIES
@@ -43,9 +45,24 @@ def toe_positions(clip: MotionClip) -> np.ndarray:
     return feet
 
 
-def kinematic_replay(clip: MotionClip, objects: tuple[SceneObject, ...] = ()) -> ReplayResult:
-    """Replay ``clip`` pose by pose in a scene with ``objects`` (kept at their placed poses)."""
+def kinematic_replay(clip: MotionClip, objects: tuple[SceneObject, ...] = (),
+                     object_poses: Mapping[str, np.ndarray] | None = None) -> ReplayResult:
+    """Replay ``clip`` pose by pose in a scene with ``objects``: each kept at its placed pose, or, for a
+    free object named in ``object_poses`` (name -> (T, 7) position + wxyz quaternion per frame), put at
+    that frame's pose (a pushed box where it was pushed to)."""
     sim = HumanoidSim(objects=objects)
+    moving = []
+    for name, poses in (object_poses or {}).items():
+        if name not in sim.layout.object_names:
+            raise KinpolyError(f"object_poses names {name!r}, not one of the objects "
+                               f"{list(sim.layout.object_names)}")
+        adr = sim.layout.object_qpos_adr[sim.layout.object_names.index(name)]
+        if adr is None:
+            raise KinpolyError(f"object {name!r} is static: it cannot move over the clip")
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.shape != (clip.num_frames, 7):
+            raise KinpolyError(f"object_poses[{name!r}] must have shape ({clip.num_frames}, 7), got {poses.shape}")
+        moving.append((adr, poses))
     model, data, layout = sim.model, sim.data, sim.layout
     T = clip.num_frames
     depth = np.zeros(T)
@@ -53,6 +70,8 @@ def kinematic_replay(clip: MotionClip, objects: tuple[SceneObject, ...] = ()) ->
     touched = {name: np.zeros((T, NUM_BODIES), dtype=bool) for name in layout.object_names}
     for t in range(T):
         data.qpos[:NQ] = clip.qpos[t]
+        for adr, poses in moving:
+            data.qpos[adr:adr + 7] = poses[t]
         mujoco.mj_fwdPosition(model, data)
         depth[t] = penetration_by_body_from_data(layout, data).max()
         contacts = contacts_from_data(layout, data)

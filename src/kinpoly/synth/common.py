@@ -19,20 +19,17 @@ from __future__ import annotations
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter1d
 
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
-from kinpoly.humanoid.skeleton import NQ
 from kinpoly.metrics.physics import foot_sliding_mm, penetration_mm
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.sequence import ACTION_OBJECTS, EgoSequence
 from kinpoly.sim.replay import kinematic_replay
-from kinpoly.sim.simulator import HumanoidSim, penetration_by_body_from_data
 
 
 class SynthSkip(KinpolyError):
@@ -61,32 +58,16 @@ def make_sequence(name: str, action: str, qpos: np.ndarray, source: MotionClip, 
                        meta={"source": source.source_path or source.name, "synthetic": bool(synthetic), **meta})
 
 
-def moving_object_penetration(seq: EgoSequence) -> np.ndarray:
-    """(T,) deepest humanoid-scene penetration (m) with the object put at each frame's pose."""
-    obj = seq.scene_object()
-    sim = HumanoidSim(objects=(obj,))
-    adr = sim.layout.object_qpos_adr[0]
-    if adr is None:
-        raise KinpolyError(f"a {seq.object_class} is static: it cannot move over the sequence")
-    depth = np.zeros(seq.num_frames)
-    for t in range(seq.num_frames):
-        sim.data.qpos[:NQ] = seq.qpos[t]
-        sim.data.qpos[adr:adr + 7] = seq.object_pose[t]
-        mujoco.mj_fwdPosition(sim.model, sim.data)
-        depth[t] = penetration_by_body_from_data(sim.layout, sim.data).max()
-    return depth
-
-
 def physics_checks(seq: EgoSequence, source: MotionClip | None = None) -> dict:
     """Kinematic-replay checks of a sequence with its object (at each frame's pose when it moves, at its
     first-frame pose otherwise):
     ``{"fs_mm", "pt_mm", "max_accel", "source_max_accel", "source_fs_mm", "source_pt_mm"}``
     (the ``source_*`` entries only with ``source``)."""
-    objects = () if seq.scene_object() is None else (seq.scene_object(),)
-    replay = kinematic_replay(seq.clip(), objects)
-    moves = objects and float(np.abs(seq.object_pose - seq.object_pose[0]).max()) > 1e-9
-    depth = moving_object_penetration(seq) if moves else replay.penetration
-    out = {"fs_mm": round(foot_sliding_mm(replay.toe_pos), 3), "pt_mm": round(penetration_mm(depth), 3),
+    obj = seq.scene_object()
+    moves = obj is not None and float(np.abs(seq.object_pose - seq.object_pose[0]).max()) > 1e-9
+    replay = kinematic_replay(seq.clip(), () if obj is None else (obj,),
+                              {obj.name: seq.object_pose} if moves else None)
+    out = {"fs_mm": round(foot_sliding_mm(replay.toe_pos), 3), "pt_mm": round(penetration_mm(replay.penetration), 3),
            "max_accel": round(max_joint_accel(seq.qpos, seq.fps), 2)}
     if source is not None:
         src = kinematic_replay(source)
