@@ -2,7 +2,9 @@
 
 No early termination: every clip runs to its end. A clip fails if at any frame the humanoid's mean joint
 position deviation from the reference exceeds 0.5 m or the simulation diverges (a fall). Per clip and in
-summary: success, E_root, E_mpjpe (mm), E_acc (mm/frame^2) and the mean residual root force (N).
+summary: success, E_root, E_mpjpe (mm), E_acc (mm/frame^2), the mean residual root force (N), and foot
+sliding FS (mm, ``metrics.foot_sliding_mm``) of the simulated motion beside the reference's own
+(``ref_fs_mm``): feet the joints carry stay planted, a body pushed along by the residual slides them.
 """
 
 from __future__ import annotations
@@ -15,8 +17,9 @@ import torch
 
 from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.mjcf import SceneObject
-from kinpoly.metrics import accel_error_mm, mpjpe_mm, root_error
+from kinpoly.metrics import accel_error_mm, foot_sliding_mm, mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
+from kinpoly.sim.replay import toe_positions
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc.env import NU, RESIDUAL_SCALE, reference_fk
 from kinpoly.uhc.expert import ComputedTorqueExpert
@@ -64,6 +67,8 @@ class ClipResult:
     e_acc: float
     residual_force_mean: float
     simulated: MotionClip
+    fs_mm: float = float("nan")  # foot sliding of the simulated motion
+    ref_fs_mm: float = float("nan")  # foot sliding of the reference clip
     #: object name -> (T, 3) world position of each scene object per frame
     object_pos: dict[str, np.ndarray] = field(default_factory=dict)
     #: object name -> (T, 24) bool: which humanoid bodies (MuJoCo order) touch it per frame
@@ -72,7 +77,8 @@ class ClipResult:
     def row(self) -> dict:
         return {"clip": self.name, "frames": self.frames, "success": self.success,
                 "e_root": round(self.e_root, 4), "mpjpe_mm": round(self.mpjpe_mm, 2),
-                "e_acc": round(self.e_acc, 3), "residual_force_mean": round(self.residual_force_mean, 2)}
+                "e_acc": round(self.e_acc, 3), "residual_force_mean": round(self.residual_force_mean, 2),
+                "fs_mm": round(self.fs_mm, 2), "ref_fs_mm": round(self.ref_fs_mm, 2)}
 
 
 @torch.no_grad()
@@ -148,6 +154,8 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
                       e_root=root_error(simulated.qpos, ref), mpjpe_mm=mpjpe_mm(pj, gj),
                       e_acc=accel_error_mm(pj, gj) if clip.num_frames >= 3 else float("nan"),
                       residual_force_mean=float(np.mean(force)) if force else 0.0, simulated=simulated,
+                      fs_mm=foot_sliding_mm(toe_positions(simulated)) if clip.num_frames >= 2 else float("nan"),
+                      ref_fs_mm=foot_sliding_mm(toe_positions(clip)) if clip.num_frames >= 2 else float("nan"),
                       object_pos={n: np.array([p[i] for p in obj_pos]) for i, n in enumerate(names)},
                       object_contact={n: np.array([c[n] for c in contact]) for n in names})
 
@@ -158,4 +166,5 @@ def summarize(results: list[ClipResult]) -> dict:
     mean = lambda key: round(float(np.nanmean([getattr(r, key) for r in results])), 4)  # noqa: E731
     return {"clips": len(results), "success_rate": round(float(np.mean([r.success for r in results])), 4),
             "e_root": mean("e_root"), "mpjpe_mm": mean("mpjpe_mm"), "e_acc": mean("e_acc"),
-            "residual_force_mean": mean("residual_force_mean")}
+            "residual_force_mean": mean("residual_force_mean"), "fs_mm": mean("fs_mm"),
+            "ref_fs_mm": mean("ref_fs_mm")}
