@@ -173,6 +173,12 @@ def test_cli_trains_dyna_and_refuses_to_resume_the_wrong_kind(tmp_path, capsys):
     assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(run), "--resume", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["iteration"] == 1 and result["samples"] == 8
+    fresh = tmp_path / "fresh"
+    assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(fresh), "--init",
+                 str(sl_run / "checkpoint.pt"), "--uhc", "expert", "--iterations", "1", "--envs", "2",
+                 "--check-sequences", "3", "--threads", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["iteration"] == 1
+    assert DynaTrainer(_sequences(), fresh, resume=True, progress=False).config.validate_sequences == 3
     assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(tmp_path / "x"),
                  "--uhc", str(tmp_path / "missing.pt")]) == 2
     assert "missing.pt: checkpoint not found" in capsys.readouterr().err

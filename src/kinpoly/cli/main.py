@@ -211,7 +211,8 @@ def _kin_train_dyna(args) -> None:
         config = DynaConfig(iterations=args.iterations or DynaConfig().iterations, seed=args.seed, rl=not args.no_rl,
                             uhc=_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"),
                             init=args.init, num_envs=args.envs, rollout_updates=args.rollout_updates,
-                            terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs)
+                            terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
+                            validate_sequences=args.check_sequences)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json,
                           workers=args.workers, ray_address=args.ray_address)
     if args.resume and args.iterations:
@@ -704,6 +705,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--sl-epochs", type=int, default=10, help="dyna: SL passes over each collected batch")
     sp.add_argument("--terminate-gt", type=float, default=0.5,
                     help="dyna: mean joint distance (m) from the ground truth that ends an episode")
+    sp.add_argument("--check-sequences", type=int, default=16,
+                    help="dyna: training sequences of the closed-loop check that picks best.pt")
     sp.add_argument("--workers", type=int, default=None, help="dyna: Ray rollout actors (default 0: in this process)")
     sp.add_argument("--ray-address", default=None, help="dyna: Ray cluster for the actors (default: a local Ray)")
     sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")

@@ -171,7 +171,7 @@ class DynaConfig:
     grad_clip: float = 1.0  # SL update's gradient norm clip
     checkpoint_minutes: float = 5.0
     validate_every: int = 20  # iterations between closed-loop checks (0: never)
-    validate_sequences: int = 8  # training sequences of the check (spread over actions)
+    validate_sequences: int = 16  # training sequences of the check (spread over actions; 8 was too noisy)
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
