@@ -1,0 +1,69 @@
+"""Why a simulated walk slides its feet more than its reference (FS, ``metrics.foot_sliding_mm``).
+
+For each clip: a controller (default: the model-based teacher) imitates it from its first frame, and for
+the reference and the simulated motion it prints FS, the fraction of frame pairs whose feet count as
+planted (the larger toe height of the two frames under 1 cm), the median lowest-toe height, the deepest
+toe below the floor, and the share of FS from frame pairs where the foot moves more than 1 cm (lift-off
+and landing rather than a planted foot creeping).
+
+Run: ``python benchmarks/foot_sliding.py [CLIP ...] [--checkpoint CKPT|expert] [--json]`` (default clip:
+a held-out Bandai walk under ``../shared/data/bandai``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinpoly.metrics import FOOT_HEIGHT_THRESHOLD, foot_sliding_mm
+from kinpoly.motion.io import load_motion
+from kinpoly.sim.replay import toe_positions
+from kinpoly.uhc.evaluate import evaluate_clip, load_controller
+
+DEFAULT_CLIP = (Path(__file__).resolve().parents[1].parent / "shared" / "data" / "bandai" / "dataset-1"
+                / "dataset-1_walk_happy_001.bvh")
+
+
+def _feet(clip) -> dict:
+    p = toe_positions(clip)
+    d = np.linalg.norm(p[1:, :, :2] - p[:-1, :, :2], axis=-1)
+    h = np.maximum(np.maximum(p[1:, :, 2], p[:-1, :, 2]), 0.0)
+    w = np.where(h < FOOT_HEIGHT_THRESHOLD, 2.0 - np.exp2(np.minimum(h / FOOT_HEIGHT_THRESHOLD, 1.0)), 0.0)
+    contribution = d * w
+    return {"fs_mm": round(foot_sliding_mm(p), 2), "planted_fraction": round(float((h < 0.01).mean()), 3),
+            "median_toe_height_mm": round(float(np.median(p[..., 2])) * 1000, 1),
+            "lowest_toe_mm": round(float(p[..., 2].min()) * 1000, 1),
+            "fs_share_moving_over_1cm": round(float(contribution[d > 0.01].sum() / max(contribution.sum(), 1e-12)), 3)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("clips", nargs="*", default=[str(DEFAULT_CLIP)])
+    ap.add_argument("--checkpoint", default="expert", help="controller checkpoint or 'expert' (default)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    controller = load_controller(args.checkpoint)
+    rows = []
+    for path in args.clips:
+        if not Path(path).is_file():
+            raise SystemExit(f"{path}: no such clip (the shared data folder is absent?)")
+        clip = load_motion(path)
+        result = evaluate_clip(controller, clip)
+        rows.append({"clip": Path(path).name, "success": result.success, "mpjpe_mm": round(result.mpjpe_mm, 1),
+                     "reference": _feet(clip), "simulated": _feet(result.simulated)})
+    if args.json:
+        print(json.dumps({"controller": args.checkpoint, "clips": rows}))
+        return
+    for r in rows:
+        print(f"{r['clip']}: success {r['success']}, MPJPE {r['mpjpe_mm']} mm")
+        for side in ("reference", "simulated"):
+            print(f"  {side:9s} " + ", ".join(f"{k} {v}" for k, v in r[side].items()))
+
+
+if __name__ == "__main__":
+    main()
