@@ -378,9 +378,8 @@ def estimate_sequence_inputs(seq: EgoSequence) -> dict:
 def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     """The paper's per-sequence metrics of an estimate against the sequence's ground truth: S_inter (a
     sequence that needed a fail-safe reset, or whose simulated pelvis ever dropped below 0.3 m, counts
-    as failed), E_root, E_mpjpe (mm), E_acc, FS and PT (mm,
-    on the simulated motion; PT by kinematic replay with the object where the simulation had it in each frame), E_cam,
-    and the resets."""
+    as failed), E_root, E_mpjpe (mm), E_acc, FS and PT (mm, on the simulated motion; PT by kinematic
+    replay with the object where the simulation had it in each frame), E_cam, and the resets."""
     if result.num_frames != seq.num_frames:
         raise KinpolyError(f"the estimate has {result.num_frames} frames, the sequence {seq.num_frames}", seq.path)
     sim = MotionClip(result.sim_qpos, fps=seq.fps)

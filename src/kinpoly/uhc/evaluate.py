@@ -4,7 +4,8 @@ No early termination: every clip runs to its end. A clip fails if at any frame t
 position deviation from the reference exceeds 0.5 m or the simulation diverges (a fall). Per clip and in
 summary: success, E_root, E_mpjpe (mm), E_acc (mm/frame^2), the mean residual root force (N), and foot
 sliding FS (mm, ``metrics.foot_sliding_mm``) of the simulated motion beside the reference's own
-(``ref_fs_mm``): feet the joints carry stay planted, a body pushed along by the residual slides them.
+(``ref_fs_mm``). The two differ even for near-perfect tracking: simulated stance feet stand on the floor
+where a reference's may hover (``benchmarks/foot_sliding.py``).
 """
 
 from __future__ import annotations
