@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinpoly.metrics import FOOT_HEIGHT_THRESHOLD, foot_sliding_mm
+from kinpoly.metrics.physics import foot_sliding_mm, foot_sliding_terms
 from kinpoly.motion.io import load_motion
 from kinpoly.sim.replay import toe_positions
 from kinpoly.uhc.evaluate import evaluate_clip, load_controller
@@ -32,8 +32,7 @@ def _feet(clip) -> dict:
     p = toe_positions(clip)
     d = np.linalg.norm(p[1:, :, :2] - p[:-1, :, :2], axis=-1)
     h = np.maximum(np.maximum(p[1:, :, 2], p[:-1, :, 2]), 0.0)
-    w = np.where(h < FOOT_HEIGHT_THRESHOLD, 2.0 - np.exp2(np.minimum(h / FOOT_HEIGHT_THRESHOLD, 1.0)), 0.0)
-    contribution = d * w
+    contribution = foot_sliding_terms(p)
     return {"fs_mm": round(foot_sliding_mm(p), 2), "planted_fraction": round(float((h < 0.01).mean()), 3),
             "median_toe_height_mm": round(float(np.median(p[..., 2])) * 1000, 1),
             "lowest_toe_mm": round(float(p[..., 2].min()) * 1000, 1),

@@ -387,9 +387,9 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     has_obj = result.object_pose is not None
     success, _ = interaction_outcome(seq, result.sim_qpos, result.object_pose[:, :3] if has_obj else None,
                                      result.object_contact if has_obj else None, fell)
-    obj = result.scene_object() if has_obj else None
-    moves = obj is not None and obj.free
-    replay = kinematic_replay(sim, () if obj is None else (obj,), {obj.name: result.object_pose} if moves else None)
+    obj = result.scene_object()
+    replay = kinematic_replay(sim, () if obj is None else (obj,),
+                              {obj.name: result.object_pose} if obj is not None and obj.free else None)
     row = sequence_metrics(result.sim_qpos, seq.qpos, sim.joint_positions(), seq.clip().joint_positions(),
                            foot_pos=replay.toe_pos, depths=replay.penetration, action=seq.action,
                            success=success, pred_cam=head_camera_pose(result.sim_qpos), gt_cam=seq.head_pose)

@@ -11,7 +11,7 @@ import numpy as np
 from kinpoly.errors import KinpolyError
 from kinpoly.metrics._checks import float_array, positive
 
-__all__ = ["FOOT_HEIGHT_THRESHOLD", "foot_sliding_mm", "penetration_mm"]
+__all__ = ["FOOT_HEIGHT_THRESHOLD", "foot_sliding_mm", "foot_sliding_terms", "penetration_mm"]
 
 M_TO_MM = 1000.0
 FOOT_HEIGHT_THRESHOLD = 0.033
@@ -37,6 +37,12 @@ def foot_sliding_mm(foot_pos: np.ndarray, H: float = FOOT_HEIGHT_THRESHOLD) -> f
 
     FS = sum over feet, mean over the T - 1 frame pairs, in millimetres.
     """
+    return float(foot_sliding_terms(foot_pos, H).sum(axis=1).mean() * M_TO_MM)
+
+
+def foot_sliding_terms(foot_pos: np.ndarray, H: float = FOOT_HEIGHT_THRESHOLD) -> np.ndarray:
+    """(T-1, F) metres: each foot's and frame pair's term ``d * (2 - 2**(h / H))`` of
+    :func:`foot_sliding_mm` (same input and definitions), for looking at where FS comes from."""
     p = float_array(foot_pos, "foot_pos", ndim=3, last=3, min_frames=2, shape="(T, F, 3)")
     if p.shape[1] < 1:
         raise KinpolyError(f"foot_pos needs at least one foot, got {p.shape}")
@@ -44,7 +50,7 @@ def foot_sliding_mm(foot_pos: np.ndarray, H: float = FOOT_HEIGHT_THRESHOLD) -> f
     d = np.linalg.norm(p[1:, :, :2] - p[:-1, :, :2], axis=-1)  # (T-1, F)
     h = np.maximum(np.maximum(p[1:, :, 2], p[:-1, :, 2]), 0.0)
     weight = np.where(h < H, 2.0 - np.exp2(np.minimum(h / H, 1.0)), 0.0)  # min: no overflow far above
-    return float((d * weight).sum(axis=1).mean() * M_TO_MM)
+    return d * weight
 
 
 def penetration_mm(depths: np.ndarray) -> float:

@@ -59,14 +59,13 @@ def make_sequence(name: str, action: str, qpos: np.ndarray, source: MotionClip, 
 
 
 def physics_checks(seq: EgoSequence, source: MotionClip | None = None) -> dict:
-    """Kinematic-replay checks of a sequence with its object (at each frame's pose when it moves, at its
-    first-frame pose otherwise):
+    """Kinematic-replay checks of a sequence with its object (a free one at each frame's pose, a static one
+    where it stands):
     ``{"fs_mm", "pt_mm", "max_accel", "source_max_accel", "source_fs_mm", "source_pt_mm"}``
     (the ``source_*`` entries only with ``source``)."""
     obj = seq.scene_object()
-    moves = obj is not None and float(np.abs(seq.object_pose - seq.object_pose[0]).max()) > 1e-9
     replay = kinematic_replay(seq.clip(), () if obj is None else (obj,),
-                              {obj.name: seq.object_pose} if moves else None)
+                              {obj.name: seq.object_pose} if obj is not None and obj.free else None)
     out = {"fs_mm": round(foot_sliding_mm(replay.toe_pos), 3), "pt_mm": round(penetration_mm(replay.penetration), 3),
            "max_accel": round(max_joint_accel(seq.qpos, seq.fps), 2)}
     if source is not None:
