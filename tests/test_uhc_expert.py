@@ -134,9 +134,11 @@ def test_cli_distill_resume_and_eval_with_the_expert(tmp_path, capsys):
     save_motion(_swaying_clip(30, amplitude=0.1), folder / "dataset-1_sway_happy_001.npz", fmt="clip")
     common = ["uhc", "distill", "--data", str(folder), "--run", str(tmp_path / "run"), "--cache",
               str(tmp_path / "cache"), "--test", "happy", "--json"]
-    assert main(common + ["--iterations", "1", "--envs", "2", "--threads", "1", "--policy", "mlp"]) == 0
+    assert main(common + ["--iterations", "1", "--envs", "2", "--threads", "1", "--policy", "mlp",
+                          "--action-noise", "0.05"]) == 0
     first = json.loads(capsys.readouterr().out.splitlines()[-1])
     assert first["iteration"] == 1 and first["train_clips"] == 1 and first["test_clips"] == 1
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["distill"]["action_noise"] == 0.05
     assert main(common + ["--resume", "--iterations", "2"]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["iteration"] == 2
     for checkpoint in (str(tmp_path / "run"), "expert"):

@@ -156,6 +156,8 @@ def cmd_uhc_distill(args) -> None:
             config = replace(config, lr=args.lr)
         if args.expert_decay is not None:
             config = replace(config, expert_decay_iterations=args.expert_decay)
+        if args.action_noise is not None:
+            config = replace(config, action_noise=args.action_noise)
         config = replace(config, env=replace(config.env, nthread=args.threads))
     distiller = Distiller(clips, args.run, config, resume=args.resume, progress=not args.json, scenes=scenes,
                           init=args.init)
@@ -654,6 +656,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--lr", type=float, default=None, help="initial learning rate (default 3e-4)")
     sp.add_argument("--expert-decay", type=int, default=None,
                     help="iterations over which the teacher's share of the executed actions falls to 0 (default 20)")
+    sp.add_argument("--action-noise", type=float, default=None,
+                    help="std of Gaussian noise on the policy's executed actions (action units; default 0): the "
+                         "student visits states off its own path and learns the teacher's recovery from them")
     _add_split_args(sp)
 
     sp = add(uhc, "export", cmd_uhc_export, "write a run's networks as a small fp16 weights file")
