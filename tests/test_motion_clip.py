@@ -199,6 +199,21 @@ def test_trimmed():
         clip.trimmed(20)
 
 
+def test_rotated_turns_every_joint_and_the_object_about_the_vertical():
+    rng = np.random.default_rng(3)
+    clip = MotionClip(random_qpos(rng, 6), name="c", meta={"object_pos": [1.0, 0.0, 0.2],
+                                                            "object_quat": [1.0, 0.0, 0.0, 0.0]})
+    turned = clip.rotated(np.pi / 2)
+    rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(turned.joint_positions(), clip.joint_positions() @ rz.T, atol=1e-12)
+    np.testing.assert_array_equal(turned.qpos[:, 7:], clip.qpos[:, 7:])  # hinges unchanged
+    np.testing.assert_allclose(turned.meta["object_pos"], [0.0, 1.0, 0.2], atol=1e-12)
+    yaw = rot.quat_from_yaw(np.array([np.pi / 2]))[0]
+    assert quat_close_up_to_sign(np.array(turned.meta["object_quat"]), yaw, 1e-12)
+    assert clip.meta["object_pos"] == [1.0, 0.0, 0.2]  # the source is unchanged
+    np.testing.assert_allclose(clip.rotated(0.4).rotated(-0.4).qpos, clip.qpos, atol=1e-12)
+
+
 def test_concatenate_continuous_continues_root_xy():
     rng = np.random.default_rng(8)
     a = MotionClip(random_qpos(rng, 5), name="a")

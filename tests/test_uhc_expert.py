@@ -147,6 +147,13 @@ def test_cli_distill_resume_and_eval_with_the_expert(tmp_path, capsys):
         out = json.loads(capsys.readouterr().out)
         assert out["clips"] == 1 and out["per_clip"][0]["frames"] == 30
     assert out["success_rate"] == 1.0 and out["mpjpe_mm"] < 20.0  # the expert's row
+    # --headings: each clip again, turned about the vertical
+    assert main(["uhc", "eval", "--checkpoint", "expert", "--data", str(folder / "dataset-1_sway_happy_001.npz"),
+                 "--headings", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["clips"] == 2 and out["headings"] == 2 and out["success_rate"] == 1.0
+    names = [r["clip"] for r in out["per_clip"]]
+    assert names[1] == names[0] + "@yaw180"
 
 
 def test_distill_run_has_a_training_curve(tmp_path):

@@ -260,7 +260,7 @@ def cmd_uhc_curve(args) -> None:
 def cmd_uhc_eval(args) -> None:
     """Each clip from its first frame with the mean action; per-clip rows and the summary."""
     from kinpoly.motion.io import MOTION_SUFFIXES, load_motion
-    from kinpoly.uhc.evaluate import evaluate_clip, load_controller, summarize
+    from kinpoly.uhc.evaluate import evaluate_clip, heading_variants, load_controller, summarize
     from kinpoly.viz.render import render_mp4
 
     files = []
@@ -270,8 +270,8 @@ def cmd_uhc_eval(args) -> None:
         else:
             files.append(item)
     policy = load_controller(args.checkpoint)
-    results = [evaluate_clip(policy, load_motion(f)) for f in files]
-    summary = summarize(results)
+    results = [evaluate_clip(policy, clip) for f in files for clip in heading_variants(load_motion(f), args.headings)]
+    summary = {**summarize(results), "headings": args.headings}
     if args.render:
         render_mp4([load_motion(files[0]), results[0].simulated], args.render, progress=not args.json)
         summary["video"] = str(args.render)
@@ -674,6 +674,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--checkpoint", required=True,
                     help="checkpoint.pt, its run folder, a weights file, or 'expert' (the model-based teacher)")
     sp.add_argument("--data", required=True, nargs="+", help="motion files or folders")
+    sp.add_argument("--headings", type=int, default=1,
+                    help="run each clip this many times, turned about the vertical by 360/K degree steps (rows "
+                         "CLIP@yawD): the same motion at another heading can succeed or fail where a controller "
+                         "is marginal, so K > 1 gives a steadier success rate")
     sp.add_argument("--render", metavar="OUT.mp4", help="reference vs simulated video of the first clip")
 
     sp = add(sub, "estimate", cmd_estimate, "estimate the wearer's simulated motion from a head-camera trajectory")

@@ -155,6 +155,22 @@ class MotionClip:
         local = hinge_to_quat(self.qpos[:, 7:].reshape(-1, NUM_JOINTS, 3))
         return np.concatenate([self.qpos[:, None, 3:7], local], axis=1)
 
+    def rotated(self, yaw: float) -> "MotionClip":
+        """The clip rotated by ``yaw`` (rad) about the world z axis through the origin, with the recorded
+        object placement (if any); hinge angles are unchanged."""
+        qz = rot.quat_from_yaw(np.array([float(yaw)]))[0]
+        rz = rot.quat_to_matrix(qz)
+        q = self.qpos.copy()
+        q[:, :3] = q[:, :3] @ rz.T
+        q[:, 3:7] = rot.quat_standardize(rot.quat_mul(qz[None], q[:, 3:7]))
+        clip = replace(self, qpos=q)
+        if "object_pos" in self.meta:
+            clip.meta["object_pos"] = (rz @ np.asarray(self.meta["object_pos"], dtype=np.float64)).tolist()
+        if "object_quat" in self.meta:
+            clip.meta["object_quat"] = rot.quat_standardize(
+                rot.quat_mul(qz, np.asarray(self.meta["object_quat"], dtype=np.float64))).tolist()
+        return clip
+
     def translated(self, offset) -> "MotionClip":
         """The clip moved by ``offset`` (3,), with the recorded object placement (if any)."""
         offset = np.asarray(offset, dtype=np.float64)

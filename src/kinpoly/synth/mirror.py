@@ -88,20 +88,9 @@ def placed_clip(clip: MotionClip, yaw: float = 0.0, offset=(0.0, 0.0)) -> Motion
     """The whole scene rotated by ``yaw`` (rad) about the world z axis through the origin, then moved
     by ``offset`` (2,) or (3,) metres (a z component is ignored: the floor stays at z = 0); the
     recorded object placement moves along. Hinge angles are unchanged."""
-    qz = rot.quat_from_yaw(np.array([float(yaw)]))[0]
-    rz = rot.quat_to_matrix(qz)
     shift = np.zeros(3)
     shift[:2] = np.asarray(offset, dtype=np.float64).ravel()[:2]
-    q = clip.qpos.copy()
-    q[:, :3] = q[:, :3] @ rz.T + shift
-    q[:, 3:7] = rot.quat_standardize(rot.quat_mul(qz[None], q[:, 3:7]))
-    out = replace(clip, qpos=q)
-    if "object_pos" in clip.meta:
-        out.meta["object_pos"] = (rz @ np.asarray(clip.meta["object_pos"], dtype=np.float64) + shift).tolist()
-    if "object_quat" in clip.meta:
-        out.meta["object_quat"] = rot.quat_standardize(
-            rot.quat_mul(qz, np.asarray(clip.meta["object_quat"], dtype=np.float64))).tolist()
-    return out
+    return clip.rotated(yaw).translated(shift)
 
 
 def draw_placement(rng: np.random.Generator, yaw: float | None = None, offset=None,

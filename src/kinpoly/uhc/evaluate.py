@@ -161,6 +161,20 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
                       object_contact={n: np.array([c[n] for c in contact]) for n in names})
 
 
+def heading_variants(clip: MotionClip, k: int) -> list[MotionClip]:
+    """``clip`` turned about the world z axis by ``360 j / k`` degrees, j = 0..k-1 (the first one is the
+    clip itself); the others are named ``NAME@yawD``. The controller's observation is heading-invariant,
+    the simulation only to rounding, which decides clips near the failure edge."""
+    if k < 1:
+        raise KinpolyError(f"--headings must be at least 1, got {k}")
+    out = [clip]
+    for j in range(1, k):
+        turned = clip.rotated(2.0 * np.pi * j / k)
+        turned.name = f"{clip.name}@yaw{round(360.0 * j / k):d}"
+        out.append(turned)
+    return out
+
+
 def summarize(results: list[ClipResult]) -> dict:
     if not results:
         raise KinpolyError("no clips to evaluate")
