@@ -83,6 +83,21 @@ def test_validation_clips_take_half_from_the_fastest_quarter():
     assert {c.name for c in validation_clips(clips, 3, 0.0, seed=1)}.isdisjoint({"c6", "c7"})
 
 
+def test_turned_copies_face_other_ways_with_the_same_hinges():
+    from kinpoly.uhc.distill import turned_copies
+
+    clips = [_swaying_clip(10), _swaying_clip(12, amplitude=0.1)]
+    copies = turned_copies(clips, 2, seed=0)
+    assert [c.num_frames for c in copies] == [10, 12, 10, 12]
+    yaws = []
+    for copy, clip in zip(copies, clips * 2):
+        np.testing.assert_array_equal(copy.qpos[:, 7:], clip.qpos[:, 7:])
+        np.testing.assert_allclose(copy.qpos[:, 2], clip.qpos[:, 2])
+        yaws.append(2.0 * np.arctan2(copy.qpos[0, 6], copy.qpos[0, 3]))  # the sway clip starts facing +x
+    assert len({round(y, 6) for y in yaws}) == 4  # each copy its own heading
+    assert [c.qpos.tolist() for c in turned_copies(clips, 2, seed=0)] == [c.qpos.tolist() for c in copies]
+
+
 def test_replay_buffer_wraps_around():
     buf = ReplayBuffer(5)
     buf.add(np.ones((3, 640)), np.ones((3, 75)))
@@ -135,10 +150,11 @@ def test_cli_distill_resume_and_eval_with_the_expert(tmp_path, capsys):
     common = ["uhc", "distill", "--data", str(folder), "--run", str(tmp_path / "run"), "--cache",
               str(tmp_path / "cache"), "--test", "happy", "--json"]
     assert main(common + ["--iterations", "1", "--envs", "2", "--threads", "1", "--policy", "mlp",
-                          "--action-noise", "0.05"]) == 0
+                          "--action-noise", "0.05", "--heading-copies", "1"]) == 0
     first = json.loads(capsys.readouterr().out.splitlines()[-1])
     assert first["iteration"] == 1 and first["train_clips"] == 1 and first["test_clips"] == 1
-    assert json.loads((tmp_path / "run" / "config.json").read_text())["distill"]["action_noise"] == 0.05
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())["distill"]
+    assert saved["action_noise"] == 0.05 and saved["heading_copies"] == 1
     assert main(common + ["--resume", "--iterations", "2"]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["iteration"] == 2
     for checkpoint in (str(tmp_path / "run"), "expert"):

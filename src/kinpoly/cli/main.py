@@ -158,6 +158,8 @@ def cmd_uhc_distill(args) -> None:
             config = replace(config, expert_decay_iterations=args.expert_decay)
         if args.action_noise is not None:
             config = replace(config, action_noise=args.action_noise)
+        if args.heading_copies is not None:
+            config = replace(config, heading_copies=args.heading_copies)
         config = replace(config, env=replace(config.env, nthread=args.threads))
     distiller = Distiller(clips, args.run, config, resume=args.resume, progress=not args.json, scenes=scenes,
                           init=args.init)
@@ -659,6 +661,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--action-noise", type=float, default=None,
                     help="std of Gaussian noise on the policy's executed actions (action units; default 0): the "
                          "student visits states off its own path and learns the teacher's recovery from them")
+    sp.add_argument("--heading-copies", type=int, default=None,
+                    help="K more copies of each training clip, each turned to a random heading (default 0)")
     _add_split_args(sp)
 
     sp = add(uhc, "export", cmd_uhc_export, "write a run's networks as a small fp16 weights file")

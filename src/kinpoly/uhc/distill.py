@@ -12,6 +12,8 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
 - Start frames are drawn more often where the reference moves fast (``speed_weight``): locomotion is
   where a policy that mimics the teacher goes wrong (it leans on the residual force instead of the
   feet), and standing clips dominate the data.
+- ``heading_copies``: the clips again at random headings (``turned_copies``), for a controller that works
+  whichever way the motion faces.
 - With egocentric sequences (``scenes``), ``scene_envs`` more environments imitate their ground truth
   in their scenes (``kinpoly.uhc.scene_env``: the chair, the pushed box, the step box, the obstacle are
   simulated, and the teacher plans with them). Without them the controller never meets an object and
@@ -93,6 +95,15 @@ def validation_sequences(sequences: Sequence[EgoSequence], n: int, seed: int) ->
     return pick
 
 
+def turned_copies(clips: list[MotionClip], k: int, seed: int) -> list[MotionClip]:
+    """``k`` more copies of every clip, each turned about the vertical by its own random yaw (uniform
+    over the circle, fixed by ``seed``). The paper's observation has world-frame terms (root velocity,
+    root position and rotation differences, the bodies' world rotations), so a controller trained on
+    clips that all start facing one way is tested at other headings on motion it has not seen."""
+    rng = np.random.default_rng(seed)
+    return [c.rotated(float(rng.uniform(-np.pi, np.pi))) for _ in range(k) for c in clips]
+
+
 def _speed_weights(refs, speed_weight: float) -> np.ndarray:
     """Start-frame probabilities ∝ 1 + ``speed_weight`` * horizontal root speed (m/s, clipped at 2)."""
     speed = np.linalg.norm(refs.qvel[refs.start_frames, :2], axis=1)
@@ -108,6 +119,7 @@ class DistillConfig:
     expert_decay_iterations: int = 20  # beta falls from 1 to 0 over these
     action_noise: float = 0.0  # std of Gaussian noise on the executed policy actions
     speed_weight: float = 4.0  # start frames drawn with probability ∝ 1 + this * root speed (m/s, ≤ 2)
+    heading_copies: int = 0  # more copies of each training clip, each at a random heading (turned_copies)
     buffer_size: int = 300_000
     batch_size: int = 512
     updates_per_iteration: int = 64
@@ -202,7 +214,8 @@ class Distiller:
             self.optimizer.load_state_dict(saved["optimizer"])
             self.iteration = int(saved["iteration"])
         self.rng = np.random.default_rng(cfg.seed + self.iteration)
-        self.env = VecImitationEnv(clips, cfg.n_envs, cfg.env, seed=cfg.seed + self.iteration)
+        self.env = VecImitationEnv(clips + turned_copies(clips, cfg.heading_copies, cfg.seed), cfg.n_envs, cfg.env,
+                                   seed=cfg.seed + self.iteration)
         self.env.refs.probabilities = _speed_weights(self.env.refs, cfg.speed_weight)
         self.scene_env = None
         if scenes and cfg.scene_envs > 0:
