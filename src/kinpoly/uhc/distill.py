@@ -8,7 +8,9 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
   environment executes the expert's action with probability ``beta`` (1 at the start, falling linearly to
   0 over ``expert_decay_iterations``) and the policy's mean action (plus ``action_noise``) otherwise;
   every visited state is labelled with the expert's action (DAgger: the states come more and more from
-  the learner's own mistakes, the labels always from the teacher).
+  the learner's own mistakes, the labels always from the teacher). ``action_noise`` widens those states:
+  without it a student that tracks its training clips to 8 mm never sees a stumble and cannot recover
+  from one on a held-out walk (0.1 took held-out locomotion from 61.7-74.5% to 89.4%: the README).
 - Start frames are drawn more often where the reference moves fast (``speed_weight``): locomotion is
   where a policy that mimics the teacher goes wrong (it leans on the residual force instead of the
   feet), and standing clips dominate the data.
