@@ -564,6 +564,11 @@ def test_clip_npz_round_trip_is_lossless(tmp_path):
     assert back.meta == {"style": "happy"} and back.name == "r"
 
 
+def test_unnamed_clip_npz_reads_with_its_file_name(tmp_path):
+    save_motion(MotionClip(random_qpos(np.random.default_rng(17), 4), fps=30.0), tmp_path / "walk_07.npz", fmt="clip")
+    assert load_motion(tmp_path / "walk_07.npz").name == "walk_07"  # rows of `uhc eval` need a name
+
+
 def test_save_motion_rejects_bad_targets(tmp_path):
     clip = MotionClip(random_qpos(np.random.default_rng(17), 2))
     with pytest.raises(KinpolyError):

@@ -87,7 +87,7 @@ def read_clip_npz(path: str | Path) -> MotionClip:
     except json.JSONDecodeError as exc:
         raise KinpolyError(f"'meta' is not valid JSON ({exc})", path) from None
     clip = MotionClip(data["qpos"], fps=float(data.get("fps", DEFAULT_FPS)),
-                      name=str(data.get("name", Path(path).stem)),
+                      name=str(data.get("name", "")) or Path(path).stem,  # unnamed: the file name
                       source_format=str(data.get("source_format", "kinpoly")),
                       source_path=str(path), meta=meta)  # errors name the file being read
     clip.source_path = str(data.get("source_path", path))
