@@ -10,7 +10,8 @@
 * end to end: collection + one PPO update (10 epochs of 2048-sample minibatches) on the same batch;
 * torch runs with ``--torch-threads`` (default: the physics threads, as ``kinpoly uhc train`` runs it:
   torch's default is every core, and physics and network alternate, never overlap);
-* evaluation of one clip (``uhc.evaluate.evaluate_clip``), in frames/s and as a multiple of real time.
+* evaluation of one clip (``uhc.evaluate.evaluate_clip``), in frames/s and as a multiple of real time, by
+  the torch modules and by the policy mean's numpy mirror (``uhc eval --fast``).
 
 The original release's ~25 samples/s per thread is printed beside them. Medians of ``--repeats``.
 Run: ``python benchmarks/uhc_throughput.py [--envs 64] [--steps 64] [--threads 2] [--repeats 3] [--workers W]
@@ -36,11 +37,13 @@ from kinpoly.rl.ppo import PPO
 from kinpoly.rl.rollout import collect
 from kinpoly.sim.batched import BatchedHumanoidSim
 from kinpoly.uhc.env import ACT_DIM, NU, EnvConfig, VecImitationEnv
-from kinpoly.uhc.evaluate import evaluate_clip
+from kinpoly.uhc.evaluate import evaluate_clip, load_policy
+from kinpoly.uhc.fast import controller_mean
 from kinpoly.uhc.train import PolicyConfig, build_networks
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 ORIGINAL_SAMPLES_PER_S_PER_THREAD = 25.0
+SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "uhc" / "uhc_mcp.pt"
 
 
 def _clip() -> MotionClip:
@@ -130,9 +133,13 @@ def main() -> int:
     end_to_end = samples / (samples / collect_rate + update_s)
     env.close()
 
-    t = time.perf_counter()
-    evaluate_clip(policy, clip)
-    eval_fps = clip.num_frames / (time.perf_counter() - t)
+    # the shipped controller tracks the walk (an untrained one falls, and a fallen humanoid's contacts
+    # make the physics slower); the same network either way
+    shipped = SHIPPED.is_file()
+    controller = load_policy(SHIPPED) if shipped else policy
+    eval_fps = _median_rate(lambda: evaluate_clip(controller, clip), clip.num_frames, args.repeats)
+    mean = controller_mean(controller)
+    fast_fps = _median_rate(lambda: evaluate_clip(mean, clip), clip.num_frames, args.repeats)
 
     out = {"envs": n, "steps": steps, "physics_threads": args.threads, "torch_threads": torch_threads,
            "raw_physics_samples_per_s": round(raw_rate, 1), "env_samples_per_s": round(env_rate, 1),
@@ -140,6 +147,8 @@ def main() -> int:
            "ppo_update_s": round(update_s, 2), "ppo_update_ms_per_sample": round(1000 * update_s / samples, 3),
            "end_to_end_samples_per_s": round(end_to_end, 1), "eval_frames_per_s": round(eval_fps, 1),
            "eval_x_real_time": round(eval_fps / clip.fps, 1),
+           "eval_controller": str(SHIPPED) if shipped else "untrained",
+           "eval_fast_frames_per_s": round(fast_fps, 1), "eval_fast_x_real_time": round(fast_fps / clip.fps, 1),
            "original_samples_per_s_per_thread": ORIGINAL_SAMPLES_PER_S_PER_THREAD, **ray_out}
     if not args.json:
         print(f"UHC throughput: {n} envs x {steps} steps, physics threads {args.threads}, torch threads "
@@ -147,7 +156,7 @@ def main() -> int:
               f"MCP policy (8 x (512, 256) primitives), medians of {args.repeats}")
         for key in ("raw_physics_samples_per_s", "env_samples_per_s", "env_to_raw_ratio", "collect_samples_per_s",
                     "ppo_update_ms_per_sample", "end_to_end_samples_per_s", "eval_frames_per_s",
-                    "eval_x_real_time", "original_samples_per_s_per_thread", *ray_out):
+                    "eval_x_real_time", "eval_controller", "eval_fast_frames_per_s", "eval_fast_x_real_time", "original_samples_per_s_per_thread", *ray_out):
             print(f"  {key:<36} {out[key]}")
     print(json.dumps(out))
     return 0

@@ -37,7 +37,7 @@ from kinpoly.rl.networks import GaussianPolicy, MCPMean, MLPMean, RunningNorm
 from kinpoly.scene.sequence import load_sequence
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc import fast as uf
-from kinpoly.uhc.evaluate import control, load_controller
+from kinpoly.uhc.evaluate import control, evaluate_clip, load_controller
 from kinpoly.uhc.expert import ComputedTorqueExpert
 from kinpoly.uhc.observation import OBS_DIM, observation
 
@@ -286,6 +286,20 @@ def test_estimate_of_the_demo_by_both_paths(demo, shipped):
     np.testing.assert_allclose(fast.kin_qpos[h], ref.kin_qpos[h], rtol=0, atol=1e-4)
     np.testing.assert_allclose(fast.object_pose[h], ref.object_pose[h], rtol=0, atol=1e-4)
     np.testing.assert_array_equal(fast.object_contact[h], ref.object_contact[h])
+
+
+def test_clip_evaluation_by_both_paths(demo, shipped):
+    """``evaluate_clip`` with the controller's numpy mean (``uhc eval --fast``) tracks the demo's
+    ground-truth motion, obstacle in the scene, as the torch modules do: the same motion within 1e-4 over
+    the first ``HORIZON`` frames, the same outcome and metrics close."""
+    controller = shipped[1]
+    clip, obj = demo.clip(), (demo.scene_object(),)
+    fast = evaluate_clip(uf.controller_mean(controller), clip, objects=obj)
+    ref = evaluate_clip(controller, clip, objects=obj)
+    np.testing.assert_allclose(fast.simulated.qpos[:HORIZON], ref.simulated.qpos[:HORIZON], rtol=0, atol=1e-4)
+    assert fast.success and ref.success
+    assert abs(fast.mpjpe_mm - ref.mpjpe_mm) < 0.2 * ref.mpjpe_mm
+    np.testing.assert_array_equal(fast.object_contact[obj[0].name][:HORIZON], ref.object_contact[obj[0].name][:HORIZON])
 
 
 def test_post_processing_mode_and_the_teacher_by_both_paths(demo):

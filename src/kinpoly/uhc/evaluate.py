@@ -23,7 +23,9 @@ from kinpoly.motion.clip import MotionClip
 from kinpoly.sim.replay import toe_positions
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc.env import NU, RESIDUAL_SCALE, reference_fk
+from kinpoly.rl.fast import GaussianMean
 from kinpoly.uhc.expert import ComputedTorqueExpert
+from kinpoly.uhc.fast import control as fast_control
 from kinpoly.uhc.observation import observation
 from kinpoly.training import float_state
 from kinpoly.uhc.train import build_networks, config_from_dict
@@ -113,10 +115,12 @@ def policy_control(policy, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarra
 def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = ()) -> ClipResult:
     """Run one clip through the controller in the simulator (see the module docstring), in a scene with
     ``objects`` (their positions and contacts with the humanoid are recorded per frame). ``policy`` is a
-    learned Gaussian policy (its mean acts) or the model-based ``ComputedTorqueExpert`` (its planning
-    scene is rebuilt with ``objects``)."""
+    learned Gaussian policy (its mean acts, by the torch modules), the numpy mirror of one
+    (``uhc.fast.controller_mean``: the same mean to float32 rounding, several times faster per frame) or
+    the model-based ``ComputedTorqueExpert`` (its planning scene is rebuilt with ``objects``)."""
     if isinstance(policy, ComputedTorqueExpert) and objects:
         policy = ComputedTorqueExpert(policy.config, objects)
+    numpy_mean = isinstance(policy, GaussianMean)
     sim = HumanoidSim(objects=objects)
     ref, ref_vel = clip.qpos, clip.qvel()
     sim.reset(ref[0], ref_vel[0])
@@ -127,11 +131,15 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     contact = [sim.contacts().objects] if names else []
     force = []
     failed = False
-    ref_fk = reference_fk(ref)
-    sim_fk = (ref_fk[0][:1], ref_fk[1][:1])  # the simulation starts in the reference pose
+    ref_pos, ref_quat = (x.numpy() for x in reference_fk(ref))
+    sim_fk = (ref_pos[0], ref_quat[0])  # the simulation starts in the reference pose
     for t in range(1, clip.num_frames):
-        pd, residual = control(policy, qpos, qvel, ref[t], 0.5 * (ref_vel[t - 1] + ref_vel[t]), sim_fk,
-                               (ref_fk[0][t:t + 1], ref_fk[1][t:t + 1]), sim.scene_qpos)
+        target_fk, target_vel = (ref_pos[t], ref_quat[t]), 0.5 * (ref_vel[t - 1] + ref_vel[t])
+        if numpy_mean:
+            pd, residual = fast_control(policy, qpos, qvel, ref[t], target_vel, sim_fk, target_fk)
+        else:
+            pd, residual = control(policy, qpos, qvel, ref[t], target_vel, *map(_batch_of_one, (sim_fk, target_fk)),
+                                   sim.scene_qpos)
         qpos, qvel = sim.step(pd, residual)
         force.append(float(np.linalg.norm(residual[:3])))
         if sim.diverged or not np.all(np.isfinite(qpos)):
@@ -141,8 +149,8 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
             contact += contact[-1:] * (clip.num_frames - t)
             break
         # MuJoCo's own kinematics of the new state (the same FK as ours, to 1e-15 m; tested)
-        sim_fk = (torch.as_tensor(sim.body_positions()[None]), torch.as_tensor(sim.body_quaternions()[None]))
-        if torch.linalg.norm(sim_fk[0][0] - ref_fk[0][t], dim=-1).mean() > FAIL_DEVIATION_M:
+        sim_fk = (sim.body_positions(), sim.body_quaternions())
+        if np.linalg.norm(sim_fk[0] - ref_pos[t], axis=-1).mean() > FAIL_DEVIATION_M:
             failed = True
         sim_qpos.append(qpos)
         if names:
@@ -159,6 +167,11 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
                       ref_fs_mm=foot_sliding_mm(toe_positions(clip)) if clip.num_frames >= 2 else float("nan"),
                       object_pos={n: np.array([p[i] for p in obj_pos]) for i, n in enumerate(names)},
                       object_contact={n: np.array([c[n] for c in contact]) for n in names})
+
+
+def _batch_of_one(fk: tuple[np.ndarray, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Body positions (24, 3) and quaternions (24, 4) as the torch path's batch of one."""
+    return torch.as_tensor(fk[0][None]), torch.as_tensor(fk[1][None])
 
 
 def heading_variants(clip: MotionClip, k: int) -> list[MotionClip]:
