@@ -156,7 +156,8 @@ def main() -> int:
               f"MCP policy (8 x (512, 256) primitives), medians of {args.repeats}")
         for key in ("raw_physics_samples_per_s", "env_samples_per_s", "env_to_raw_ratio", "collect_samples_per_s",
                     "ppo_update_ms_per_sample", "end_to_end_samples_per_s", "eval_frames_per_s",
-                    "eval_x_real_time", "eval_controller", "eval_fast_frames_per_s", "eval_fast_x_real_time", "original_samples_per_s_per_thread", *ray_out):
+                    "eval_x_real_time", "eval_controller", "eval_fast_frames_per_s", "eval_fast_x_real_time",
+                    "original_samples_per_s_per_thread", *ray_out):
             print(f"  {key:<36} {out[key]}")
     print(json.dumps(out))
     return 0

@@ -687,7 +687,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "is marginal, so K > 1 gives a steadier success rate")
     sp.add_argument("--fast", action="store_true",
                     help="a learned controller's mean by its numpy mirror (uhc.fast, as `estimate` runs it): the "
-                         "same to float32 rounding and several times faster; without it, the torch modules")
+                         "same to float32 rounding and about twice as fast; without it, the torch modules")
     sp.add_argument("--render", metavar="OUT.mp4", help="reference vs simulated video of the first clip")
 
     sp = add(sub, "estimate", cmd_estimate, "estimate the wearer's simulated motion from a head-camera trajectory")

@@ -20,10 +20,10 @@ from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.mjcf import SceneObject
 from kinpoly.metrics import accel_error_mm, foot_sliding_mm, mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
+from kinpoly.rl.fast import GaussianMean
 from kinpoly.sim.replay import toe_positions
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc.env import NU, RESIDUAL_SCALE, reference_fk
-from kinpoly.rl.fast import GaussianMean
 from kinpoly.uhc.expert import ComputedTorqueExpert
 from kinpoly.uhc.fast import control as fast_control
 from kinpoly.uhc.observation import observation
@@ -116,7 +116,8 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     """Run one clip through the controller in the simulator (see the module docstring), in a scene with
     ``objects`` (their positions and contacts with the humanoid are recorded per frame). ``policy`` is a
     learned Gaussian policy (its mean acts, by the torch modules), the numpy mirror of one
-    (``uhc.fast.controller_mean``: the same mean to float32 rounding, several times faster per frame) or
+    (``uhc.fast.controller_mean``: the same mean to float32 rounding, about twice as fast per clip:
+    ``benchmarks/uhc_throughput.py``) or
     the model-based ``ComputedTorqueExpert`` (its planning scene is rebuilt with ``objects``)."""
     if isinstance(policy, ComputedTorqueExpert) and objects:
         policy = ComputedTorqueExpert(policy.config, objects)
