@@ -25,10 +25,10 @@ import numpy as np
 import torch
 
 from kinpoly.evaluation import method_runner
+from kinpoly.geometry import rotations as rot
 from kinpoly.metrics import mpjpe_mm
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.sequence import load_sequence, sequence_files
-from kinpoly.sim.replay import geom_lowest_z
 from kinpoly.uhc.evaluate import evaluate_clip, load_controller
 from kinpoly.uhc.fast import controller_mean
 
@@ -38,14 +38,7 @@ SOURCES = {"kin_sl": ROOT / "checkpoints" / "kin" / "kin_sl.pt", "posereg": ROOT
 
 def _root_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Per-frame angle (degrees) between the root orientations of two qpos arrays (T, 76)."""
-    dot = np.abs(np.sum(a[:, 3:7] * b[:, 3:7], axis=-1)).clip(max=1.0)
-    return np.degrees(2.0 * np.arccos(dot))
-
-
-def _lowest_mm(qpos: np.ndarray) -> np.ndarray:
-    """Per frame, the lowest point of any body geom (mm)."""
-    pos, mats = MotionClip(qpos).body_transforms()
-    return geom_lowest_z(pos, mats).min(axis=1) * 1000.0
+    return np.degrees(rot.quat_angle_between(a[:, 3:7], b[:, 3:7]))
 
 
 def _summary(rows: list[dict]) -> dict:
@@ -74,7 +67,7 @@ def main() -> int:
             ref = MotionClip(qpos, fps=seq.fps)
             result = evaluate_clip(controller, ref, objects=() if obj is None else (obj,))
             sim = result.simulated.qpos
-            low = _lowest_mm(qpos)
+            low = ref.lowest_z() * 1000.0  # mm
             rows[name].append({"source_mpjpe_mm": mpjpe_mm(ref.joint_positions(), gt_joints),
                                "tracking_mpjpe_mm": result.mpjpe_mm,
                                "root_angle_deg": float(_root_angle_deg(sim, qpos).mean()),

@@ -177,8 +177,9 @@ def _batch_of_one(fk: tuple[np.ndarray, np.ndarray]) -> tuple[torch.Tensor, torc
 
 def heading_variants(clip: MotionClip, k: int) -> list[MotionClip]:
     """``clip`` turned about the world z axis by ``360 j / k`` degrees, j = 0..k-1 (the first one is the
-    clip itself); the others are named ``NAME@yawD``. The controller's observation is heading-invariant,
-    the simulation only to rounding, which decides clips near the failure edge."""
+    clip itself); the others are named ``NAME@yawD``. The paper's observation has world-frame terms
+    (root velocity, root position and rotation differences, the bodies' world rotations), so a
+    controller trained on clips that mostly face one way can fail the same motion at another heading."""
     if k < 1:
         raise KinpolyError(f"--headings must be at least 1, got {k}")
     out = [clip]
