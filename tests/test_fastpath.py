@@ -281,7 +281,9 @@ def test_estimate_of_the_demo_by_both_paths(demo, shipped):
     assert fast.num_frames == ref.num_frames == demo.num_frames >= 150
     h = slice(0, HORIZON)
     assert [t for t in fast.resets if t < HORIZON] == [t for t in ref.resets if t < HORIZON]
-    assert abs(len(fast.resets) - len(ref.resets)) <= 0.1 * len(ref.resets) + 1  # and as many after it
+    # No check after the horizon: there the two runs are different chaotic trajectories, and how far
+    # their reset counts differ depends on the CPU's float kernels (kin_sl.pt on the demo: within 10%
+    # on one machine, 43 against 59 resets on an AMD EPYC).
     np.testing.assert_allclose(fast.sim_qpos[h], ref.sim_qpos[h], rtol=0, atol=1e-4)
     np.testing.assert_allclose(fast.kin_qpos[h], ref.kin_qpos[h], rtol=0, atol=1e-4)
     np.testing.assert_allclose(fast.object_pose[h], ref.object_pose[h], rtol=0, atol=1e-4)
