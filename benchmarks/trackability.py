@@ -10,8 +10,9 @@ root's orientation error against the source (degrees), the simulated root's rota
 the ground truth turns ~2 per frame), the success rate, and the source's lowest body point per frame
 (10th and 90th percentile, mm: the ground truth's stays within a couple of cm of the floor).
 
-Run: ``python benchmarks/trackability.py [--data EGO_TEST] [--uhc CKPT] [--limit N] [--json]``
-(``--data``: a test split built from the shared data by ``kinpoly data synth``).
+Run: ``python benchmarks/trackability.py [--data EGO_TEST] [--uhc CKPT] [--sl NAME=CKPT ...] [--limit N]
+[--json]`` (``--data``: a test split built from the shared data by ``kinpoly data synth``; ``--sl``: more
+supervised kinematic policies as sources, e.g. a run folder).
 """
 
 from __future__ import annotations
@@ -51,12 +52,19 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a folder of egocentric test sequences (e.g. ego/test)")
     ap.add_argument("--uhc", default=str(ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"))
+    ap.add_argument("--sl", action="append", default=[], metavar="NAME=CKPT",
+                    help="one more source: a supervised kinematic policy (checkpoint or run folder)")
     ap.add_argument("--limit", type=int, default=None, help="at most this many sequences")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
     controller = controller_mean(load_controller(args.uhc))
     runners = {name: method_runner(name, path) for name, path in SOURCES.items()}
+    for item in args.sl:
+        name, _, path = item.partition("=")
+        if not path or name in runners or name == "ground_truth":
+            ap.error(f"--sl {item!r}: expected a new NAME=CKPT")
+        runners[name] = method_runner("kin_sl", path)
     seqs = [s for s in map(load_sequence, sequence_files(args.data)) if s.action in ("loco", "avoid")][:args.limit]
     rows: dict[str, list[dict]] = {"ground_truth": [], **{name: [] for name in runners}}
     for seq in seqs:

@@ -17,7 +17,8 @@ from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.kin.networks import NetworkConfig, build_policies
 from kinpoly.kin.supervised import (LOSS_TERMS, LossWeights, SequenceBank, SLConfig, SupervisedTrainer,
-                                    config_from_dict, estimate_sequence, fit_normalizers, load_policies, rollout,
+                                    config_from_dict, estimate_sequence, export_policies, fit_normalizers,
+                                    load_policies, rollout,
                                     rotation_error_sq, supervised_loss, window_loss)
 from kinpoly.scene.sequence import EgoSequence, load_sequence, save_sequence, sequence_files
 
@@ -64,7 +65,7 @@ def test_each_term_is_zero_at_the_truth_and_positive_when_its_quantity_is_off():
     true = w.qpos
     total, terms = supervised_loss(true, true, w.object_true, present)
     assert list(terms) == list(LOSS_TERMS) == ["root_rot", "root_pos", "object_rot", "object_pos", "joint_rot",
-                                                "joint_pos"]
+                                                "joint_pos", "foot_pos"]
     assert total.item() == pytest.approx(0.0, abs=1e-12)
     assert all(v.item() == pytest.approx(0.0, abs=1e-12) for v in terms.values())
 
@@ -80,14 +81,18 @@ def test_each_term_is_zero_at_the_truth_and_positive_when_its_quantity_is_off():
     assert shifted["root_pos"] == pytest.approx(0.01) and shifted["object_pos"] == pytest.approx(0.01)
     assert shifted["root_rot"] == shifted["joint_rot"] == shifted["object_rot"] == 0.0
     assert shifted["joint_pos"] == pytest.approx(0.0, abs=1e-12)  # root-relative
+    assert shifted["foot_pos"] == pytest.approx(4 * 0.01)  # world: four foot bodies 0.1 m off
     tilted = off(lambda q: turn_root(q, [0.1, 0.0, 0.0]))  # a tilt: the heading (object terms) stays
     assert tilted["root_rot"] > 0 and tilted["joint_pos"] > 0
     assert tilted["object_rot"] == pytest.approx(0.0, abs=1e-6) and tilted["root_pos"] == 0.0
     yawed = off(lambda q: turn_root(q, [0.0, 0.0, 0.2]))  # a turn: the object is seen elsewhere
     assert yawed["root_rot"] > 0 and yawed["object_rot"] > 0 and yawed["object_pos"] > 0
-    bent = off(lambda q: q[..., 7 + 3 * 2].add_(0.3))  # one knee hinge
+    bent = off(lambda q: q[..., 7 + 3 * 2].add_(0.3))  # one left-ankle hinge
     assert bent["joint_rot"] == pytest.approx(2 * (1 - np.cos(0.3)), rel=1e-9) and bent["joint_pos"] > 0
     assert bent["root_rot"] == bent["root_pos"] == bent["object_rot"] == bent["object_pos"] == 0.0
+    assert bent["foot_pos"] > 0  # the toe moved
+    arm = off(lambda q: q[..., 7 + 3 * 15].add_(0.3))  # the left elbow: the feet stay
+    assert arm["joint_pos"] > 0 and arm["foot_pos"] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_object_terms_count_only_frames_with_an_object_and_weights_apply():
@@ -102,6 +107,11 @@ def test_object_terms_count_only_frames_with_an_object_and_weights_apply():
     total, terms = supervised_loss(q, w.qpos, w.object_true, present,
                                    LossWeights(root_pos=2.0, object_pos=0.0, joint_pos=0.0))
     assert total.item() == pytest.approx(2.0 * terms["root_pos"].item())
+    assert terms["foot_pos"].item() > 0
+    total, terms = supervised_loss(q, w.qpos, w.object_true, present)  # by default the paper's six terms
+    assert total.item() == pytest.approx(sum(v.item() for k, v in terms.items() if k != "foot_pos"))
+    total_f, _ = supervised_loss(q, w.qpos, w.object_true, present, LossWeights(foot_pos=2.0))
+    assert total_f.item() == pytest.approx(total.item() + 2.0 * terms["foot_pos"].item())
     with pytest.raises(KinpolyError, match="same shape"):
         supervised_loss(q[:, :5], w.qpos, w.object_true, present)
     with pytest.raises(KinpolyError, match="object_pose must be"):
@@ -215,6 +225,24 @@ def test_checkpoint_and_resume_continue_from_the_same_step(tmp_path):
     assert SupervisedTrainer(data, run, resume=True, progress=False).train() == []  # nothing left to do
 
 
+def test_a_new_run_can_start_from_a_checkpoint(tmp_path):
+    data = _sequences()
+    first = SupervisedTrainer(data, tmp_path / "first", _tiny_config(4), progress=False)
+    first.train()
+    export = export_policies(tmp_path / "first", tmp_path / "first.pt")  # fp16, as shipped
+    other = replace(TINY, step_hidden=TINY.step_hidden + 8)  # the checkpoint's sizes win
+    for name, source in (("from_run", tmp_path / "first"), ("from_export", export)):
+        warm = SupervisedTrainer(data, tmp_path / name, replace(_tiny_config(6, init=str(source)), network=other),
+                                 progress=False)
+        assert warm.step == 0 and warm.config.network == TINY and warm.config.init == str(source)
+        atol = 0 if source == tmp_path / "first" else 1e-3
+        for a, b in zip(warm.step_policy.state_dict().values(), first.step_policy.state_dict().values()):
+            torch.testing.assert_close(a, b, rtol=0, atol=atol)
+        assert _eval_loss(warm) == pytest.approx(_eval_loss(first), rel=1e-2)
+        assert [h["step"] for h in warm.train()] == list(range(1, 7))
+        assert json.loads((tmp_path / name / "config.json").read_text())["init"] == str(source)
+
+
 def test_a_non_finite_gradient_skips_the_update(tmp_path):
     trainer = SupervisedTrainer(_sequences(), tmp_path / "run", _tiny_config(3), progress=False)
     before = {k: v.clone() for k, v in trainer.step_policy.state_dict().items()}
@@ -274,3 +302,12 @@ def test_cli_kin_train_then_resume(tmp_path, capsys):
     assert main(common + ["--resume", "--iterations", "2"]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["step"] == 2
     assert main(common) == 2  # the folder holds a run: refused without --resume
+    warm = ["kin", "train", "--data", str(tmp_path / "train"), "--run", str(tmp_path / "warm"), "--json",
+            "--init", str(tmp_path / "run"), "--iterations", "1", "--batch", "2", "--loss", "foot_pos=2.5"]
+    assert main(warm) == 0
+    assert json.loads((tmp_path / "warm" / "config.json").read_text())["loss"]["foot_pos"] == 2.5
+    bad = ["kin", "train", "--data", str(tmp_path / "train"), "--run", str(tmp_path / "bad"), "--json"]
+    assert main(bad + ["--loss", "feet=1"]) == 2 and "NAME=WEIGHT" in capsys.readouterr().err
+    assert main(bad + ["--loss", "foot_pos=x"]) == 2
+    assert main(bad + ["--init", str(tmp_path / "run"), "--small"]) == 2
+    assert not (tmp_path / "bad").exists()

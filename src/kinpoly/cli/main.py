@@ -191,11 +191,13 @@ def cmd_kin_train(args) -> None:
         return _kin_train_dyna(args)
     config = None
     if not args.resume:
+        if args.init and args.small:
+            raise KinpolyError("--small sizes a fresh network; a run with --init takes its sizes from that checkpoint")
         network = NetworkConfig()
         if args.small:
             network = replace(network, step_hidden=256, step_mlp=(256, 128), init_hidden=128, init_mlp=(128,))
         config = SLConfig(iterations=args.iterations or SLConfig().iterations, seed=args.seed, network=network,
-                          batch_size=args.batch)
+                          batch_size=args.batch, init=args.init, loss=_loss_weights(args.loss))
     trainer = SupervisedTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json)
     if args.resume and args.iterations:
         trainer.config.iterations = args.iterations
@@ -203,6 +205,22 @@ def cmd_kin_train(args) -> None:
     last = history[-1] if history else {}
     _print({"run": str(args.run), "sequences": len(trainer.bank), "step": trainer.step, "loss": last.get("loss"),
             "frames_per_s": last.get("frames_per_s")}, args.json)
+
+
+def _loss_weights(items: list[str] | None):
+    """``--loss NAME=W`` options as ``LossWeights`` (the others at their defaults)."""
+    from kinpoly.kin.supervised import LOSS_TERMS, LossWeights
+
+    weights = {}
+    for item in items or []:
+        name, _, value = item.partition("=")
+        try:
+            if name not in LOSS_TERMS:
+                raise ValueError(name)
+            weights[name] = float(value)
+        except ValueError:
+            raise KinpolyError(f"--loss {item!r}: expected NAME=WEIGHT with NAME one of {', '.join(LOSS_TERMS)}") from None
+    return LossWeights(**weights)
 
 
 def _kin_train_dyna(args) -> None:
@@ -214,7 +232,7 @@ def _kin_train_dyna(args) -> None:
             raise KinpolyError("--small sizes a fresh network; a dynamics-regulated run takes its sizes from --init")
         config = DynaConfig(iterations=args.iterations or DynaConfig().iterations, seed=args.seed, rl=not args.no_rl,
                             uhc=_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"),
-                            init=args.init, num_envs=args.envs, rollout_updates=args.rollout_updates,
+                            init=args.init, loss=_loss_weights(args.loss), num_envs=args.envs, rollout_updates=args.rollout_updates,
                             terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
                             validate_sequences=args.check_sequences)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json,
@@ -716,7 +734,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--resume", action="store_true", help="continue the run in --run")
     sp.add_argument("--iterations", type=int, default=None, help="total updates (default 20000 sl, 1000 dyna)")
     sp.add_argument("--uhc", default=None, help="dyna: controller checkpoint or 'expert' (default: the shipped one)")
-    sp.add_argument("--init", default=None, help="dyna: SL checkpoint to start from (Alg. 2's warm start)")
+    sp.add_argument("--init", default=None, help="a kinematic-policy checkpoint to start a new run from (its "
+                    "network sizes and weights; dyna: Alg. 2's warm start)")
+    sp.add_argument("--loss", action="append", metavar="NAME=W",
+                    help="weight of an L_SL term (repeatable; e.g. foot_pos=1, ours and 0 by default)")
     sp.add_argument("--no-rl", action="store_true", help="dyna: SL on the simulated states only (no PPO)")
     sp.add_argument("--envs", type=int, default=32, help="dyna: environments stepped together (per Ray actor)")
     sp.add_argument("--rollout-updates", type=int, default=0,

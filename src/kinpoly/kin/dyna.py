@@ -66,8 +66,8 @@ from kinpoly.humanoid.skeleton import NQ
 from kinpoly.kin.context import CONTEXT_DIM, DT, context, object_static
 from kinpoly.kin.integrate import t_finite, t_finite_inverse
 from kinpoly.kin.networks import NetworkConfig, StepPolicy, build_policies
-from kinpoly.kin.supervised import (DYNA_FORMAT, LossWeights, SequenceBank, fit_normalizers, load_checkpoint,
-                                    supervised_loss, window_loss)
+from kinpoly.kin.supervised import (DYNA_FORMAT, LossWeights, SequenceBank, checkpoint_file, fit_normalizers,
+                                    load_checkpoint, network_config, supervised_loss, window_loss)
 from kinpoly.motion.clip import forward_differences
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.rl.networks import MLP
@@ -561,9 +561,8 @@ class DynaTrainer:
             raise KinpolyError("no training sequences", data if isinstance(data, (str, Path)) else None)
         warm = None
         if saved is None and cfg.init:
-            warm = load_checkpoint(Path(cfg.init) / "checkpoint.pt" if Path(cfg.init).is_dir() else Path(cfg.init))
-            cfg.network = NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v
-                                           for k, v in warm["config"]["network"].items()})
+            warm = load_checkpoint(checkpoint_file(cfg.init))
+            cfg.network = network_config(warm)
         self.config = cfg
         torch.manual_seed(cfg.seed)
         self.init_policy, self.step_policy = build_policies(cfg.network)

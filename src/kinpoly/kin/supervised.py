@@ -34,7 +34,7 @@ from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics_matrices
 from kinpoly.humanoid.hinges import hinge_to_matrix
-from kinpoly.humanoid.skeleton import NQ, NUM_JOINTS
+from kinpoly.humanoid.skeleton import FOOT_BODIES, MUJOCO_NAMES, NQ, NUM_JOINTS
 from kinpoly.kin.context import DT, context, init_context, object_static, pose_in_frame
 from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
@@ -159,6 +159,17 @@ def joint_pos_loss(x: LossInputs) -> torch.Tensor:
     return (pred - true).square().sum((-1, -2))
 
 
+_FOOT_IDX = [MUJOCO_NAMES.index(n) for n in FOOT_BODIES]
+
+
+def foot_pos_loss(x: LossInputs) -> torch.Tensor:
+    """``|f~pos - f^pos|^2`` (N,): world positions of the ankles and toes, summed (m^2). Not a term of
+    the paper's L_SL (its weight is 0 by default): ours, so that the estimate's feet meet the floor
+    where the truth's do, instead of sinking or floating by centimetres, which the controller then
+    cannot track (``benchmarks/trackability.py``)."""
+    return (x.pred_jpos[:, _FOOT_IDX] - x.true_jpos[:, _FOOT_IDX]).square().sum((-1, -2))
+
+
 #: name -> (per-frame error of :class:`LossInputs` (N,), whether it only counts frames with an object)
 LOSS_TERMS: dict[str, tuple[Callable[[LossInputs], torch.Tensor], bool]] = {
     "root_rot": (root_rot_loss, False),
@@ -167,12 +178,14 @@ LOSS_TERMS: dict[str, tuple[Callable[[LossInputs], torch.Tensor], bool]] = {
     "object_pos": (object_pos_loss, True),
     "joint_rot": (joint_rot_loss, False),
     "joint_pos": (joint_pos_loss, False),
+    "foot_pos": (foot_pos_loss, False),
 }
 
 
 @dataclass
 class LossWeights:
-    """Weight of each ``L_SL`` term (the paper's equation weights them all 1)."""
+    """Weight of each ``L_SL`` term (the paper's equation weights its six terms 1; ``foot_pos`` is ours
+    and off by default)."""
 
     root_rot: float = 1.0
     root_pos: float = 1.0
@@ -180,6 +193,7 @@ class LossWeights:
     object_pos: float = 1.0
     joint_rot: float = 1.0
     joint_pos: float = 1.0
+    foot_pos: float = 0.0
 
 
 assert [f.name for f in fields(LossWeights)] == list(LOSS_TERMS)
@@ -366,6 +380,7 @@ class SLConfig:
     device: str = "cpu"
     network: NetworkConfig = field(default_factory=NetworkConfig)
     loss: LossWeights = field(default_factory=LossWeights)
+    init: str | None = None  # a kinematic-policy checkpoint whose networks (sizes, weights, normalizers) start the run
 
 
 def config_from_dict(d: dict) -> SLConfig:
@@ -401,23 +416,28 @@ def load_checkpoint(path: Path) -> dict:
     return saved
 
 
-def _network_config(saved: dict) -> NetworkConfig:
+def network_config(saved: dict) -> NetworkConfig:
+    """The network sizes a loaded checkpoint was trained with."""
     return NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved["config"]["network"].items()})
+
+
+def checkpoint_file(checkpoint: str | Path) -> Path:
+    """A checkpoint file, or a run folder's ``checkpoint.pt``."""
+    path = Path(checkpoint)
+    return path / "checkpoint.pt" if path.is_dir() else path
 
 
 def load_policies(checkpoint: str | Path) -> tuple[InitPolicy, StepPolicy, object]:
     """``pi_init``, ``pi_step`` (eval mode, on the CPU) and the training config (``SLConfig``, or
     ``kin.dyna.DynaConfig`` for a dynamics-regulated run) of a checkpoint or run folder."""
-    path = Path(checkpoint)
-    path = path / "checkpoint.pt" if path.is_dir() else path
-    saved = load_checkpoint(path)
+    saved = load_checkpoint(checkpoint_file(checkpoint))
     if saved["format"] == SL_FORMAT:
         cfg = config_from_dict(saved["config"])
     else:
         from kinpoly.kin.dyna import dyna_config_from_dict
 
         cfg = dyna_config_from_dict(saved["config"])
-    init_policy, step_policy = build_policies(_network_config(saved))
+    init_policy, step_policy = build_policies(network_config(saved))
     init_policy.load_state_dict(float_state(saved["init_policy"]))
     step_policy.load_state_dict(float_state(saved["step_policy"]))
     return init_policy.eval(), step_policy.eval(), cfg
@@ -427,9 +447,8 @@ def export_policies(checkpoint: str | Path, out: str | Path, **extra) -> Path:
     """The two networks of a training checkpoint (or run folder; SL or dynamics-regulated) as a small
     file: config, step, parameters in fp16 (normalizer statistics kept), no optimizer state, plus
     ``extra`` (e.g. the metrics it reached). ``load_policies`` reads it."""
-    path = Path(checkpoint)
-    saved = load_checkpoint(path / "checkpoint.pt" if path.is_dir() else path)
-    init_policy, step_policy = build_policies(_network_config(saved))
+    saved = load_checkpoint(checkpoint_file(checkpoint))
+    init_policy, step_policy = build_policies(network_config(saved))
     payload = {"format": saved["format"], "config": saved["config"], "step": saved["step"],
                "init_policy": half_parameters(saved["init_policy"], {k for k, _ in init_policy.named_parameters()}),
                "step_policy": half_parameters(saved["step_policy"], {k for k, _ in step_policy.named_parameters()}),
@@ -443,7 +462,9 @@ class SupervisedTrainer:
     """Alg. 1 on a folder (or list) of EgoSequences, with the run folder of the module docstring.
 
     ``resume=True`` reads the config from ``run_dir/checkpoint.pt`` (``config`` is then ignored);
-    a folder that already holds a checkpoint is refused otherwise.
+    a folder that already holds a checkpoint is refused otherwise. A new run with ``config.init`` starts
+    from that checkpoint's networks (SL or dynamics-regulated, or an export), whose sizes replace
+    ``config.network``; the optimizer starts afresh.
     """
 
     def __init__(self, data: str | Path | Sequence[EgoSequence], run_dir: str | Path,
@@ -462,17 +483,22 @@ class SupervisedTrainer:
         if self.bank.lengths.max() < cfg.window_min:
             raise KinpolyError(f"no training sequence has window_min = {cfg.window_min} frames "
                                f"(the longest has {self.bank.lengths.max()}); lower window_min")
+        warm = load_checkpoint(checkpoint_file(cfg.init)) if saved is None and cfg.init else None
+        if warm is not None:
+            cfg.network = network_config(warm)
         torch.manual_seed(cfg.seed)
         self.init_policy, self.step_policy = build_policies(cfg.network)
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0
-        if saved is not None:
-            self.init_policy.load_state_dict(saved["init_policy"])
-            self.step_policy.load_state_dict(saved["step_policy"])
-            self.rng.bit_generator.state = saved["rng_state"]
-            self.step = int(saved["step"])
+        source = saved or warm
+        if source is not None:
+            self.init_policy.load_state_dict(float_state(source["init_policy"]))
+            self.step_policy.load_state_dict(float_state(source["step_policy"]))
         else:
             fit_normalizers(self.init_policy, self.step_policy, self.bank)
+        if saved is not None:
+            self.rng.bit_generator.state = saved["rng_state"]
+            self.step = int(saved["step"])
         self.init_policy.to(cfg.device)
         self.step_policy.to(cfg.device)
         self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr)
