@@ -219,7 +219,8 @@ def _loss_weights(items: list[str] | None):
                 raise ValueError(name)
             weights[name] = float(value)
         except ValueError:
-            raise KinpolyError(f"--loss {item!r}: expected NAME=WEIGHT with NAME one of {', '.join(LOSS_TERMS)}") from None
+            raise KinpolyError(f"--loss {item!r}: expected NAME=WEIGHT with NAME one of "
+                               f"{', '.join(LOSS_TERMS)}") from None
     return LossWeights(**weights)
 
 
@@ -232,7 +233,8 @@ def _kin_train_dyna(args) -> None:
             raise KinpolyError("--small sizes a fresh network; a dynamics-regulated run takes its sizes from --init")
         config = DynaConfig(iterations=args.iterations or DynaConfig().iterations, seed=args.seed, rl=not args.no_rl,
                             uhc=_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"),
-                            init=args.init, loss=_loss_weights(args.loss), num_envs=args.envs, rollout_updates=args.rollout_updates,
+                            init=args.init, loss=_loss_weights(args.loss), num_envs=args.envs,
+                            rollout_updates=args.rollout_updates,
                             terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
                             validate_sequences=args.check_sequences)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json,

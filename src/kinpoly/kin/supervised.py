@@ -164,9 +164,9 @@ _FOOT_IDX = [MUJOCO_NAMES.index(n) for n in FOOT_BODIES]
 
 def foot_pos_loss(x: LossInputs) -> torch.Tensor:
     """``|f~pos - f^pos|^2`` (N,): world positions of the ankles and toes, summed (m^2). Not a term of
-    the paper's L_SL (its weight is 0 by default): ours, so that the estimate's feet meet the floor
-    where the truth's do, instead of sinking or floating by centimetres, which the controller then
-    cannot track (``benchmarks/trackability.py``)."""
+    the paper's L_SL (its weight is 0 by default): ours, aimed at estimates whose feet sink into or
+    float above the floor, which the controller tracks badly (``benchmarks/trackability.py``). At
+    weight 5 it brought the lowest point nearer the truth's but the estimate tracked worse (README)."""
     return (x.pred_jpos[:, _FOOT_IDX] - x.true_jpos[:, _FOOT_IDX]).square().sum((-1, -2))
 
 
