@@ -98,6 +98,8 @@ NV = 6 + 3 * NUM_JOINTS  # 75
 # Each body has three hinges (about its x, y and z axes); their nesting order is per body, see hinges.py.
 
 FOOT_BODIES: tuple[str, ...] = ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")
+#: their MuJoCo body indices (rows of FK joint arrays)
+FOOT_INDICES: list[int] = [MUJOCO_NAMES.index(n) for n in FOOT_BODIES]
 
 
 def smpl_to_mujoco(x: np.ndarray) -> np.ndarray:

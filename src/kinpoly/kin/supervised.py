@@ -34,7 +34,7 @@ from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics_matrices
 from kinpoly.humanoid.hinges import hinge_to_matrix
-from kinpoly.humanoid.skeleton import FOOT_BODIES, MUJOCO_NAMES, NQ, NUM_JOINTS
+from kinpoly.humanoid.skeleton import FOOT_INDICES, NQ, NUM_JOINTS
 from kinpoly.kin.context import DT, context, init_context, object_static, pose_in_frame
 from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
@@ -159,15 +159,12 @@ def joint_pos_loss(x: LossInputs) -> torch.Tensor:
     return (pred - true).square().sum((-1, -2))
 
 
-_FOOT_IDX = [MUJOCO_NAMES.index(n) for n in FOOT_BODIES]
-
-
 def foot_pos_loss(x: LossInputs) -> torch.Tensor:
     """``|f~pos - f^pos|^2`` (N,): world positions of the ankles and toes, summed (m^2). Not a term of
     the paper's L_SL (its weight is 0 by default): ours, aimed at estimates whose feet sink into or
     float above the floor, which the controller tracks badly (``benchmarks/trackability.py``). At
     weight 5 it brought the lowest point nearer the truth's but the estimate tracked worse (README)."""
-    return (x.pred_jpos[:, _FOOT_IDX] - x.true_jpos[:, _FOOT_IDX]).square().sum((-1, -2))
+    return (x.pred_jpos[:, FOOT_INDICES] - x.true_jpos[:, FOOT_INDICES]).square().sum((-1, -2))
 
 
 #: name -> (per-frame error of :class:`LossInputs` (N,), whether it only counts frames with an object)

@@ -16,12 +16,9 @@ from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics_np, geom_lowest_z
 from kinpoly.humanoid.hinges import hinge_to_quat, matrix_to_hinge, quat_to_hinge
-from kinpoly.humanoid.skeleton import FOOT_BODIES, MUJOCO_NAMES, MUJOCO_PARENTS, NQ, NUM_JOINTS
+from kinpoly.humanoid.skeleton import FOOT_INDICES, MUJOCO_PARENTS, NQ, NUM_JOINTS
 
 DEFAULT_FPS = 30.0
-_FOOT_IDX = [MUJOCO_NAMES.index(n) for n in FOOT_BODIES]
-
-
 def forward_differences(qpos: np.ndarray, dt: float) -> np.ndarray:
     """(T - 1, 75) velocities that move each pose of ``qpos`` (T, 76) to the next in ``dt``: root linear
     velocity (world), root angular velocity (in the root's frame, as MuJoCo's free joint), hinge rates."""
@@ -105,7 +102,7 @@ class MotionClip:
     def foot_lowest_z(self, frames: slice = slice(None)) -> np.ndarray:
         """(T,) lowest z over the ankle and toe geoms (of ``frames`` only, if given)."""
         pos, mats = forward_kinematics_np(self.qpos[frames])
-        return geom_lowest_z(pos, mats)[:, _FOOT_IDX].min(axis=1)
+        return geom_lowest_z(pos, mats)[:, FOOT_INDICES].min(axis=1)
 
     def lowest_z(self) -> np.ndarray:
         """(T,) lowest z over all geoms of the humanoid."""
