@@ -20,7 +20,7 @@ from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
 from kinpoly.scene.sequence import save_sequence
 
 torch.set_num_threads(1)
-ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "sequences", "per_sequence"}
+ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "sequences", "repeats", "per_repeat", "per_sequence"}
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +59,8 @@ def test_cli_eval_json_has_every_method_in_the_schema(setup, capsys):
         assert len(rows) == 2 and {r["action"] for r in rows} == {"sit", "loco"}
         assert entry["s_inter"] == np.mean([r["s_inter"] for r in rows])
         assert entry["mpjpe_mm"] == pytest.approx(np.mean([r["mpjpe_mm"] for r in rows]))
+        assert entry["repeats"] == 1 and {r["repeat"] for r in rows} == {0}
+        assert entry["per_repeat"] == {k: [entry[k]] for k in ROW_KEYS}
     for name in KINEMATIC:
         assert report["methods"][name]["resets_per_seq"] == 0.0
     # the kinematic policy alone and its post-processed run start from the same pi_init but differ
@@ -87,8 +89,42 @@ def test_clean_inputs_replace_the_noisy_camera_and_detections(setup, capsys):
     assert noisy["methods"]["kin_sl"]["e_root"] != clean_report["methods"]["kin_sl"]["e_root"]
 
 
+def test_repeats_run_simulated_methods_from_perturbed_starts(setup, capsys):
+    args = _args(setup, "sl_post,egopose,kin_sl") + ["--json"]
+    assert main(args) == 0 and main(args + ["--repeats", "3"]) == 0
+    once, thrice = (json.loads(line)["methods"] for line in capsys.readouterr().out.splitlines())
+    assert thrice["kin_sl"]["repeats"] == 1 and thrice["kin_sl"]["per_sequence"] == once["kin_sl"]["per_sequence"]
+    for name in ("sl_post", "egopose"):
+        entry = thrice[name]
+        assert entry["repeats"] == 3 and entry["sequences"] == 2 and len(entry["per_sequence"]) == 6
+        # repeat 0 is the unperturbed run; the row is the mean over every run
+        assert entry["per_sequence"][0] == once[name]["per_sequence"][0]
+        assert entry["per_repeat"]["mpjpe_mm"][0] == pytest.approx(once[name]["mpjpe_mm"])
+        assert entry["mpjpe_mm"] == pytest.approx(np.mean(entry["per_repeat"]["mpjpe_mm"]))
+        assert len(set(entry["per_repeat"]["mpjpe_mm"])) == 3  # the perturbed starts end elsewhere
+    assert main(_args(setup, "sl_post") + ["--repeats", "2"]) == 0
+    assert "over 2 repeats" in capsys.readouterr().out
+    assert main(_args(setup, "sl_post") + ["--repeats", "0"]) == 2
+    assert "--repeats must be at least 1" in capsys.readouterr().err
+    assert main(_args(setup, "sl_post") + ["--repeats", "2", "--start-jitter", "-1"]) == 2
+    assert "--start-jitter must be" in capsys.readouterr().err
+
+
+def test_start_perturbed_moves_the_root_position_and_joints_only():
+    from kinpoly.estimate import start_perturbed
+
+    q = make_sequence(2, seed=3).qpos[0]
+    assert start_perturbed(q, 0.0, 1) is q
+    a, b = start_perturbed(q, 1e-3, 1), start_perturbed(q, 1e-3, 2)
+    np.testing.assert_array_equal(a, start_perturbed(q, 1e-3, 1))  # deterministic per seed
+    assert not np.allclose(a, b)
+    np.testing.assert_array_equal(a[3:7], q[3:7])  # the root orientation is kept
+    assert 0 < np.abs(a - q).max() < 5e-3 and np.all(a[:3] != q[:3]) and np.all(a[7:] != q[7:])
+
+
 def test_markdown_table_shows_missing_values_as_dashes():
-    row = {k: None for k in ROW_KEYS} | {"per_action": {"loco": None}, "resets_per_seq": 0.0, "sequences": 0}
+    row = {k: None for k in ROW_KEYS} | {"per_action": {"loco": None}, "resets_per_seq": 0.0, "sequences": 0,
+                                          "repeats": 1}
     table = markdown_table({"methods": {"posereg": row}})
     assert "| PoseReg (kinematic) † | - | - |" in table
 

@@ -70,6 +70,8 @@ class EstimateConfig:
     failsafe_m: float = 0.5  # mean joint distance (m) between simulated and kinematic pose that resets
     fall_height: float = FALL_PELVIS_HEIGHT  # a simulated pelvis below this (m) is a fall: it resets too
     fast: bool = True  # per-frame calls by the numpy mirrors (kin.fast, uhc.fast); False: the torch modules
+    start_jitter: float = 0.0  # the simulated start perturbed: root position N(0, s) m per axis, joints N(0, s) rad
+    seed: int = 0  # of that perturbation
 
 
 @dataclass
@@ -272,11 +274,12 @@ class StreamingEstimator:
             # plan with the object
             self.controller = self._controller = ComputedTorqueExpert(self.controller.config, objects)
         self.sim = HumanoidSim(objects=objects)
-        self.sim.reset(q0)
+        q_start = start_perturbed(q0, self.config.start_jitter, self.config.seed)
+        self.sim.reset(q_start)
         self._path.start(self.sim)
         fast_step = self._step_mean
         self._hidden = self.step_policy.initial_hidden(1) if fast_step is None else fast_step.initial_hidden()
-        self._record(q0, q0)
+        self._record(q_start, q0)
 
     @torch.no_grad()
     def _step(self) -> None:
@@ -306,6 +309,20 @@ class StreamingEstimator:
             name = self.sim.layout.object_names[0]
             self.object_pose.append(np.concatenate([self.sim.object_positions()[0], self.sim.object_quaternions()[0]]))
             self.object_contact.append(self.sim.contacts().objects[name])
+
+
+def start_perturbed(qpos: np.ndarray, sigma: float, seed: int) -> np.ndarray:
+    """``qpos`` (76,) with N(0, ``sigma``) added to the root position (m, each axis) and to every joint
+    angle (rad); the root orientation is kept. ``sigma`` = 0 returns it unchanged. For measuring how much
+    a closed-loop result owes to chance: a 1e-3 perturbation is far below what any input resolves, yet
+    a chaotic simulation can end elsewhere from it (``evaluation.evaluate``'s repeats)."""
+    if sigma == 0:
+        return qpos
+    rng = np.random.default_rng(seed)
+    out = np.array(qpos, dtype=np.float64)
+    out[:3] += rng.normal(0.0, sigma, 3)
+    out[7:] += rng.normal(0.0, sigma, len(out) - 7)
+    return out
 
 
 def _scene_object(cls: str, pose: np.ndarray, size=None):

@@ -24,10 +24,19 @@ replay of their poses (``estimate.kinematic_result``: the object stays put, cont
 overlaps, so a push never succeeds), which the paper does not report (it prints "-"); the table marks
 them. A sequence that needed a fail-safe reset, or whose pelvis dropped below 0.3 m, fails S_inter.
 
+Repeats: the closed loop is chaotic (a 1e-7 change of a float kernel - another CPU - can turn a
+success into a fail-safe reset frames later), so a simulated row from one run carries chance. With
+``repeats`` = K every simulated method runs each sequence K times: repeat 0 as test time does, repeat r
+from its start pose perturbed by ``estimate.start_perturbed`` (``start_jitter``, 1 mm / 1 mrad by
+default, seed r). The row is then the mean over all K x N runs and ``per_repeat`` lists each repeat's
+own value, whose spread says how far one run of the row can be trusted. Kinematic methods are
+deterministic and run once.
+
 The report (:func:`evaluate`) is ``{"methods": {name: {"s_inter", "e_root", "mpjpe_mm", "e_acc",
-"fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "sequences", "per_sequence"}}}``
-(``per_sequence``: one row per sequence, ``{"sequence", "action", "s_inter", ..., "resets"}``); S_inter
-is a fraction (0..1) in the summary and a bool per sequence, positions in mm, E_acc in mm/frame^2.
+"fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "sequences", "repeats",
+"per_repeat": {key: [one value per repeat]}, "per_sequence"}}}`` (``per_sequence``: one row per
+sequence and repeat, ``{"sequence", "action", "repeat", "s_inter", ..., "resets"}``); S_inter is a
+fraction (0..1) in the summary and a bool per sequence, positions in mm, E_acc in mm/frame^2.
 """
 
 from __future__ import annotations
@@ -64,17 +73,22 @@ KINEMATIC = frozenset({"kin_sl", "posereg"})
 #: scalar entries of a method's report, in table order
 ROW_KEYS = ("s_inter", "e_root", "mpjpe_mm", "e_acc", "fs_mm", "pt_mm")
 
-Runner = Callable[[EgoSequence], EstimateResult]
+#: one method on one sequence: ``run(sequence, repeat)`` (repeat 0: unperturbed; see the module docstring)
+Runner = Callable[[EgoSequence, int], EstimateResult]
+#: default start perturbation (m and rad) of the repeats after the first
+START_JITTER = 1e-3
 #: where ``kinpoly eval`` takes each method's checkpoint from (for the error of a missing one)
 _FLAGS = {"kin_poly": "--checkpoint: a dynamics-regulated kinematic policy", "dyna_no_rl": "--dyna-no-rl",
           "sl_post": "--sl-checkpoint", "kin_sl": "--sl-checkpoint", "posereg": "--posereg", "egopose": "--egopose"}
 
 
-def method_runner(method: str, checkpoint: str | Path | None, controller=None) -> Runner:
-    """One method as ``sequence -> EstimateResult``, its weights loaded now (a missing or wrong file is
-    an error naming it). ``checkpoint``: a kinematic-policy checkpoint for ``kin_poly``, ``dyna_no_rl``,
-    ``sl_post`` and ``kin_sl``, a baseline file for ``posereg``/``egopose``; ``controller``: the loaded
-    controller (``uhc.evaluate.load_controller``) for the methods that simulate."""
+def method_runner(method: str, checkpoint: str | Path | None, controller=None,
+                  start_jitter: float = START_JITTER) -> Runner:
+    """One method as ``(sequence, repeat) -> EstimateResult``, its weights loaded now (a missing or wrong
+    file is an error naming it). ``checkpoint``: a kinematic-policy checkpoint for ``kin_poly``,
+    ``dyna_no_rl``, ``sl_post`` and ``kin_sl``, a baseline file for ``posereg``/``egopose``; ``controller``:
+    the loaded controller (``uhc.evaluate.load_controller``) for the methods that simulate; repeat r > 0
+    starts the simulation perturbed by ``start_jitter`` with seed r (kinematic methods ignore it)."""
     if method not in METHODS:
         raise KinpolyError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     if checkpoint is None:
@@ -85,12 +99,18 @@ def method_runner(method: str, checkpoint: str | Path | None, controller=None) -
         model, cfg = load_baseline(checkpoint)
         if cfg.method != method:
             raise KinpolyError(f"a {cfg.method} checkpoint was given for {method}", checkpoint)
-        return lambda seq: run_baseline(model, cfg, controller, **estimate_sequence_inputs(seq))
+        return lambda seq, repeat=0: run_baseline(model, cfg, controller, **estimate_sequence_inputs(seq),
+                                                  config=_repeat_config(EstimateConfig(), start_jitter, repeat))
     init, step, _ = load_policies(checkpoint)
     if method == "kin_sl":
-        return lambda seq: _kinematic(init, step, seq)
+        return lambda seq, repeat=0: _kinematic(init, step, seq)
     config = EstimateConfig(regulated=method != "sl_post")
-    return lambda seq: estimate(init, step, controller, **estimate_sequence_inputs(seq), config=config)
+    return lambda seq, repeat=0: estimate(init, step, controller, **estimate_sequence_inputs(seq),
+                                          config=_repeat_config(config, start_jitter, repeat))
+
+
+def _repeat_config(config: EstimateConfig, start_jitter: float, repeat: int) -> EstimateConfig:
+    return replace(config, start_jitter=start_jitter, seed=repeat) if repeat else config
 
 
 def _kinematic(init, step, seq: EgoSequence) -> EstimateResult:
@@ -114,12 +134,18 @@ def evaluation_files(data: str | Path, limit: int | None = None) -> list[Path]:
 
 
 def _report_row(rows: list[dict]) -> dict:
+    """The row of one method from its per-run metrics (each with its ``repeat``): means over every run,
+    and each repeat's own summary in ``per_repeat``."""
     s = summary(rows)
     out = {key: s[key] for key in ROW_KEYS}
     out["per_action"] = {action: entry["s_inter"] for action, entry in sorted(s["per_action"].items())}
     out["resets_per_seq"] = float(np.mean([r["resets"] for r in rows]))
-    out["sequences"] = len(rows)
-    out["per_sequence"] = [{"sequence": r["sequence"], "action": r["action"],
+    repeats = sorted({r["repeat"] for r in rows})
+    out["sequences"] = sum(r["repeat"] == 0 for r in rows)
+    out["repeats"] = len(repeats)
+    per = [summary([r for r in rows if r["repeat"] == k]) for k in repeats]
+    out["per_repeat"] = {key: [p[key] for p in per] for key in ROW_KEYS}
+    out["per_sequence"] = [{"sequence": r["sequence"], "action": r["action"], "repeat": r["repeat"],
                             **{key: r[key] for key in ROW_KEYS}, "resets": r["resets"]} for r in rows]
     return out
 
@@ -131,12 +157,15 @@ def clean_inputs(seq: EgoSequence) -> EgoSequence:
 
 
 def evaluate(data: str | Path, runners: Mapping[str, Runner], limit: int | None = None,
-             progress: bool = False, clean: bool = False) -> dict:
+             progress: bool = False, clean: bool = False, repeats: int = 1) -> dict:
     """Every method of ``runners`` (name -> :func:`method_runner`) on the test sequences of ``data``
-    (:func:`evaluation_files`); the report of the module docstring. ``clean``: every method reads
-    :func:`clean_inputs` instead of the noisy ones (for the noisy-vs-clean camera comparison)."""
+    (:func:`evaluation_files`), the simulated ones ``repeats`` times; the report of the module docstring.
+    ``clean``: every method reads :func:`clean_inputs` instead of the noisy ones (for the noisy-vs-clean
+    camera comparison)."""
     if not runners:
         raise KinpolyError("no methods to evaluate")
+    if repeats < 1:
+        raise KinpolyError(f"--repeats must be at least 1, got {repeats}")
     files = evaluation_files(data, limit)
     rows: dict[str, list[dict]] = {name: [] for name in runners}
     if progress:
@@ -148,7 +177,8 @@ def evaluate(data: str | Path, runners: Mapping[str, Runner], limit: int | None 
         if clean:
             seq = clean_inputs(seq)
         for name, run in runners.items():
-            rows[name].append(result_metrics(seq, run(seq)))
+            for repeat in range(1 if name in KINEMATIC else repeats):
+                rows[name].append({**result_metrics(seq, run(seq, repeat)), "repeat": repeat})
     return {"methods": {name: _report_row(r) for name, r in rows.items()}}
 
 
@@ -162,6 +192,9 @@ def markdown_table(report: dict) -> str:
     for name, row in report["methods"].items():
         label = METHODS.get(name, name) + (" †" if name in KINEMATIC else "")
         s_inter = "-" if row["s_inter"] is None else f"{100 * row['s_inter']:.1f}%"
+        if row["s_inter"] is not None and row["repeats"] > 1:
+            per = row["per_repeat"]["s_inter"]
+            s_inter += f" ({100 * min(per):.0f}-{100 * max(per):.0f}% over {row['repeats']} repeats)"
         per = ", ".join(f"{a} {100 * v:.0f}%" for a, v in row["per_action"].items() if v is not None)
         lines.append(f"| {label} | {s_inter} | {cell(row['e_root'], 3)} | {cell(row['mpjpe_mm'], 1)} | "
                      f"{cell(row['e_acc'], 2)} | {cell(row['fs_mm'], 2)} | {cell(row['pt_mm'], 2)} | "

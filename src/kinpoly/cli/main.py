@@ -344,7 +344,7 @@ def cmd_eval(args) -> None:
     """The paper's Table 1/2 over a folder of test sequences: one row per method, JSON or markdown."""
     import torch
 
-    from kinpoly.evaluation import KINEMATIC, evaluate, markdown_table, method_runner
+    from kinpoly.evaluation import KINEMATIC, START_JITTER, evaluate, markdown_table, method_runner
     from kinpoly.uhc.evaluate import load_controller
 
     torch.set_num_threads(1)  # the loops run one frame at a time, where one core is fastest
@@ -357,8 +357,12 @@ def cmd_eval(args) -> None:
     controller = None
     if any(m not in KINEMATIC for m in methods):
         controller = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
-    runners = {m: method_runner(m, checkpoints.get(m), controller) for m in methods}
-    report = evaluate(args.data, runners, limit=args.limit, progress=not args.json, clean=args.clean_inputs)
+    jitter = START_JITTER if args.start_jitter is None else args.start_jitter
+    if not (np.isfinite(jitter) and jitter >= 0):
+        raise KinpolyError(f"--start-jitter must be a finite number >= 0, got {jitter}")
+    runners = {m: method_runner(m, checkpoints.get(m), controller, jitter) for m in methods}
+    report = evaluate(args.data, runners, limit=args.limit, progress=not args.json, clean=args.clean_inputs,
+                      repeats=args.repeats)
     print(json.dumps(report) if args.json else markdown_table(report))
 
 
@@ -797,6 +801,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--egopose", help="egopose weights (default: the shipped checkpoints/baselines/egopose.pt)")
     sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_scene.pt)")
     sp.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most N run")
+    sp.add_argument("--repeats", type=int, default=1,
+                    help="runs of each simulated method per sequence, the later ones from a perturbed start; "
+                         "the row is their mean, per_repeat their spread (default 1)")
+    sp.add_argument("--start-jitter", type=float, default=None,
+                    help="the repeats' start perturbation: root position (m) and joint angles (rad) N(0, s) "
+                         "(default: evaluation.START_JITTER, 1e-3)")
     sp.add_argument("--clean-inputs", action="store_true",
                     help="feed the ground-truth camera and object instead of the noisy VIO/detector inputs")
 
