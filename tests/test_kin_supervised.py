@@ -65,7 +65,7 @@ def test_each_term_is_zero_at_the_truth_and_positive_when_its_quantity_is_off():
     true = w.qpos
     total, terms = supervised_loss(true, true, w.object_true, present)
     assert list(terms) == list(LOSS_TERMS) == ["root_rot", "root_pos", "object_rot", "object_pos", "joint_rot",
-                                                "joint_pos", "foot_pos"]
+                                                "joint_pos", "foot_pos", "foot_sink"]
     assert total.item() == pytest.approx(0.0, abs=1e-12)
     assert all(v.item() == pytest.approx(0.0, abs=1e-12) for v in terms.values())
 
@@ -82,6 +82,10 @@ def test_each_term_is_zero_at_the_truth_and_positive_when_its_quantity_is_off():
     assert shifted["root_rot"] == shifted["joint_rot"] == shifted["object_rot"] == 0.0
     assert shifted["joint_pos"] == pytest.approx(0.0, abs=1e-12)  # root-relative
     assert shifted["foot_pos"] == pytest.approx(4 * 0.01)  # world: four foot bodies 0.1 m off
+    assert shifted["foot_sink"] == 0.0  # sideways is not down
+    sunk, lifted = off(lambda q: q[..., 2].sub_(0.05)), off(lambda q: q[..., 2].add_(0.05))
+    assert sunk["foot_sink"] == pytest.approx(4 * 0.0025) and sunk["foot_pos"] == pytest.approx(4 * 0.0025)
+    assert lifted["foot_sink"] == 0.0 and lifted["foot_pos"] == pytest.approx(4 * 0.0025)  # one-sided
     tilted = off(lambda q: turn_root(q, [0.1, 0.0, 0.0]))  # a tilt: the heading (object terms) stays
     assert tilted["root_rot"] > 0 and tilted["joint_pos"] > 0
     assert tilted["object_rot"] == pytest.approx(0.0, abs=1e-6) and tilted["root_pos"] == 0.0
@@ -109,7 +113,7 @@ def test_object_terms_count_only_frames_with_an_object_and_weights_apply():
     assert total.item() == pytest.approx(2.0 * terms["root_pos"].item())
     assert terms["foot_pos"].item() > 0
     total, terms = supervised_loss(q, w.qpos, w.object_true, present)  # by default the paper's six terms
-    assert total.item() == pytest.approx(sum(v.item() for k, v in terms.items() if k != "foot_pos"))
+    assert total.item() == pytest.approx(sum(v.item() for k, v in terms.items() if not k.startswith("foot")))
     total_f, _ = supervised_loss(q, w.qpos, w.object_true, present, LossWeights(foot_pos=2.0))
     assert total_f.item() == pytest.approx(total.item() + 2.0 * terms["foot_pos"].item())
     with pytest.raises(KinpolyError, match="same shape"):

@@ -167,6 +167,14 @@ def foot_pos_loss(x: LossInputs) -> torch.Tensor:
     return (x.pred_jpos[:, FOOT_INDICES] - x.true_jpos[:, FOOT_INDICES]).square().sum((-1, -2))
 
 
+def foot_sink_loss(x: LossInputs) -> torch.Tensor:
+    """``sum max(0, f^z - f~z)^2`` (N,): how far the ankles and toes are *below* the truth's (m^2); a
+    foot above them costs nothing. Ours, off by default: the one-sided variant of :func:`foot_pos_loss`,
+    since an estimate whose feet float tracked better than one whose feet sink (README)."""
+    sink = x.true_jpos[:, FOOT_INDICES, 2] - x.pred_jpos[:, FOOT_INDICES, 2]
+    return sink.clamp_min(0.0).square().sum(-1)
+
+
 #: name -> (per-frame error of :class:`LossInputs` (N,), whether it only counts frames with an object)
 LOSS_TERMS: dict[str, tuple[Callable[[LossInputs], torch.Tensor], bool]] = {
     "root_rot": (root_rot_loss, False),
@@ -176,13 +184,14 @@ LOSS_TERMS: dict[str, tuple[Callable[[LossInputs], torch.Tensor], bool]] = {
     "joint_rot": (joint_rot_loss, False),
     "joint_pos": (joint_pos_loss, False),
     "foot_pos": (foot_pos_loss, False),
+    "foot_sink": (foot_sink_loss, False),
 }
 
 
 @dataclass
 class LossWeights:
-    """Weight of each ``L_SL`` term (the paper's equation weights its six terms 1; ``foot_pos`` is ours
-    and off by default)."""
+    """Weight of each ``L_SL`` term (the paper's equation weights its six terms 1; ``foot_pos`` and
+    ``foot_sink`` are ours and off by default)."""
 
     root_rot: float = 1.0
     root_pos: float = 1.0
@@ -191,6 +200,7 @@ class LossWeights:
     joint_rot: float = 1.0
     joint_pos: float = 1.0
     foot_pos: float = 0.0
+    foot_sink: float = 0.0
 
 
 assert [f.name for f in fields(LossWeights)] == list(LOSS_TERMS)
