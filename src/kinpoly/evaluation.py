@@ -193,8 +193,8 @@ def markdown_table(report: dict) -> str:
         label = METHODS.get(name, name) + (" †" if name in KINEMATIC else "")
         s_inter = "-" if row["s_inter"] is None else f"{100 * row['s_inter']:.1f}%"
         if row["s_inter"] is not None and row["repeats"] > 1:
-            per = row["per_repeat"]["s_inter"]
-            s_inter += f" ({100 * min(per):.0f}-{100 * max(per):.0f}% over {row['repeats']} repeats)"
+            runs = row["per_repeat"]["s_inter"]
+            s_inter += f" ({100 * min(runs):.0f}-{100 * max(runs):.0f}% over {row['repeats']} repeats)"
         per = ", ".join(f"{a} {100 * v:.0f}%" for a, v in row["per_action"].items() if v is not None)
         lines.append(f"| {label} | {s_inter} | {cell(row['e_root'], 3)} | {cell(row['mpjpe_mm'], 1)} | "
                      f"{cell(row['e_acc'], 2)} | {cell(row['fs_mm'], 2)} | {cell(row['pt_mm'], 2)} | "
