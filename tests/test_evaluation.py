@@ -75,6 +75,17 @@ def test_cli_eval_prints_a_markdown_table_with_a_limit(setup, capsys):
     assert "kinematic replay" in out and "| 1 |" in out
 
 
+def test_json_output_drops_the_progress_bar_unless_asked(setup, capsys):
+    args = _args(setup, "kin_sl") + ["--limit", "1", "--json"]
+    assert main(args) == 0
+    quiet = capsys.readouterr()
+    assert "seq" not in quiet.err
+    assert main(args + ["--progress"]) == 0
+    shown = capsys.readouterr()
+    assert "eval" in shown.err and "1/1" in shown.err  # the bar on stderr ...
+    assert json.loads(shown.out) == json.loads(quiet.out)  # ... and stdout still one JSON object
+
+
 def test_clean_inputs_replace_the_noisy_camera_and_detections(setup, capsys):
     from kinpoly.evaluation import clean_inputs
 

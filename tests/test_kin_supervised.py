@@ -247,6 +247,49 @@ def test_a_new_run_can_start_from_a_checkpoint(tmp_path):
         assert json.loads((tmp_path / name / "config.json").read_text())["init"] == str(source)
 
 
+def test_the_closed_loop_check_picks_best_pt_and_survives_a_resume(tmp_path):
+    run = tmp_path / "run"
+    cfg = _tiny_config(4, validate_every=2, validate_sequences=1, uhc="expert")
+    trainer = SupervisedTrainer(_sequences(), run, cfg, progress=False)
+    history = trainer.train()
+    checked = [r for r in history if "val_s_inter" in r]
+    assert [r["step"] for r in checked] == [2, 4]
+    for row in checked:
+        assert row["val_resets"] >= 0 and row["val_mpjpe_mm"] > 0 and 0 <= row["val_s_inter"] <= 1
+    assert trainer.init_policy.training and trainer.step_policy.training  # the check leaves the modes alone
+    from kinpoly.kin.check import closed_loop_check
+
+    args = (trainer.init_policy, trainer.step_policy, trainer.controller, trainer.validation, 0.5, cfg.fall_height)
+    post, regulated = closed_loop_check(*args, regulated=False), closed_loop_check(*args, regulated=True)
+    assert post["val_mpjpe_mm"] != regulated["val_mpjpe_mm"]
+    assert trainer.validate() == post  # an SL policy is checked in the sl_post loop
+    keys = [(-r["val_s_inter"], r["val_mpjpe_mm"]) for r in checked]
+    picked = checked[keys.index(min(keys))]
+    assert trainer.best["iteration"] == picked["step"] and trainer.best["val_mpjpe_mm"] == picked["val_mpjpe_mm"]
+    best = torch.load(run / "best.pt", weights_only=False)
+    assert best["step"] == picked["step"] and best["best"] == trainer.best
+    load_policies(run / "best.pt")
+    resumed = SupervisedTrainer(_sequences(), run, resume=True, progress=False)
+    assert resumed.best == trainer.best and len(resumed.validation) == 1
+
+
+def test_the_check_prefers_s_inter_then_mpjpe():
+    from kinpoly.kin.check import check_sequences, improved_best
+
+    first = improved_best(None, {"val_s_inter": 0.5, "val_mpjpe_mm": 100.0, "val_resets": 1.0}, 10)
+    assert first["iteration"] == 10 and first["key"] == [-0.5, 100.0]
+    assert improved_best(first, {"val_s_inter": 0.5, "val_mpjpe_mm": 120.0, "val_resets": 0.0}, 20) is None
+    assert improved_best(first, {"val_s_inter": 0.5, "val_mpjpe_mm": 100.0, "val_resets": 0.0}, 20) is None
+    assert improved_best(first, {"val_s_inter": 0.5, "val_mpjpe_mm": 90.0, "val_resets": 2.0}, 20)["iteration"] == 20
+    assert improved_best(first, {"val_s_inter": 0.75, "val_mpjpe_mm": 300.0, "val_resets": 2.0}, 30) is not None
+    actions = ["sit", "sit", "sit", "step", "step", "loco"]
+    seqs = [replace(make_sequence(4, seed=i, with_object=False), name=f"{a}{i}", action=a)
+            for i, a in enumerate(actions)]
+    # round-robin over the actions (in the order of the sequences' sorted names), each in name order
+    assert [s.name for s in check_sequences(seqs, 4)] == ["loco5", "sit0", "step3", "sit1"]
+    assert len(check_sequences(seqs, 10)) == 6
+
+
 def test_a_non_finite_gradient_skips_the_update(tmp_path):
     trainer = SupervisedTrainer(_sequences(), tmp_path / "run", _tiny_config(3), progress=False)
     before = {k: v.clone() for k, v in trainer.step_policy.state_dict().items()}
@@ -315,3 +358,9 @@ def test_cli_kin_train_then_resume(tmp_path, capsys):
     assert main(bad + ["--loss", "foot_pos=x"]) == 2
     assert main(bad + ["--init", str(tmp_path / "run"), "--small"]) == 2
     assert not (tmp_path / "bad").exists()
+    checked = ["kin", "train", "--data", str(tmp_path / "train"), "--run", str(tmp_path / "checked"), "--json",
+               "--iterations", "1", "--small", "--batch", "2", "--check-every", "1", "--check-sequences", "1",
+               "--uhc", "expert"]
+    assert main(checked) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["best"]["iteration"] == 1
+    assert (tmp_path / "checked" / "best.pt").is_file()

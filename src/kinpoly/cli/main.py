@@ -1,6 +1,7 @@
 """The ``kinpoly`` command: one subcommand per user task, thin over the library layers.
 
-Every subcommand prints human-readable text, or one JSON object with ``--json``. A user error (bad file,
+Every subcommand prints human-readable text, or one JSON object with ``--json`` (long ones then drop
+their progress bar unless ``--progress`` keeps it, on stderr). A user error (bad file,
 wrong shape, unknown skeleton, ...) prints ``error: <file>: <problem>`` without a traceback and exits 2.
 """
 
@@ -64,7 +65,7 @@ def cmd_motion_convert(args) -> None:
 def cmd_motion_index(args) -> None:
     from kinpoly.motion.library import MotionLibrary
 
-    lib = MotionLibrary(args.dir, cache_dir=args.cache, fps=args.fps).index(progress=not args.json)
+    lib = MotionLibrary(args.dir, cache_dir=args.cache, fps=args.fps).index(progress=_progress(args))
     result = lib.summary()
     if args.split_by:
         test_values = args.test.split(",") if args.test else None
@@ -104,7 +105,7 @@ def _train_split(args) -> tuple[list, list]:
     """The train clips (loaded) and the test entries of ``--data`` split as ``--split-by``/``--test`` say."""
     from kinpoly.motion.library import MotionLibrary
 
-    lib = MotionLibrary(args.data, cache_dir=args.cache).index(progress=not args.json)
+    lib = MotionLibrary(args.data, cache_dir=args.cache).index(progress=_progress(args))
     train, test = lib.split(args.split_by, args.test.split(",") if args.test else None, args.test_fraction)
     return [lib.load(e.path) for e in train], test
 
@@ -124,7 +125,7 @@ def cmd_uhc_train(args) -> None:
                          ppo=replace(config.ppo, batch_size=args.batch))
     if args.init:
         config = None  # the weights' own config (their network shapes)
-    trainer = Trainer(clips, args.run, config, resume=args.resume, progress=not args.json, workers=args.workers,
+    trainer = Trainer(clips, args.run, config, resume=args.resume, progress=_progress(args), workers=args.workers,
                       ray_address=args.ray_address, init=args.init)
     if (args.resume or args.init) and args.iterations:
         trainer.config.iterations = args.iterations  # a resumed run may be given a new total
@@ -161,7 +162,7 @@ def cmd_uhc_distill(args) -> None:
         if args.heading_copies is not None:
             config = replace(config, heading_copies=args.heading_copies)
         config = replace(config, env=replace(config.env, nthread=args.threads))
-    distiller = Distiller(clips, args.run, config, resume=args.resume, progress=not args.json, scenes=scenes,
+    distiller = Distiller(clips, args.run, config, resume=args.resume, progress=_progress(args), scenes=scenes,
                           init=args.init)
     if args.resume and args.iterations:
         distiller.config.iterations = args.iterations
@@ -197,14 +198,17 @@ def cmd_kin_train(args) -> None:
         if args.small:
             network = replace(network, step_hidden=256, step_mlp=(256, 128), init_hidden=128, init_mlp=(128,))
         config = SLConfig(iterations=args.iterations or SLConfig().iterations, seed=args.seed, network=network,
-                          batch_size=args.batch, init=args.init, loss=_loss_weights(args.loss))
-    trainer = SupervisedTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json)
+                          batch_size=args.batch, init=args.init, loss=_loss_weights(args.loss),
+                          validate_every=args.check_every or 0, validate_sequences=args.check_sequences)
+        if config.validate_every:
+            config.uhc = _shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`")
+    trainer = SupervisedTrainer(args.data, args.run, config, resume=args.resume, progress=_progress(args))
     if args.resume and args.iterations:
         trainer.config.iterations = args.iterations
     history = trainer.train(max_minutes=args.minutes)
     last = history[-1] if history else {}
     _print({"run": str(args.run), "sequences": len(trainer.bank), "step": trainer.step, "loss": last.get("loss"),
-            "frames_per_s": last.get("frames_per_s")}, args.json)
+            "frames_per_s": last.get("frames_per_s"), "best": trainer.best}, args.json)
 
 
 def _loss_weights(items: list[str] | None):
@@ -236,8 +240,9 @@ def _kin_train_dyna(args) -> None:
                             init=args.init, loss=_loss_weights(args.loss), num_envs=args.envs,
                             rollout_updates=args.rollout_updates,
                             terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
-                            validate_sequences=args.check_sequences)
-    trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json,
+                            validate_sequences=args.check_sequences,
+                            validate_every=DynaConfig().validate_every if args.check_every is None else args.check_every)
+    trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=_progress(args),
                           workers=args.workers, ray_address=args.ray_address)
     if args.resume and args.iterations:
         trainer.config.iterations = args.iterations
@@ -298,7 +303,7 @@ def cmd_uhc_eval(args) -> None:
     results = [evaluate_clip(policy, clip) for f in files for clip in heading_variants(load_motion(f), args.headings)]
     summary = {**summarize(results), "headings": args.headings}
     if args.render:
-        render_mp4([load_motion(files[0]), results[0].simulated], args.render, progress=not args.json)
+        render_mp4([load_motion(files[0]), results[0].simulated], args.render, progress=_progress(args))
         summary["video"] = str(args.render)
     if args.json:
         print(json.dumps({**summary, "per_clip": [r.row() for r in results]}))
@@ -321,7 +326,7 @@ def cmd_baselines_train(args) -> None:
         hidden, mlp = (128, (128,)) if args.small else (256, (256, 128))
         config = BaselineConfig(method=args.method, hidden=args.hidden or hidden, mlp=mlp, seed=args.seed,
                                 batch_size=args.batch, iterations=args.iterations or BaselineConfig().iterations)
-    trainer = BaselineTrainer(args.data, args.run, config, resume=args.resume, progress=not args.json)
+    trainer = BaselineTrainer(args.data, args.run, config, resume=args.resume, progress=_progress(args))
     if args.resume and args.method != trainer.config.method:
         raise KinpolyError(f"the run is a {trainer.config.method} run, not {args.method}", args.run)
     if args.resume and args.iterations:
@@ -361,7 +366,7 @@ def cmd_eval(args) -> None:
     if not (np.isfinite(jitter) and jitter >= 0):
         raise KinpolyError(f"--start-jitter must be a finite number >= 0, got {jitter}")
     runners = {m: method_runner(m, checkpoints.get(m), controller, jitter) for m in methods}
-    report = evaluate(args.data, runners, limit=args.limit, progress=not args.json, clean=args.clean_inputs,
+    report = evaluate(args.data, runners, limit=args.limit, progress=_progress(args), clean=args.clean_inputs,
                       repeats=args.repeats)
     print(json.dumps(report) if args.json else markdown_table(report))
 
@@ -382,7 +387,7 @@ def cmd_data_synth(args) -> None:
     actions = tuple(args.actions.split(",")) if args.actions else ACTIONS
     cfg = SynthConfig(per_action=args.per_action, seed=args.seed, actions=actions, clean=args.clean,
                       test_styles=tuple(args.test_styles.split(",")))
-    index = build_dataset(args.source, args.out, cfg, overwrite=args.overwrite, progress=not args.json)
+    index = build_dataset(args.source, args.out, cfg, overwrite=args.overwrite, progress=_progress(args))
     counts = {}
     for row in index["rows"]:
         key = f"{row['action']}/{row['split']}"
@@ -426,7 +431,7 @@ def cmd_data_validate(args) -> None:
                            "`kinpoly uhc train`); without a controller the physics check cannot run")
     from kinpoly.uhc.validate import validate_dataset
 
-    result = validate_dataset(args.dir, checkpoint, progress=not args.json)
+    result = validate_dataset(args.dir, checkpoint, progress=_progress(args))
     if args.json:
         print(json.dumps(result))
         return
@@ -453,7 +458,7 @@ def cmd_render(args) -> None:
             clips.append(load_motion(path))
     extra = [_parse_object(spec, i) for i, spec in enumerate(args.object or ())]
     out = render_mp4(clips, args.output, width=args.width, height=args.height, egocentric=args.egocentric,
-                     progress=not args.json, objects=tuple(objects + extra),
+                     progress=_progress(args), objects=tuple(objects + extra),
                      object_poses=tuple(object_poses + [None] * len(extra)))
     _print({"output": str(out), "frames": max(c.num_frames for c in clips)}, args.json)
 
@@ -498,6 +503,11 @@ SHIPPED_KIN_SL = SHIPPED_KIN.with_name("kin_sl.pt")
 SHIPPED_BASELINES = SHIPPED_UHC.parents[1] / "baselines"
 
 
+def _progress(args) -> bool:
+    """Whether to show a progress bar (on stderr): always for text output, with ``--json`` on request."""
+    return args.progress or not args.json
+
+
 def _shipped(path: str | None, shipped: Path, what: str, train_hint: str) -> str:
     if path:
         return path
@@ -524,7 +534,7 @@ def _render_estimate(clips: list, result, out, args) -> None:
     from kinpoly.viz.render import render_mp4
 
     obj = result.scene_object()
-    render_mp4(clips, out, width=args.width, height=args.height, progress=not args.json,
+    render_mp4(clips, out, width=args.width, height=args.height, progress=_progress(args),
                objects=() if obj is None else (obj,),
                object_poses=() if obj is None else (_moving(result.object_pose),))
 
@@ -602,6 +612,8 @@ def build_parser() -> argparse.ArgumentParser:
     def add(parent, name, func, help_):
         sp = parent.add_parser(name, help=help_, description=help_)
         sp.add_argument("--json", action="store_true", help="print one JSON object")
+        sp.add_argument("--progress", action="store_true",
+                        help="keep the progress bar (on stderr) with --json; it is off there by default")
         sp.set_defaults(func=func)
         return sp
 
@@ -739,7 +751,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="sl: supervised (Alg. 1); dyna: dynamics-regulated with the controller in the loop (Alg. 2)")
     sp.add_argument("--resume", action="store_true", help="continue the run in --run")
     sp.add_argument("--iterations", type=int, default=None, help="total updates (default 20000 sl, 1000 dyna)")
-    sp.add_argument("--uhc", default=None, help="dyna: controller checkpoint or 'expert' (default: the shipped one)")
+    sp.add_argument("--uhc", default=None, help="dyna, and the sl check: controller checkpoint or 'expert' (default: the shipped one)")
     sp.add_argument("--init", default=None, help="a kinematic-policy checkpoint to start a new run from (its "
                     "network sizes and weights; dyna: Alg. 2's warm start)")
     sp.add_argument("--loss", action="append", metavar="NAME=W",
@@ -751,8 +763,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--sl-epochs", type=int, default=10, help="dyna: SL passes over each collected batch")
     sp.add_argument("--terminate-gt", type=float, default=0.5,
                     help="dyna: mean joint distance (m) from the ground truth that ends an episode")
-    sp.add_argument("--check-sequences", type=int, default=16,
-                    help="dyna: training sequences of the closed-loop check that picks best.pt")
+    sp.add_argument("--check-every", type=int, default=None,
+                    help="updates between closed-loop checks on training sequences that pick best.pt (the "
+                    "controller tracks the policy's estimate; default: 20 dyna, never sl; 0: never)")
+    sp.add_argument("--check-sequences", type=int, default=16, help="training sequences of that check")
     sp.add_argument("--workers", type=int, default=None, help="dyna: Ray rollout actors (default 0: in this process)")
     sp.add_argument("--ray-address", default=None, help="dyna: Ray cluster for the actors (default: a local Ray)")
     sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")

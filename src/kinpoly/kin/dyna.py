@@ -63,6 +63,7 @@ from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.humanoid.skeleton import NQ
+from kinpoly.kin.check import check_sequences, closed_loop_check, improved_best
 from kinpoly.kin.context import CONTEXT_DIM, DT, context, object_static
 from kinpoly.kin.integrate import t_finite, t_finite_inverse
 from kinpoly.kin.networks import NetworkConfig, StepPolicy, build_policies
@@ -520,20 +521,6 @@ def _load_dyna(path: Path) -> dict:
     return saved
 
 
-def _validation_sequences(seqs: Sequence[EgoSequence], n: int) -> list[EgoSequence]:
-    """``n`` training sequences spread over actions: round-robin over the actions in name order."""
-    by_action: dict[str, list[EgoSequence]] = {}
-    for s in sorted(seqs, key=lambda s: s.name):
-        by_action.setdefault(s.action, []).append(s)
-    out, i = [], 0
-    while len(out) < min(n, len(seqs)):
-        for group in by_action.values():
-            if i < len(group) and len(out) < n:
-                out.append(group[i])
-        i += 1
-    return out
-
-
 class DynaTrainer:
     """Alg. 2 on a folder (or list) of EgoSequences (``workers`` / ``ray_address`` replace the config's);
     run folder: ``config.json``, ``checkpoint.pt``
@@ -588,7 +575,7 @@ class DynaTrainer:
                 self.rollout_optimizer.load_state_dict(saved["rollout_optimizer"])
             self.rng.bit_generator.state = saved["rng_state"]
             self.iteration, self.samples, self.best = int(saved["step"]), int(saved["samples"]), saved.get("best")
-        self.validation = _validation_sequences(seqs, cfg.validate_sequences)
+        self.validation = check_sequences(seqs, cfg.validate_sequences)
         self.sequences, self.envs, self.collector = seqs, None, None  # built at the first collection
         self._bank = None  # the sequences as windows for rollout_update, built at its first call
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -708,24 +695,13 @@ class DynaTrainer:
         return stats
 
     def validate(self) -> dict:
-        """The test-time closed loop (``kinpoly.estimate``, mean actions, fail-safe) on the check's
-        sequences: resets per sequence, MPJPE, S_inter; writes ``best.pt`` when it improves."""
-        from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
-
-        self.step_policy.eval()
-        cfg = EstimateConfig(failsafe_m=self.config.failsafe_m, fall_height=self.config.fall_height)
-        rows = []
-        for seq in self.validation:
-            result = estimate(self.init_policy, self.step_policy, self.controller, **estimate_sequence_inputs(seq),
-                              config=cfg)
-            rows.append(result_metrics(seq, result))
-        self.step_policy.train()
-        check = {"val_resets": float(np.mean([r["resets"] for r in rows])),
-                 "val_mpjpe_mm": float(np.mean([r["mpjpe_mm"] for r in rows])),
-                 "val_s_inter": float(np.mean([bool(r["s_inter"]) for r in rows]))}
-        key = (-check["val_s_inter"], check["val_mpjpe_mm"])
-        if self.best is None or key < tuple(self.best["key"]):
-            self.best = {"key": list(key), "iteration": self.iteration, **check}
+        """The closed-loop check (``kin.check``) on the check's sequences; writes ``best.pt`` when it
+        improves."""
+        check = closed_loop_check(self.init_policy, self.step_policy, self.controller, self.validation,
+                                  self.config.failsafe_m, self.config.fall_height)
+        best = improved_best(self.best, check, self.iteration)
+        if best is not None:
+            self.best = best
             self.save("best.pt")
         return check
 

@@ -15,7 +15,10 @@ per batch of fresh windows), which is the same objective without storing graphs.
 Run folder: ``config.json`` (the full :class:`SLConfig`), ``checkpoint.pt`` (both networks with their
 input normalizers, the optimizer, the step count and the window sampler's random state; replaced
 atomically every ``checkpoint_minutes`` and at the end) and ``tb/`` (TensorBoard: the loss and each
-term, gradient norm, frames/s). ``resume`` continues with the saved config from the saved step, drawing
+term, gradient norm, frames/s). With ``validate_every`` set, every that many updates the controller
+tracks the policy's estimate on a fixed set of training sequences (``kin.check``, the ``sl_post`` loop
+of the evaluation), its numbers go to TensorBoard, and ``best.pt`` keeps the best so far - the SL loss
+does not tell how trackable an estimate is. ``resume`` continues with the saved config from the saved step, drawing
 the same windows an uninterrupted run would have.
 """
 
@@ -40,6 +43,7 @@ from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.scene.sequence import EgoSequence, load_sequences
+from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT
 from kinpoly.training import TrainingLoop, float_state, half_parameters, open_run
 
 __all__ = [
@@ -388,6 +392,11 @@ class SLConfig:
     network: NetworkConfig = field(default_factory=NetworkConfig)
     loss: LossWeights = field(default_factory=LossWeights)
     init: str | None = None  # a kinematic-policy checkpoint whose networks (sizes, weights, normalizers) start the run
+    validate_every: int = 0  # updates between closed-loop checks (``kin.check``) that pick best.pt (0: never)
+    validate_sequences: int = 16  # training sequences of the check
+    uhc: str = "checkpoints/uhc/uhc_scene.pt"  # the check's controller checkpoint, or "expert"
+    failsafe_m: float = 0.5  # the check's fail-safe distance (as at test time)
+    fall_height: float = FALL_PELVIS_HEIGHT
 
 
 def config_from_dict(d: dict) -> SLConfig:
@@ -407,6 +416,8 @@ def _check_config(cfg: SLConfig) -> None:
                            f"{cfg.window_min} and {cfg.window_max}")
     if cfg.batch_size < 1 or cfg.lr <= 0 or cfg.grad_clip <= 0:
         raise KinpolyError("batch_size, lr and grad_clip must be positive")
+    if cfg.validate_every < 0 or cfg.validate_sequences < 1:
+        raise KinpolyError("validate_every must be >= 0 and validate_sequences >= 1")
 
 
 #: checkpoint formats holding both policies: SL runs and dynamics-regulated runs (``kin.dyna``)
@@ -486,7 +497,8 @@ class SupervisedTrainer:
             config = config_from_dict(saved["config"])
         self.config = cfg = config or SLConfig()
         _check_config(cfg)
-        self.bank = SequenceBank(load_sequences(data))
+        sequences = load_sequences(data)
+        self.bank = SequenceBank(sequences)
         if self.bank.lengths.max() < cfg.window_min:
             raise KinpolyError(f"no training sequence has window_min = {cfg.window_min} frames "
                                f"(the longest has {self.bank.lengths.max()}); lower window_min")
@@ -496,7 +508,7 @@ class SupervisedTrainer:
         torch.manual_seed(cfg.seed)
         self.init_policy, self.step_policy = build_policies(cfg.network)
         self.rng = np.random.default_rng(cfg.seed)
-        self.step = 0
+        self.step, self.best = 0, None
         source = saved or warm
         if source is not None:
             self.init_policy.load_state_dict(float_state(source["init_policy"]))
@@ -505,7 +517,14 @@ class SupervisedTrainer:
             fit_normalizers(self.init_policy, self.step_policy, self.bank)
         if saved is not None:
             self.rng.bit_generator.state = saved["rng_state"]
-            self.step = int(saved["step"])
+            self.step, self.best = int(saved["step"]), saved.get("best")
+        self.validation, self.controller = [], None
+        if cfg.validate_every:
+            from kinpoly.kin.check import check_sequences
+            from kinpoly.uhc.evaluate import load_controller
+
+            self.validation = check_sequences(sequences, cfg.validate_sequences)
+            self.controller = load_controller(cfg.uhc)
         self.init_policy.to(cfg.device)
         self.step_policy.to(cfg.device)
         self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr)
@@ -518,14 +537,31 @@ class SupervisedTrainer:
     def parameters(self) -> list[torch.nn.Parameter]:
         return [*self.init_policy.parameters(), *self.step_policy.parameters()]
 
-    def save(self) -> Path:
-        ckpt = self.run_dir / "checkpoint.pt"
+    def save(self, name: str = "checkpoint.pt") -> Path:
+        path = self.run_dir / name
         payload = {"format": SL_FORMAT, "config": asdict(self.config), "step": self.step,
                    "init_policy": self.init_policy.state_dict(), "step_policy": self.step_policy.state_dict(),
-                   "optimizer": self.optimizer.state_dict(), "rng_state": self.rng.bit_generator.state}
-        with atomic_path(ckpt) as tmp:
+                   "optimizer": self.optimizer.state_dict(), "rng_state": self.rng.bit_generator.state,
+                   "best": self.best}
+        with atomic_path(path) as tmp:
             torch.save(payload, tmp)
-        return ckpt
+        return path
+
+    def validate(self) -> dict:
+        """The closed-loop check (``kin.check``: the controller tracks this policy's estimate on training
+        sequences, as ``sl_post`` does at test time); writes ``best.pt`` when it improves."""
+        from kinpoly.kin.check import closed_loop_check, improved_best
+
+        cfg = self.config
+        check = closed_loop_check(self.init_policy.cpu(), self.step_policy.cpu(), self.controller, self.validation,
+                                  cfg.failsafe_m, cfg.fall_height, regulated=False)
+        self.init_policy.to(cfg.device)
+        self.step_policy.to(cfg.device)
+        best = improved_best(self.best, check, self.step)
+        if best is not None:
+            self.best = best
+            self.save("best.pt")
+        return check
 
     def sample_window(self) -> Window:
         """The next training batch: one length in ``[window_min, window_max]`` (capped at the longest
@@ -552,9 +588,12 @@ class SupervisedTrainer:
             self.optimizer.step()
         self.step += 1
         frames = window.qpos.shape[0] * window.length
-        return {"step": self.step, "loss": loss.item(), **{k: v.item() for k, v in terms.items()},
-                "grad_norm": grad_norm.item(), "skipped": int(skipped), "window": window.length,
-                "frames_per_s": frames / (time.perf_counter() - t0)}
+        row = {"step": self.step, "loss": loss.item(), **{k: v.item() for k, v in terms.items()},
+               "grad_norm": grad_norm.item(), "skipped": int(skipped), "window": window.length,
+               "frames_per_s": frames / (time.perf_counter() - t0)}
+        if self.config.validate_every and self.step % self.config.validate_every == 0:
+            row.update(self.validate())
+        return row
 
     def train(self, iterations: int | None = None, max_minutes: float | None = None) -> list[dict]:
         """Update until ``config.iterations`` steps in all (or ``iterations`` more, or ``max_minutes``);
