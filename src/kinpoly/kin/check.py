@@ -3,9 +3,11 @@
 It runs the test-time loop (``kinpoly.estimate``: pi_init, then pi_step -> controller -> physics with
 mean actions and the fail-safe; for an SL policy the ``sl_post`` loop, pi_step reading its own poses)
 on a fixed set of *training* sequences, spread over the actions, and
-scores it by S_inter first and MPJPE second. An SL run's loss says nothing about how well the
-controller can track its estimate: two checkpoints of one SL run differed by 14 points of S_inter in
-that loop (README, "SL + post"), so SL runs check too when ``validate_every`` is set.
+scores it by S_inter first and MPJPE second. Dynamics-regulated runs check by default. An SL run's
+loss says nothing about how well the controller can follow its estimate, so SL runs can check too
+(``SLConfig.validate_every``, off by default): two checkpoints of one SL run differed by 14 points in
+that loop on the test split, but on 48 training sequences they scored the same (README, "The
+closed-loop check of SL runs"), so whether this check picks the more trackable one is not shown yet.
 """
 
 from __future__ import annotations
