@@ -114,3 +114,49 @@ def test_a_fall_resets_and_fails_s_inter(policies):
                       config=EstimateConfig(failsafe_m=np.inf, fall_height=-1.0))
     fallen.sim_qpos[5, 2] = 0.1  # as if the pelvis had hit the floor
     assert fallen.resets == [] and result_metrics(seq, fallen)["s_inter"] is False
+
+
+def _falling_run(policies, **config):
+    """A run whose pelvis drifts below a fall height set between its frames' heights: frames 0-4 pass,
+    then the fail-safe fires (the retries' test bed; the model-based teacher never drifts far)."""
+    seq = make_sequence(12, seed=1, with_object=False)
+    inputs = estimate_sequence_inputs(seq)
+    free = estimate(*policies, ComputedTorqueExpert(), **inputs, config=EstimateConfig(failsafe_m=np.inf))
+    height = 0.5 * (free.sim_qpos[4, 2] + free.sim_qpos[5, 2])
+    assert np.all(np.diff(free.sim_qpos[:, 2]) < 0)  # the pelvis sinks slowly: frames 5.. are below
+    return estimate(*policies, ComputedTorqueExpert(), **inputs,
+                    config=EstimateConfig(failsafe_m=np.inf, fall_height=height, **config))
+
+
+def test_retries_go_back_and_resimulate_exactly(policies):
+    plain = _falling_run(policies)
+    assert plain.resets and plain.resets[0] == 5 and plain.retried == []
+    # without noise a retry replays the same frames bit for bit (simulator state, GRU state and the
+    # recorded frames restored), so every failure comes back and resets as before
+    again = _falling_run(policies, retries=2, retry_window=4, retry_noise=0.0)
+    np.testing.assert_array_equal(again.sim_qpos, plain.sim_qpos)
+    np.testing.assert_array_equal(again.kin_qpos, plain.kin_qpos)
+    assert again.resets == plain.resets
+    assert again.retried == [r for r in plain.resets for _ in range(2)]  # two retries per failure
+
+
+def test_retries_with_noise_are_bounded_deterministic_and_streamed_with_a_lag(policies):
+    noisy = _falling_run(policies, retries=3, retry_window=4, retry_noise=0.05)
+    assert noisy.num_frames == 12 and noisy.retried and noisy.resets
+    for frame in set(noisy.retried):  # at most 3 retries per failure before the reset
+        assert noisy.retried.count(frame) <= 3
+    plain = _falling_run(policies)
+    assert not np.allclose(noisy.sim_qpos[2:6], plain.sim_qpos[2:6])  # the retried frames moved
+    np.testing.assert_array_equal(noisy.sim_qpos, _falling_run(policies, retries=3, retry_window=4,
+                                                                retry_noise=0.05).sim_qpos)
+    seq = make_sequence(12, seed=1, with_object=False)
+    inputs = estimate_sequence_inputs(seq)
+    stream = StreamingEstimator(*policies, ComputedTorqueExpert(), config=EstimateConfig(retries=1, retry_window=3))
+    done = [stream.push(cam) for cam in inputs["camera"]]
+    # the newest 3 frames may still change: push reports the final ones
+    assert done[4:] == [max(0, n - 3) for n in range(5, 13)] and stream.frames_done == 12
+    assert stream.finish().num_frames == 12
+    with pytest.raises(KinpolyError, match="retries"):
+        EstimateConfig(retries=-1)
+    with pytest.raises(KinpolyError, match="retry_window"):
+        EstimateConfig(retries=1, retry_window=0)

@@ -20,7 +20,7 @@ from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
 from kinpoly.scene.sequence import save_sequence
 
 torch.set_num_threads(1)
-ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "sequences", "repeats", "per_repeat", "per_sequence"}
+ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "sequences", "repeats", "per_repeat", "per_sequence"}
 
 
 @pytest.fixture(scope="module")
@@ -119,6 +119,29 @@ def test_repeats_run_simulated_methods_from_perturbed_starts(setup, capsys):
     assert "--repeats must be at least 1" in capsys.readouterr().err
     assert main(_args(setup, "sl_post") + ["--repeats", "2", "--start-jitter", "-1"]) == 2
     assert "--start-jitter must be" in capsys.readouterr().err
+
+
+def test_retries_reach_every_simulated_method(setup, capsys, monkeypatch):
+    import kinpoly.evaluation as evaluation
+
+    seen = []
+
+    def spy(real):
+        def run(*args, config, **kw):
+            seen.append(config.retries)
+            return real(*args, config=config, **kw)
+        return run
+
+    monkeypatch.setattr(evaluation, "estimate", spy(evaluation.estimate))
+    monkeypatch.setattr(evaluation, "run_baseline", spy(evaluation.run_baseline))
+    args = _args(setup, "sl_post,egopose,kin_sl") + ["--json", "--limit", "1"]
+    assert main(args + ["--retries", "2"]) == 0
+    assert seen == [2, 2]  # sl_post and egopose ran with them; kin_sl has no simulation
+    report = json.loads(capsys.readouterr().out)["methods"]
+    assert report["sl_post"]["retries_per_seq"] >= 0 and report["kin_sl"]["retries_per_seq"] == 0
+    assert {"retried", "resets"} <= set(report["egopose"]["per_sequence"][0])
+    assert main(_args(setup, "sl_post") + ["--retries", "-1"]) == 2
+    assert "--retries must be >= 0" in capsys.readouterr().err
 
 
 def test_start_perturbed_moves_the_root_position_and_joints_only():

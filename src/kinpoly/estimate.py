@@ -16,6 +16,12 @@ The closed loop, one frame at a time and causal:
    ``fall_height`` (with ``regulated`` the kinematic pose follows the simulated one, so a fall alone would
    not separate them), the simulation is reset to the kinematic pose (velocity from the last two
    kinematic poses); resets are counted and their frames listed.
+5. Retries (ours, off by default: ``EstimateConfig.retries``): the loop is chaotic - a 1 mm change of
+   the start turns a reset into a success or back - so before a fail-safe reset it can go back up to
+   ``retry_window`` frames (the simulator's full state, the GRU state and the recorded frames kept per
+   frame) and simulate them again with N(0, ``retry_noise``) rad on the kinematic targets' joint angles,
+   up to ``retries`` times per failure; only then does it reset. The output is still one continuous
+   simulation; a streaming caller gets each frame ``retry_window`` frames late (:attr:`frames_final`).
 
 The per-frame calls of steps 2 and 3 run by default on their numpy mirrors (``kin.fast``, ``uhc.fast``:
 the same formulas on one frame, without torch's per-call overhead; MuJoCo's kinematics for the
@@ -34,8 +40,10 @@ fail-safe). ``kinematic_result`` wraps a kinematic-only estimate (no physics) so
 
 from __future__ import annotations
 
+import copy
 import json
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -71,7 +79,15 @@ class EstimateConfig:
     fall_height: float = FALL_PELVIS_HEIGHT  # a simulated pelvis below this (m) is a fall: it resets too
     fast: bool = True  # per-frame calls by the numpy mirrors (kin.fast, uhc.fast); False: the torch modules
     start_jitter: float = 0.0  # the simulated start perturbed: root position N(0, s) m per axis, joints N(0, s) rad
-    seed: int = 0  # of that perturbation
+    seed: int = 0  # of that perturbation and of the retries' noise
+    retries: int = 0  # ours: re-simulations of the last frames tried before a fail-safe reset (0: the paper's loop)
+    retry_window: int = 15  # frames a retry goes back (0.5 s); with retries, also how far behind the final frames lag
+    retry_noise: float = 0.01  # rad: N(0, s) on the kinematic targets' joint angles in a retry's frames
+
+    def __post_init__(self):
+        if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
+            raise KinpolyError(f"retries must be >= 0, retry_window >= 1 and retry_noise >= 0, got "
+                               f"{self.retries}, {self.retry_window} and {self.retry_noise}")
 
 
 @dataclass
@@ -87,6 +103,7 @@ class EstimateResult:
     object_contact: np.ndarray | None = None
     resets: list[int] = field(default_factory=list)
     seconds: float = 0.0  # wall time of the loop
+    retried: list[int] = field(default_factory=list)  # frames where a would-be reset sent the loop back (retries)
 
     @property
     def num_frames(self) -> int:
@@ -105,7 +122,7 @@ class EstimateResult:
         """AMASS-style npz of the simulated motion (``poses`` (T, 72) axis-angle, ``trans`` (T, 3),
         ``mocap_framerate``, ``gender`` neutral, ``betas`` zeros: the mean shape) plus ``kin_poses``/
         ``kin_trans`` (the kinematic policy's motion), ``sim_qpos``/``kin_qpos`` (our qpos), the object's
-        pose and contacts, and ``meta`` (JSON: resets, object class, frames). Written atomically."""
+        pose and contacts, and ``meta`` (JSON: resets, retries, object class, frames). Written atomically."""
         poses, trans = qpos_to_smpl_pose(self.sim_qpos)
         kin_poses, kin_trans = qpos_to_smpl_pose(self.kin_qpos)
         arrays = {"poses": poses.reshape(len(poses), 72), "trans": trans, "mocap_framerate": np.float64(1.0 / DT),
@@ -115,7 +132,7 @@ class EstimateResult:
         if self.object_pose is not None:
             arrays.update(object_pose=self.object_pose, object_contact=self.object_contact)
         meta = {"format": "kinpoly-estimate", "frames": self.num_frames, "resets": self.resets,
-                "object_class": self.object_class}
+                "retried": self.retried, "object_class": self.object_class}
         atomic_save_npz(path, **arrays, meta=np.str_(json.dumps(meta)))
 
 
@@ -196,15 +213,27 @@ class StreamingEstimator:
         self.object_pose: list[np.ndarray] = []
         self.object_contact: list[np.ndarray] = []
         self.resets: list[int] = []
+        self.retried: list[int] = []
+        self._snapshots: deque = deque(maxlen=config.retry_window)
+        self._failure: tuple[int, int] | None = None  # (frame, attempts) of the failure being retried
         self.seconds = 0.0
 
     @property
     def frames_done(self) -> int:
         return len(self.sim_qpos)
 
+    @property
+    def frames_final(self) -> int:
+        """Frames no retry can change any more: all done ones without retries, else all but the last
+        ``retry_window``."""
+        if not self.config.retries:
+            return self.frames_done
+        return max(0, self.frames_done - self.config.retry_window)
+
     def push(self, camera_pose, object_pose=None) -> int:
         """Add one input frame (camera pose (7,) = position + wxyz quaternion, world, z up; the detected
-        object pose (7,) when there is an object). Returns how many frames are finished now."""
+        object pose (7,) when there is an object). Returns how many frames are finished now (with
+        ``retries``, :attr:`frames_final`: the newest ``retry_window`` may still be simulated again)."""
         cam = np.asarray(camera_pose, dtype=np.float64).reshape(-1)
         if cam.shape != (7,) or not np.all(np.isfinite(cam)):
             raise KinpolyError(f"a camera pose must be 7 finite numbers (x y z qw qx qy qz), got {cam.shape}")
@@ -220,7 +249,7 @@ class StreamingEstimator:
             while self.frames_done < len(self._camera):
                 self._step()
         self.seconds += time.perf_counter() - start
-        return self.frames_done
+        return self.frames_final
 
     def finish(self) -> EstimateResult:
         """Finish every frame pushed so far (a sequence shorter than ``K`` frames starts from what there
@@ -237,7 +266,8 @@ class StreamingEstimator:
         return EstimateResult(np.array(self.sim_qpos), np.array(self.kin_qpos), self.object_class,
                               self.object_size if has_obj else None,
                               np.array(self.object_pose) if has_obj else None,
-                              np.array(self.object_contact) if has_obj else None, list(self.resets), self.seconds)
+                              np.array(self.object_contact) if has_obj else None, list(self.resets), self.seconds,
+                              list(self.retried))
 
     # -- the loop ---------------------------------------------------------------------------------
     def _first_pose(self) -> np.ndarray:
@@ -284,9 +314,11 @@ class StreamingEstimator:
     @torch.no_grad()
     def _step(self) -> None:
         t = self.frames_done - 1  # the newest finished frame; this step makes t + 1
+        if self.config.retries:
+            self._snapshots.append((self.frames_done, self.sim.get_state(), copy.deepcopy(self._hidden)))
         path, sim = self._path, self.sim
         q_sim, q_kin_prev = sim.qpos, self.kin_qpos[-1]
-        q_kin = self._next_target(t)
+        q_kin = self._retry_noise(self._next_target(t), t + 1)
         target_vel = path.velocity(q_kin_prev, q_kin)
         kin_fk = path.fk(q_kin)
         sim_fk = (sim.body_positions(), sim.body_quaternions())  # MuJoCo's own, of the current state
@@ -297,10 +329,51 @@ class StreamingEstimator:
         distance = np.linalg.norm(sim.body_positions() - kin_fk[0], axis=-1).mean()
         fallen = q_next[2] < self.config.fall_height
         if sim.diverged or fallen or not distance <= self.config.failsafe_m:
+            if self._go_back(t + 1):
+                return
             self.resets.append(t + 1)
             sim.reset(q_kin, target_vel, object_states=_object_states(sim))
+            self._snapshots.clear()  # a retry never goes back across a reset
             q_next = sim.qpos
         self._record(q_next, q_kin)
+
+    # -- retries (ours) -----------------------------------------------------------------------------
+    def _go_back(self, frame: int) -> bool:
+        """Before a fail-safe reset at ``frame``: return to the oldest kept snapshot (up to
+        ``retry_window`` frames back) and drop the frames after it, unless this failure (a failure within
+        ``retry_window`` frames of the one retried last) has had its ``retries`` already. True when it
+        went back; the frames are then simulated again with :meth:`_retry_noise` on their targets."""
+        if not self.config.retries or not self._snapshots:
+            return False
+        if self._failure is not None and frame <= self._failure[0] + self.config.retry_window:
+            attempts = self._failure[1] + 1
+        else:
+            attempts = 1
+        if attempts > self.config.retries:
+            self._failure = None
+            return False
+        self._failure = (max(frame, self._failure[0]) if attempts > 1 else frame, attempts)
+        self.retried.append(frame)
+        done, state, hidden = self._snapshots[0]
+        self._snapshots.clear()
+        self.sim.set_state(state)
+        self._hidden = hidden
+        for frames in (self.sim_qpos, self.kin_qpos, self.object_pose, self.object_contact):
+            del frames[done:]
+        self.resets = [r for r in self.resets if r < done]
+        return True
+
+    def _retry_noise(self, q_kin: np.ndarray, frame: int) -> np.ndarray:
+        """The kinematic target of ``frame``, with N(0, ``retry_noise``) on its joint angles when the
+        frame is being simulated again (up to the failure that sent the loop back); seeded by the
+        config's seed, the failure's frame and the attempt."""
+        failure = self._failure
+        if failure is None or frame > failure[0] or not self.config.retry_noise:
+            return q_kin
+        rng = np.random.default_rng((self.config.seed, failure[0], failure[1], frame))
+        out = np.array(q_kin, dtype=np.float64)
+        out[7:] += rng.normal(0.0, self.config.retry_noise, len(out) - 7)
+        return out
 
     def _record(self, q_sim: np.ndarray, q_kin: np.ndarray) -> None:
         self.sim_qpos.append(np.array(q_sim))
@@ -411,4 +484,5 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
                            foot_pos=replay.toe_pos, depths=replay.penetration, action=seq.action,
                            success=success, pred_cam=head_camera_pose(result.sim_qpos), gt_cam=seq.head_pose)
     return {"sequence": seq.name, "frames": result.num_frames, **row, "resets": len(result.resets),
+            "retried": len(result.retried),
             "fps": round(result.fps, 1)}

@@ -33,9 +33,9 @@ own value, whose spread says how far one run of the row can be trusted. Kinemati
 deterministic and run once.
 
 The report (:func:`evaluate`) is ``{"methods": {name: {"s_inter", "e_root", "mpjpe_mm", "e_acc",
-"fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "sequences", "repeats",
+"fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "retries_per_seq", "sequences", "repeats",
 "per_repeat": {key: [one value per repeat]}, "per_sequence"}}}`` (``per_sequence``: one row per
-sequence and repeat, ``{"sequence", "action", "repeat", "s_inter", ..., "resets"}``); S_inter is a
+sequence and repeat, ``{"sequence", "action", "repeat", "s_inter", ..., "resets", "retried"}``); S_inter is a
 fraction (0..1) in the summary and a bool per sequence, positions in mm, E_acc in mm/frame^2.
 """
 
@@ -83,12 +83,13 @@ _FLAGS = {"kin_poly": "--checkpoint: a dynamics-regulated kinematic policy", "dy
 
 
 def method_runner(method: str, checkpoint: str | Path | None, controller=None,
-                  start_jitter: float = START_JITTER) -> Runner:
+                  start_jitter: float = START_JITTER, retries: int = 0) -> Runner:
     """One method as ``(sequence, repeat) -> EstimateResult``, its weights loaded now (a missing or wrong
     file is an error naming it). ``checkpoint``: a kinematic-policy checkpoint for ``kin_poly``,
     ``dyna_no_rl``, ``sl_post`` and ``kin_sl``, a baseline file for ``posereg``/``egopose``; ``controller``:
     the loaded controller (``uhc.evaluate.load_controller``) for the methods that simulate; repeat r > 0
-    starts the simulation perturbed by ``start_jitter`` with seed r (kinematic methods ignore it)."""
+    starts the simulation perturbed by ``start_jitter`` with seed r (kinematic methods ignore it);
+    ``retries``: the simulated methods' ``EstimateConfig.retries`` (ours; 0: the paper's loop)."""
     if method not in METHODS:
         raise KinpolyError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     if checkpoint is None:
@@ -99,12 +100,13 @@ def method_runner(method: str, checkpoint: str | Path | None, controller=None,
         model, cfg = load_baseline(checkpoint)
         if cfg.method != method:
             raise KinpolyError(f"a {cfg.method} checkpoint was given for {method}", checkpoint)
+        config = EstimateConfig(retries=retries)
         return lambda seq, repeat=0: run_baseline(model, cfg, controller, **estimate_sequence_inputs(seq),
-                                                  config=_repeat_config(EstimateConfig(), start_jitter, repeat))
+                                                  config=_repeat_config(config, start_jitter, repeat))
     init, step, _ = load_policies(checkpoint)
     if method == "kin_sl":
         return lambda seq, repeat=0: _kinematic(init, step, seq)
-    config = EstimateConfig(regulated=method != "sl_post")
+    config = EstimateConfig(regulated=method != "sl_post", retries=retries)
     return lambda seq, repeat=0: estimate(init, step, controller, **estimate_sequence_inputs(seq),
                                           config=_repeat_config(config, start_jitter, repeat))
 
@@ -140,13 +142,15 @@ def _report_row(rows: list[dict]) -> dict:
     out = {key: s[key] for key in ROW_KEYS}
     out["per_action"] = {action: entry["s_inter"] for action, entry in sorted(s["per_action"].items())}
     out["resets_per_seq"] = float(np.mean([r["resets"] for r in rows]))
+    out["retries_per_seq"] = float(np.mean([r.get("retried", 0) for r in rows]))
     repeats = sorted({r["repeat"] for r in rows})
     out["sequences"] = sum(r["repeat"] == 0 for r in rows)
     out["repeats"] = len(repeats)
     per = [summary([r for r in rows if r["repeat"] == k]) for k in repeats]
     out["per_repeat"] = {key: [p[key] for p in per] for key in ROW_KEYS}
     out["per_sequence"] = [{"sequence": r["sequence"], "action": r["action"], "repeat": r["repeat"],
-                            **{key: r[key] for key in ROW_KEYS}, "resets": r["resets"]} for r in rows]
+                            **{key: r[key] for key in ROW_KEYS}, "resets": r["resets"],
+                            "retried": r.get("retried", 0)} for r in rows]
     return out
 
 
@@ -196,9 +200,12 @@ def markdown_table(report: dict) -> str:
             runs = row["per_repeat"]["s_inter"]
             s_inter += f" ({100 * min(runs):.0f}-{100 * max(runs):.0f}% over {row['repeats']} repeats)"
         per = ", ".join(f"{a} {100 * v:.0f}%" for a, v in row["per_action"].items() if v is not None)
+        resets = f"{row['resets_per_seq']:.2f}"
+        if row.get("retries_per_seq"):  # reports from before retries have none
+            resets += f" ({row['retries_per_seq']:.2f} retries)"
         lines.append(f"| {label} | {s_inter} | {cell(row['e_root'], 3)} | {cell(row['mpjpe_mm'], 1)} | "
                      f"{cell(row['e_acc'], 2)} | {cell(row['fs_mm'], 2)} | {cell(row['pt_mm'], 2)} | "
-                     f"{row['resets_per_seq']:.2f} | {per} | {row['sequences']} |")
+                     f"{resets} | {per} | {row['sequences']} |")
     if any(name in KINEMATIC for name in report["methods"]):
         lines.append("")
         lines.append("† kinematic (no physics): S_inter judged on a kinematic replay (the object never moves; "

@@ -365,7 +365,9 @@ def cmd_eval(args) -> None:
     jitter = START_JITTER if args.start_jitter is None else args.start_jitter
     if not (np.isfinite(jitter) and jitter >= 0):
         raise KinpolyError(f"--start-jitter must be a finite number >= 0, got {jitter}")
-    runners = {m: method_runner(m, checkpoints.get(m), controller, jitter) for m in methods}
+    if args.retries < 0:
+        raise KinpolyError(f"--retries must be >= 0, got {args.retries}")
+    runners = {m: method_runner(m, checkpoints.get(m), controller, jitter, args.retries) for m in methods}
     report = evaluate(args.data, runners, limit=args.limit, progress=_progress(args), clean=args.clean_inputs,
                       repeats=args.repeats)
     print(json.dumps(report) if args.json else markdown_table(report))
@@ -559,10 +561,11 @@ def cmd_estimate(args) -> None:
             obj = _parse_object(args.object)
             inputs.update(object_class=args.object.partition(":")[0], object_pose=np.r_[obj.pos, obj.quat])
     init, step, controller = _estimator(args)
-    result = estimate(init, step, controller, **inputs, config=EstimateConfig(regulated=not args.post))
+    result = estimate(init, step, controller, **inputs,
+                      config=EstimateConfig(regulated=not args.post, retries=args.retries))
     result.save(args.out)
     report = {"output": args.out, "frames": result.num_frames, "resets": len(result.resets),
-              "fps": round(result.fps, 1)}
+              "retried": len(result.retried), "fps": round(result.fps, 1)}
     if seq is not None:
         report.update({k: v for k, v in result_metrics(seq, result).items() if k not in report})
     sim = MotionClip(result.sim_qpos, name="estimate (simulated)")
@@ -603,6 +606,10 @@ def _add_split_args(sp) -> None:
     sp.add_argument("--split-by", default="style")
     sp.add_argument("--test", default="happy,youthful", help="held-out values of --split-by")
     sp.add_argument("--test-fraction", type=float, default=0.2)
+
+
+RETRIES_HELP = ("ours: before a fail-safe reset, simulate the last 15 frames again with 0.01 rad of noise on "
+                "the targets, up to N times per failure (default 0: the paper's loop)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -738,6 +745,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_scene.pt)")
     sp.add_argument("--post", action="store_true", help="the kinematic policy reads its own poses, the controller "
                     "only follows (the paper's 'SL + controller as post-processing' ablation)")
+    sp.add_argument("--retries", type=int, default=0, help=RETRIES_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -823,6 +831,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default: evaluation.START_JITTER, 1e-3)")
     sp.add_argument("--clean-inputs", action="store_true",
                     help="feed the ground-truth camera and object instead of the noisy VIO/detector inputs")
+    sp.add_argument("--retries", type=int, default=0, help=RETRIES_HELP)
 
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
                          ).add_subparsers(dest="sub", required=True)
