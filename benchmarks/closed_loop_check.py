@@ -4,11 +4,12 @@
 this script runs the same check afterwards on as many sequences as asked, for several checkpoints, so
 one can see whether the check ranks checkpoints the way the test split does. Per checkpoint it prints
 the fraction of sequences that succeed (S_inter), the mean MPJPE to the truth and the fail-safe resets
-per sequence, and the seconds it took. ``--post``: the ``sl_post`` loop (pi_step reads its own poses;
+per sequence, and the seconds it took (``--retries``/``--retry-window``: the loop's retries, ours, to
+choose their settings on training sequences). ``--post``: the ``sl_post`` loop (pi_step reads its own poses;
 for SL policies); default: the dynamics-regulated loop (pi_step reads the simulated pose).
 
 Run: ``python benchmarks/closed_loop_check.py --data EGO_TRAIN [--sequences 48] [--post] [--uhc CKPT]
-CKPT ...`` (``--data``: a training split built from the shared data by ``kinpoly data synth``).
+[--retries N [--retry-window W]] CKPT ...`` (``--data``: a training split built from the shared data by ``kinpoly data synth``).
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ def main() -> None:
     p.add_argument("--post", action="store_true", help="the sl_post loop (for SL policies)")
     p.add_argument("--uhc", default=str(ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"))
     p.add_argument("--failsafe", type=float, default=0.5, help="the fail-safe distance (m), as at test time")
+    p.add_argument("--retries", type=int, default=0, help="the loop's retries (EstimateConfig.retries, ours)")
+    p.add_argument("--retry-window", type=int, default=15, help="frames a retry goes back")
     args = p.parse_args()
     torch.set_num_threads(1)
     seqs = check_sequences(load_sequences(args.data), args.sequences)
@@ -45,8 +48,9 @@ def main() -> None:
         start = time.perf_counter()
         init, step, _ = load_policies(ckpt)
         row = closed_loop_check(init, step, controller, seqs, args.failsafe, FALL_PELVIS_HEIGHT,
-                                regulated=not args.post)
+                                regulated=not args.post, retries=args.retries, retry_window=args.retry_window)
         print(json.dumps({"checkpoint": ckpt, "loop": "sl_post" if args.post else "kin_poly", "sequences": len(seqs),
+                          "retries": args.retries, "retry_window": args.retry_window,
                           **row, "seconds": round(time.perf_counter() - start, 1)}), flush=True)
 
 

@@ -15,8 +15,11 @@ shared machine: ``taskset -c 1 python ...``.
 in a timer for one extra run, which the timers slow by a few per cent; nested stages are indented and
 included in their parent).
 
+``--retries N`` also times the fast path with ``EstimateConfig(retries=N)`` (ours): the same loop plus a
+snapshot of the simulator and GRU state per frame, and any retried frames.
+
 Run: ``python benchmarks/estimate_fps.py [--sequence SEQ.npz] [--kin CKPT] [--uhc CKPT|expert]
-[--repeats 3] [--breakdown] [--json]``.
+[--repeats 3] [--breakdown] [--retries N] [--json]``.
 """
 
 from __future__ import annotations
@@ -79,11 +82,11 @@ COMMON = [
 ]
 
 
-def run(init, step, controller, inputs: dict, fast: bool):
+def run(init, step, controller, inputs: dict, fast: bool, retries: int = 0):
     """``estimate`` by one path: its result and the loop's CPU seconds (the estimator is built first,
     outside both clocks, as ``EstimateResult.seconds`` leaves it out)."""
     estimator = StreamingEstimator(init, step, controller, inputs["object_class"], inputs["object_size"],
-                                   EstimateConfig(fast=fast))
+                                   EstimateConfig(fast=fast, retries=retries))
     cpu = time.process_time()
     result = stream(estimator, inputs["camera"], inputs["object_pose"])
     return result, time.process_time() - cpu
@@ -132,6 +135,9 @@ def main() -> None:
     parser.add_argument("--uhc", default=str(ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"))
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--breakdown", action="store_true")
+    parser.add_argument("--retries", type=int, default=0,
+                        help="also time the fast path with EstimateConfig(retries=N) (ours; its per-frame "
+                             "snapshots cost even when nothing fails)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -139,15 +145,18 @@ def main() -> None:
     init, step, _ = load_policies(args.kin)
     controller = load_controller(args.uhc)
     inputs = estimate_sequence_inputs(seq)
-    fps: dict[str, list[float]] = {name: [] for name in ("fast", "torch", "physics", "fast_cpu", "torch_cpu",
-                                                         "physics_cpu")}
-    resets = {}
+    paths = ("fast", "torch") + (("fast_retries",) if args.retries else ())
+    fps: dict[str, list[float]] = {name: [] for p in paths for name in (p, f"{p}_cpu")}
+    fps.update(physics=[], physics_cpu=[])
+    resets, retried = {}, 0
     for _ in range(args.repeats):
-        for name in ("fast", "torch"):
-            result, cpu_seconds = run(init, step, controller, inputs, fast=name == "fast")
+        for name in paths:
+            result, cpu_seconds = run(init, step, controller, inputs, fast=name != "torch",
+                                      retries=args.retries if name == "fast_retries" else 0)
             fps[name].append(result.fps)
             fps[f"{name}_cpu"].append(result.num_frames / cpu_seconds)
             resets[name] = len(result.resets)
+            retried = len(result.retried) if name == "fast_retries" else retried
         wall, cpu = physics_fps(seq, result.kin_qpos)
         fps["physics"].append(wall)
         fps["physics_cpu"].append(cpu)
@@ -160,6 +169,10 @@ def main() -> None:
            "physics_only_fps_cpu": round(med["physics_cpu"], 1),
            "paper_fps": 50, "resets_fast": resets["fast"], "resets_torch": resets["torch"],
            "runs_fps": {k: [round(x, 1) for x in v] for k, v in fps.items()}}
+    if args.retries:
+        out.update(retries=args.retries, fast_retries_fps=round(med["fast_retries"], 1),
+                   fast_retries_fps_cpu=round(med["fast_retries_cpu"], 1), resets_fast_retries=resets["fast_retries"],
+                   retried_fast_retries=retried)
     if args.breakdown:
         out["ms_per_frame"] = {name: {k: round(v, 3) for k, v in breakdown(init, step, controller, inputs,
                                                                            name == "fast").items()}

@@ -359,8 +359,7 @@ class StreamingEstimator:
         self.sim.set_state(state)
         self._hidden = hidden
         for frames in (self.sim_qpos, self.kin_qpos, self.object_pose, self.object_contact):
-            del frames[done:]
-        self.resets = [r for r in self.resets if r < done]
+            del frames[done:]  # (no reset among them: a reset clears the snapshots)
         return True
 
     def _retry_noise(self, q_kin: np.ndarray, frame: int) -> np.ndarray:
