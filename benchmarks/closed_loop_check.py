@@ -39,7 +39,7 @@ def main() -> None:
     p.add_argument("--uhc", default=str(ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"))
     p.add_argument("--failsafe", type=float, default=0.5, help="the fail-safe distance (m), as at test time")
     p.add_argument("--retries", type=int, default=0, help="the loop's retries (EstimateConfig.retries, ours)")
-    p.add_argument("--retry-window", type=int, default=15, help="frames a retry goes back")
+    p.add_argument("--retry-window", type=int, default=30, help="frames a retry goes back")
     args = p.parse_args()
     torch.set_num_threads(1)
     seqs = check_sequences(load_sequences(args.data), args.sequences)

@@ -81,7 +81,7 @@ class EstimateConfig:
     start_jitter: float = 0.0  # the simulated start perturbed: root position N(0, s) m per axis, joints N(0, s) rad
     seed: int = 0  # of that perturbation and of the retries' noise
     retries: int = 0  # ours: re-simulations of the last frames tried before a fail-safe reset (0: the paper's loop)
-    retry_window: int = 15  # frames a retry goes back (0.5 s); with retries, also how far behind the final frames lag
+    retry_window: int = 30  # frames a retry goes back (1 s; chosen on training sequences); also the final frames' lag
     retry_noise: float = 0.01  # rad: N(0, s) on the kinematic targets' joint angles in a retry's frames
 
     def __post_init__(self):

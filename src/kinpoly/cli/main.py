@@ -608,7 +608,7 @@ def _add_split_args(sp) -> None:
     sp.add_argument("--test-fraction", type=float, default=0.2)
 
 
-RETRIES_HELP = ("ours: before a fail-safe reset, simulate the last 15 frames again with 0.01 rad of noise on "
+RETRIES_HELP = ("ours: before a fail-safe reset, simulate the last 30 frames again with 0.01 rad of noise on "
                 "the targets, up to N times per failure (default 0: the paper's loop)")
 
 

@@ -37,7 +37,7 @@ def check_sequences(seqs: Sequence[EgoSequence], n: int) -> list[EgoSequence]:
 
 def closed_loop_check(init_policy, step_policy, controller, sequences: Sequence[EgoSequence],
                       failsafe_m: float, fall_height: float, regulated: bool = True, retries: int = 0,
-                      retry_window: int = 15) -> dict:
+                      retry_window: int = 30) -> dict:
     """The test-time loop on ``sequences``: ``val_resets`` (fail-safe resets per sequence),
     ``val_mpjpe_mm`` and ``val_s_inter`` (the fraction that succeeds), means over the sequences.
     ``regulated``: pi_step reads the simulated pose (a dynamics-regulated policy, ``kin_poly``); False:
