@@ -102,6 +102,15 @@ def test_cli_estimate_on_a_sequence(policies, tmp_path, capsys):
     assert report["frames"] == 14 and out.is_file() and (tmp_path / "res.bvh").is_file()
     assert {"s_inter", "mpjpe_mm", "e_root", "pt_mm", "fs_mm", "resets", "fps"} <= set(report)
     assert main(["estimate", "--out", str(out), "--kin", str(tmp_path / "kin")]) == 2  # no input given
+    args = ["estimate", "--sequence", str(tmp_path / "seq.npz"), "--out", str(tmp_path / "r2.npz"), "--kin",
+            str(tmp_path / "kin"), "--uhc", "expert", "--json"]
+    capsys.readouterr()
+    assert main(args + ["--retries", "2"]) == 0
+    assert json.loads(capsys.readouterr().out)["retried"] >= 0
+    assert json.loads(str(load_npz(tmp_path / "r2.npz")["meta"]))["retried"] is not None
+    bad = [a if a != str(tmp_path / "r2.npz") else str(tmp_path / "r3.npz") for a in args]
+    assert main(bad + ["--retries", "-1"]) == 2 and "retries must be >= 0" in capsys.readouterr().err
+    assert not (tmp_path / "r3.npz").exists()
 
 
 def test_a_fall_resets_and_fails_s_inter(policies):
