@@ -148,15 +148,14 @@ def main() -> None:
     paths = ("fast", "torch") + (("fast_retries",) if args.retries else ())
     fps: dict[str, list[float]] = {name: [] for p in paths for name in (p, f"{p}_cpu")}
     fps.update(physics=[], physics_cpu=[])
-    resets, retried = {}, 0
+    resets, retried = {}, {}
     for _ in range(args.repeats):
         for name in paths:
             result, cpu_seconds = run(init, step, controller, inputs, fast=name != "torch",
                                       retries=args.retries if name == "fast_retries" else 0)
             fps[name].append(result.fps)
             fps[f"{name}_cpu"].append(result.num_frames / cpu_seconds)
-            resets[name] = len(result.resets)
-            retried = len(result.retried) if name == "fast_retries" else retried
+            resets[name], retried[name] = len(result.resets), len(result.retried)
         wall, cpu = physics_fps(seq, result.kin_qpos)
         fps["physics"].append(wall)
         fps["physics_cpu"].append(cpu)
@@ -172,7 +171,7 @@ def main() -> None:
     if args.retries:
         out.update(retries=args.retries, fast_retries_fps=round(med["fast_retries"], 1),
                    fast_retries_fps_cpu=round(med["fast_retries_cpu"], 1), resets_fast_retries=resets["fast_retries"],
-                   retried_fast_retries=retried)
+                   retried_fast_retries=retried["fast_retries"])
     if args.breakdown:
         out["ms_per_frame"] = {name: {k: round(v, 3) for k, v in breakdown(init, step, controller, inputs,
                                                                            name == "fast").items()}

@@ -142,7 +142,7 @@ def _report_row(rows: list[dict]) -> dict:
     out = {key: s[key] for key in ROW_KEYS}
     out["per_action"] = {action: entry["s_inter"] for action, entry in sorted(s["per_action"].items())}
     out["resets_per_seq"] = float(np.mean([r["resets"] for r in rows]))
-    out["retries_per_seq"] = float(np.mean([r.get("retried", 0) for r in rows]))
+    out["retries_per_seq"] = float(np.mean([r["retried"] for r in rows]))
     repeats = sorted({r["repeat"] for r in rows})
     out["sequences"] = sum(r["repeat"] == 0 for r in rows)
     out["repeats"] = len(repeats)
@@ -150,7 +150,7 @@ def _report_row(rows: list[dict]) -> dict:
     out["per_repeat"] = {key: [p[key] for p in per] for key in ROW_KEYS}
     out["per_sequence"] = [{"sequence": r["sequence"], "action": r["action"], "repeat": r["repeat"],
                             **{key: r[key] for key in ROW_KEYS}, "resets": r["resets"],
-                            "retried": r.get("retried", 0)} for r in rows]
+                            "retried": r["retried"]} for r in rows]
     return out
 
 
