@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from kinpoly.errors import KinpolyError
-from kinpoly.estimate import (EstimateConfig, StreamingEstimator, estimate, estimate_sequence_inputs,
+from kinpoly.estimate import (EstimateConfig, StreamingEstimator, YawFrame, estimate, estimate_sequence_inputs,
                               result_metrics)
+from kinpoly.geometry.fast import quat_yaw
 from kinpoly.kin.networks import NetworkConfig, build_policies
 from kinpoly.motion.fileio import load_npz
 from kinpoly.uhc.expert import ComputedTorqueExpert
@@ -169,3 +170,42 @@ def test_retries_with_noise_are_bounded_deterministic_and_streamed_with_a_lag(po
         EstimateConfig(retries=-1)
     with pytest.raises(KinpolyError, match="retry_window"):
         EstimateConfig(retries=1, retry_window=0)
+
+
+def test_yaw_frame_turns_about_its_pivot_and_back():
+    frame = YawFrame(np.pi / 2, (1.0, 2.0))
+    pose = np.array([[2.0, 2.0, 0.5, 1.0, 0.0, 0.0, 0.0]])
+    turned = frame.to_frame(pose)
+    np.testing.assert_allclose(turned[0, :3], [1.0, 3.0, 0.5], atol=1e-12)  # +x from the pivot -> +y
+    np.testing.assert_allclose(turned[0, 3:], [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)], atol=1e-12)
+    qpos = make_sequence(6, seed=7, with_object=False).qpos
+    np.testing.assert_allclose(frame.to_world(frame.to_frame(qpos)), qpos, atol=1e-12)
+    np.testing.assert_array_equal(frame.to_frame(qpos)[:, 7:], qpos[:, 7:])  # hinges untouched
+
+
+def test_sim_heading_simulates_in_the_turned_frame_and_returns_the_world(policies):
+    seq = make_sequence(15, seed=3)
+    inputs = estimate_sequence_inputs(seq)
+    config = EstimateConfig(sim_heading=-30.0)
+    base = estimate(*policies, ComputedTorqueExpert(), **inputs, config=config)
+    # the same input turned by 1.2 rad about the world origin: the loop simulates the same thing, so the
+    # result is the first one turned the same way
+    world_turn = YawFrame(1.2, (0.0, 0.0))
+    turned = dict(inputs, camera=world_turn.to_frame(inputs["camera"]),
+                  object_pose=world_turn.to_frame(inputs["object_pose"]))
+    out = estimate(*policies, ComputedTorqueExpert(), **turned, config=config)
+    for name in ("sim_qpos", "kin_qpos", "object_pose"):
+        np.testing.assert_allclose(getattr(out, name), world_turn.to_frame(getattr(base, name)), atol=1e-6)
+    # in the simulation's frame the first camera frame heads -30 degrees; the result is in the world
+    stream = StreamingEstimator(*policies, ComputedTorqueExpert(), inputs["object_class"], inputs["object_size"],
+                                config=config)
+    for t in range(seq.num_frames):
+        stream.push(inputs["camera"][t], inputs["object_pose"][t])
+    assert np.degrees(quat_yaw(stream._camera[0][3:])) == pytest.approx(-30.0)
+    result = stream.finish()
+    np.testing.assert_allclose(result.sim_qpos, stream.frame.to_world(stream.sim_qpos))
+    np.testing.assert_allclose(result.sim_qpos, base.sim_qpos)
+    plain = estimate(*policies, ComputedTorqueExpert(), **inputs)  # the paper's frame: close, not equal
+    assert np.abs(plain.sim_qpos[:, :3] - base.sim_qpos[:, :3]).max() < 0.05
+    with pytest.raises(KinpolyError, match="sim_heading"):
+        EstimateConfig(sim_heading=float("nan"))

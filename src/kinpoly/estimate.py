@@ -22,6 +22,13 @@ The closed loop, one frame at a time and causal:
    frame) and simulate them again with N(0, ``retry_noise``) rad on the kinematic targets' joint angles,
    up to ``retries`` times per failure; only then does it reset. The output is still one continuous
    simulation; a streaming caller gets each frame ``retry_window`` frames late (:attr:`frames_final`).
+6. The simulation's frame (ours: ``EstimateConfig.sim_heading``): the world's heading is arbitrary and
+   the physics does not depend on it, but a learned controller does (the paper's observation has
+   world-frame terms and the motion clips it learns from mostly face one way). So the loop simulates in
+   a frame turned about the vertical through the first camera position, so that the first camera
+   frame heads ``sim_heading`` degrees there; inputs are turned into that frame as they arrive and
+   :meth:`StreamingEstimator.finish` turns the result back into the input's world. ``None``: the
+   input's own world frame (the paper's loop).
 
 The per-frame calls of steps 2 and 3 run by default on their numpy mirrors (``kin.fast``, ``uhc.fast``:
 the same formulas on one frame, without torch's per-call overhead; MuJoCo's kinematics for the
@@ -50,6 +57,7 @@ import numpy as np
 import torch
 
 from kinpoly.errors import KinpolyError
+from kinpoly.geometry import fast as gfast
 from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.kin import fast as kin_fast
 from kinpoly.kin.context import DT, context, object_static
@@ -83,11 +91,14 @@ class EstimateConfig:
     retries: int = 0  # ours: re-simulations of the last frames tried before a fail-safe reset (0: the paper's loop)
     retry_window: int = 30  # frames a retry goes back (1 s; chosen on training sequences); also the final frames' lag
     retry_noise: float = 0.01  # rad: N(0, s) on the kinematic targets' joint angles in a retry's frames
+    sim_heading: float | None = None  # ours: degrees the first camera frame heads in the simulation's frame
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
             raise KinpolyError(f"retries must be >= 0, retry_window >= 1 and retry_noise >= 0, got "
                                f"{self.retries}, {self.retry_window} and {self.retry_noise}")
+        if self.sim_heading is not None and not np.isfinite(self.sim_heading):
+            raise KinpolyError(f"sim_heading must be a finite number of degrees or None, got {self.sim_heading}")
 
 
 @dataclass
@@ -189,8 +200,38 @@ class _FastPath:
         return uhc_fast.control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk, scene_qpos)
 
 
+class YawFrame:
+    """A turn by ``yaw`` (rad) about the vertical through ``pivot`` (x, y): poses (..., 7) (position +
+    wxyz quaternion, or the root of a qpos) from the world into the turned frame and back."""
+
+    def __init__(self, yaw: float, pivot) -> None:
+        self.matrix = gfast.heading_matrix(yaw)
+        self.quat = np.array([np.cos(0.5 * yaw), 0.0, 0.0, np.sin(0.5 * yaw)])
+        self.pivot = np.array([pivot[0], pivot[1], 0.0], dtype=np.float64)
+
+    @classmethod
+    def heading(cls, camera_pose: np.ndarray, heading_deg: float) -> "YawFrame":
+        """The frame in which ``camera_pose`` (7,) heads ``heading_deg`` degrees, turned about its position."""
+        return cls(np.radians(heading_deg) - gfast.quat_yaw(camera_pose[3:7]), camera_pose[:2])
+
+    def to_frame(self, poses: np.ndarray) -> np.ndarray:
+        return self._turn(poses, self.matrix, self.quat)
+
+    def to_world(self, poses: np.ndarray) -> np.ndarray:
+        return self._turn(poses, self.matrix.T, gfast.quat_conjugate(self.quat))
+
+    def _turn(self, poses: np.ndarray, matrix: np.ndarray, quat: np.ndarray) -> np.ndarray:
+        out = np.array(poses, dtype=np.float64)
+        flat = out.reshape(-1, out.shape[-1])
+        flat[:, :3] = (flat[:, :3] - self.pivot) @ matrix.T + self.pivot
+        flat[:, 3:7] = gfast.quat_standardize_rows(gfast.quat_mul_rows(quat, flat[:, 3:7]))
+        return out
+
+
 class StreamingEstimator:
-    """The closed loop of the module docstring, fed one camera frame at a time."""
+    """The closed loop of the module docstring, fed one camera frame at a time. Its per-frame lists
+    (``sim_qpos``, ``kin_qpos``, ``object_pose``) are in the simulation's frame (``config.sim_heading``);
+    :meth:`finish` returns the result in the input's world."""
 
     def __init__(self, init_policy: InitPolicy, step_policy: StepPolicy, controller, object_class: str | None = None,
                  object_size=None, config: EstimateConfig = EstimateConfig()):
@@ -216,6 +257,7 @@ class StreamingEstimator:
         self.retried: list[int] = []
         self._snapshots: deque = deque(maxlen=config.retry_window)
         self._failure: tuple[int, int] | None = None  # (frame, attempts) of the failure being retried
+        self.frame: YawFrame | None = None  # world -> the simulation's frame, set by the first camera pose
         self.seconds = 0.0
 
     @property
@@ -240,6 +282,11 @@ class StreamingEstimator:
         if self.object_class and object_pose is None:
             raise KinpolyError(f"the scene has a {self.object_class}: each frame needs its detected pose")
         obj = _IDENTITY_POSE if object_pose is None else np.array(object_pose, dtype=np.float64).reshape(7)
+        if self.config.sim_heading is not None:
+            if self.frame is None:
+                self.frame = YawFrame.heading(cam, self.config.sim_heading)
+            cam = self.frame.to_frame(cam)
+            obj = obj if object_pose is None else self.frame.to_frame(obj)
         self._camera.append(cam)
         self._object.append(obj)
         start = time.perf_counter()
@@ -263,9 +310,10 @@ class StreamingEstimator:
             self._step()
         self.seconds += time.perf_counter() - start
         has_obj = bool(self.object_class)
-        return EstimateResult(np.array(self.sim_qpos), np.array(self.kin_qpos), self.object_class,
+        world = (lambda x: np.array(x)) if self.frame is None else self.frame.to_world  # noqa: E731
+        return EstimateResult(world(self.sim_qpos), world(self.kin_qpos), self.object_class,
                               self.object_size if has_obj else None,
-                              np.array(self.object_pose) if has_obj else None,
+                              world(self.object_pose) if has_obj else None,
                               np.array(self.object_contact) if has_obj else None, list(self.resets), self.seconds,
                               list(self.retried))
 

@@ -367,7 +367,8 @@ def cmd_eval(args) -> None:
         raise KinpolyError(f"--start-jitter must be a finite number >= 0, got {jitter}")
     if args.retries < 0:
         raise KinpolyError(f"--retries must be >= 0, got {args.retries}")
-    runners = {m: method_runner(m, checkpoints.get(m), controller, jitter, args.retries) for m in methods}
+    runners = {m: method_runner(m, checkpoints.get(m), controller, jitter, args.retries, args.sim_heading)
+               for m in methods}
     report = evaluate(args.data, runners, limit=args.limit, progress=_progress(args), clean=args.clean_inputs,
                       repeats=args.repeats)
     print(json.dumps(report) if args.json else markdown_table(report))
@@ -562,7 +563,8 @@ def cmd_estimate(args) -> None:
             inputs.update(object_class=args.object.partition(":")[0], object_pose=np.r_[obj.pos, obj.quat])
     init, step, controller = _estimator(args)
     result = estimate(init, step, controller, **inputs,
-                      config=EstimateConfig(regulated=not args.post, retries=args.retries))
+                      config=EstimateConfig(regulated=not args.post, retries=args.retries,
+                                            sim_heading=args.sim_heading))
     result.save(args.out)
     report = {"output": args.out, "frames": result.num_frames, "resets": len(result.resets),
               "retried": len(result.retried), "fps": round(result.fps, 1)}
@@ -610,6 +612,22 @@ def _add_split_args(sp) -> None:
 
 RETRIES_HELP = ("ours: before a fail-safe reset, simulate the last 30 frames again with 0.01 rad of noise on "
                 "the targets, up to N times per failure (default 0: the paper's loop)")
+SIM_HEADING_HELP = ("ours: simulate in a frame turned about the vertical so that the first camera frame heads DEG "
+                    "degrees there (the result is turned back); 'none': the input's own world frame, the paper's "
+                    "loop (default: %(default)s)")
+
+
+def _heading(value: str) -> float | None:
+    """``--sim-heading``: degrees, or 'none'."""
+    if value.strip().lower() == "none":
+        return None
+    try:
+        deg = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected degrees or 'none', got {value!r}") from None
+    if not np.isfinite(deg):
+        raise argparse.ArgumentTypeError(f"expected finite degrees or 'none', got {value!r}")
+    return deg
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -746,6 +764,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--post", action="store_true", help="the kinematic policy reads its own poses, the controller "
                     "only follows (the paper's 'SL + controller as post-processing' ablation)")
     sp.add_argument("--retries", type=int, default=0, help=RETRIES_HELP)
+    sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG", help=SIM_HEADING_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -832,6 +851,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--clean-inputs", action="store_true",
                     help="feed the ground-truth camera and object instead of the noisy VIO/detector inputs")
     sp.add_argument("--retries", type=int, default=0, help=RETRIES_HELP)
+    sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG", help=SIM_HEADING_HELP)
 
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
                          ).add_subparsers(dest="sub", required=True)
