@@ -112,6 +112,10 @@ def test_cli_estimate_on_a_sequence(policies, tmp_path, capsys):
     bad = [a if a != str(tmp_path / "r2.npz") else str(tmp_path / "r3.npz") for a in args]
     assert main(bad + ["--retries", "-1"]) == 2 and "retries must be >= 0" in capsys.readouterr().err
     assert not (tmp_path / "r3.npz").exists()
+    assert main(args + ["--sim-heading", "-5"]) == 0 and json.loads(capsys.readouterr().out)["frames"] == 14
+    with pytest.raises(SystemExit) as exit_info:
+        main(bad + ["--sim-heading", "north"])
+    assert exit_info.value.code == 2 and "expected degrees or 'none'" in capsys.readouterr().err
 
 
 def test_a_fall_resets_and_fails_s_inter(policies):
@@ -203,7 +207,7 @@ def test_sim_heading_simulates_in_the_turned_frame_and_returns_the_world(policie
         stream.push(inputs["camera"][t], inputs["object_pose"][t])
     assert np.degrees(quat_yaw(stream._camera[0][3:])) == pytest.approx(-30.0)
     result = stream.finish()
-    np.testing.assert_allclose(result.sim_qpos, stream.frame.to_world(stream.sim_qpos))
+    np.testing.assert_allclose(result.sim_qpos, stream.to_world(stream.sim_qpos))
     np.testing.assert_allclose(result.sim_qpos, base.sim_qpos)
     plain = estimate(*policies, ComputedTorqueExpert(), **inputs)  # the paper's frame: close, not equal
     assert np.abs(plain.sim_qpos[:, :3] - base.sim_qpos[:, :3]).max() < 0.05

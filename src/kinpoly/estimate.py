@@ -230,8 +230,8 @@ class YawFrame:
 
 class StreamingEstimator:
     """The closed loop of the module docstring, fed one camera frame at a time. Its per-frame lists
-    (``sim_qpos``, ``kin_qpos``, ``object_pose``) are in the simulation's frame (``config.sim_heading``);
-    :meth:`finish` returns the result in the input's world."""
+    (``sim_qpos``, ``kin_qpos``, ``object_pose``) are in the simulation's frame (``config.sim_heading``;
+    :meth:`to_world` turns them back); :meth:`finish` returns the result in the input's world."""
 
     def __init__(self, init_policy: InitPolicy, step_policy: StepPolicy, controller, object_class: str | None = None,
                  object_size=None, config: EstimateConfig = EstimateConfig()):
@@ -310,12 +310,17 @@ class StreamingEstimator:
             self._step()
         self.seconds += time.perf_counter() - start
         has_obj = bool(self.object_class)
-        world = (lambda x: np.array(x)) if self.frame is None else self.frame.to_world  # noqa: E731
+        world = self.to_world
         return EstimateResult(world(self.sim_qpos), world(self.kin_qpos), self.object_class,
                               self.object_size if has_obj else None,
                               world(self.object_pose) if has_obj else None,
                               np.array(self.object_contact) if has_obj else None, list(self.resets), self.seconds,
                               list(self.retried))
+
+    def to_world(self, poses) -> np.ndarray:
+        """Poses (..., 7) or qpos (..., 76) of the simulation's frame (e.g. ``est.sim_qpos[:n]`` while
+        streaming) in the input's world: turned back when ``config.sim_heading`` is set, else as they are."""
+        return np.array(poses, dtype=np.float64) if self.frame is None else self.frame.to_world(poses)
 
     # -- the loop ---------------------------------------------------------------------------------
     def _first_pose(self) -> np.ndarray:
