@@ -15,6 +15,7 @@ from test_kin_supervised import TINY
 from kinpoly.cli.main import main
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
+from kinpoly.geometry.fast import quat_yaw
 from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.kin.dyna import (REWARD_TERMS, DynaConfig, DynaEnvs, DynaTrainer, _Track, dyna_config_from_dict,
                               dyna_reward)
@@ -142,6 +143,17 @@ def test_without_rl_only_the_sl_update_runs(tmp_path):
                           progress=False)
     row = trainer.train()[0]
     assert "approx_kl" not in row and np.isfinite(row["sl_loss"])
+
+
+def test_sim_heading_trains_on_the_sequences_turned_to_it(tmp_path):
+    seqs = _sequences()
+    trainer = DynaTrainer(seqs, tmp_path / "run", _config(iterations=1, validate_every=0, sim_heading=-5.0),
+                          progress=False)
+    for mine, theirs in zip(trainer.sequences, seqs):
+        assert np.degrees(quat_yaw(mine.head_pose_input[0, 3:])) == pytest.approx(-5.0)
+        np.testing.assert_allclose(mine.head_pose_input[0, :3], theirs.head_pose_input[0, :3])  # turned about it
+        np.testing.assert_array_equal(mine.qpos[:, 7:], theirs.qpos[:, 7:])
+    assert np.isfinite(trainer.train()[0]["sl_loss"])
 
 
 def test_warm_start_takes_the_sl_networks(tmp_path):

@@ -10,6 +10,7 @@ import pytest
 from conftest import random_qpos
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
+from kinpoly.geometry.fast import YawFrame
 from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.objects import OBJECT_SIZES
 from kinpoly.scene.sequence import EgoSequence, load_sequence, save_sequence, sequence_files
@@ -77,6 +78,20 @@ def test_defaults_and_trim():
     np.testing.assert_array_equal(cut.head_pose_input, seq.head_pose_input[2:7])
     with pytest.raises(KinpolyError, match="leaves no frames"):
         seq.trimmed(5, 5)
+
+
+def test_turned_moves_truth_inputs_and_object_together():
+    seq = make(frames=10)
+    seq.meta["end_pos"] = seq.qpos[-1, :3].tolist()
+    frame = YawFrame(0.7, (0.3, -0.2))
+    out = seq.turned(frame)
+    for name in ("qpos", "head_pose", "head_pose_input", "object_pose", "object_pose_input"):
+        np.testing.assert_allclose(getattr(out, name), frame.to_frame(getattr(seq, name)))
+    np.testing.assert_allclose(out.meta["end_pos"], out.qpos[-1, :3])
+    # the camera keeps its place on the turned body: the head camera of the turned truth is the turned camera
+    np.testing.assert_allclose(head_camera_pose(out.qpos)[:, :3], frame.to_frame(head_camera_pose(seq.qpos))[:, :3],
+                               atol=1e-9)
+    assert make(with_object=False).turned(frame).object_pose is None
 
 
 def write(path, **arrays):

@@ -57,7 +57,7 @@ import numpy as np
 import torch
 
 from kinpoly.errors import KinpolyError
-from kinpoly.geometry import fast as gfast
+from kinpoly.geometry.fast import YawFrame
 from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.kin import fast as kin_fast
 from kinpoly.kin.context import DT, context, object_static
@@ -198,34 +198,6 @@ class _FastPath:
     def control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk, scene_qpos
                 ) -> tuple[np.ndarray, np.ndarray]:
         return uhc_fast.control(controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk, scene_qpos)
-
-
-class YawFrame:
-    """A turn by ``yaw`` (rad) about the vertical through ``pivot`` (x, y): poses (..., 7) (position +
-    wxyz quaternion, or the root of a qpos) from the world into the turned frame and back."""
-
-    def __init__(self, yaw: float, pivot) -> None:
-        self.matrix = gfast.heading_matrix(yaw)
-        self.quat = np.array([np.cos(0.5 * yaw), 0.0, 0.0, np.sin(0.5 * yaw)])
-        self.pivot = np.array([pivot[0], pivot[1], 0.0], dtype=np.float64)
-
-    @classmethod
-    def heading(cls, camera_pose: np.ndarray, heading_deg: float) -> "YawFrame":
-        """The frame in which ``camera_pose`` (7,) heads ``heading_deg`` degrees, turned about its position."""
-        return cls(np.radians(heading_deg) - gfast.quat_yaw(camera_pose[3:7]), camera_pose[:2])
-
-    def to_frame(self, poses: np.ndarray) -> np.ndarray:
-        return self._turn(poses, self.matrix, self.quat)
-
-    def to_world(self, poses: np.ndarray) -> np.ndarray:
-        return self._turn(poses, self.matrix.T, gfast.quat_conjugate(self.quat))
-
-    def _turn(self, poses: np.ndarray, matrix: np.ndarray, quat: np.ndarray) -> np.ndarray:
-        out = np.array(poses, dtype=np.float64)
-        flat = out.reshape(-1, out.shape[-1])
-        flat[:, :3] = (flat[:, :3] - self.pivot) @ matrix.T + self.pivot
-        flat[:, 3:7] = gfast.quat_standardize_rows(gfast.quat_mul_rows(quat, flat[:, 3:7]))
-        return out
 
 
 class StreamingEstimator:

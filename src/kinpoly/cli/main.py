@@ -240,7 +240,7 @@ def _kin_train_dyna(args) -> None:
                             init=args.init, loss=_loss_weights(args.loss), num_envs=args.envs,
                             rollout_updates=args.rollout_updates,
                             terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
-                            validate_sequences=args.check_sequences,
+                            validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
                             validate_every=DynaConfig().validate_every if args.check_every is None else args.check_every)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=_progress(args),
                           workers=args.workers, ray_address=args.ray_address)
@@ -794,6 +794,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="updates between closed-loop checks on training sequences that pick best.pt (the "
                     "controller tracks the policy's estimate; default: 20 dyna, never sl; 0: never)")
     sp.add_argument("--check-sequences", type=int, default=16, help="training sequences of that check")
+    sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG",
+                    help="dyna (ours): each training sequence turned so that its first input camera heads DEG "
+                         "degrees, the frame estimate --sim-heading simulates in (default: as recorded)")
     sp.add_argument("--workers", type=int, default=None, help="dyna: Ray rollout actors (default 0: in this process)")
     sp.add_argument("--ray-address", default=None, help="dyna: Ray cluster for the actors (default: a local Ray)")
     sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")

@@ -7,7 +7,8 @@ function equals its torch reference to float64 rounding (pinned in ``tests/test_
 torch module stays the reference and the one the training code differentiates through; these exist
 because a torch call on a 4-vector costs microseconds of dispatch. For the same reason they are
 written for the shapes the loop has (one quaternion (4,) in Python floats; the 24 bodies' (N, 4) as a
-matmul): each numpy call costs about a microsecond whatever its size.
+matmul): each numpy call costs about a microsecond whatever its size. ``YawFrame`` (no torch
+counterpart) turns whole trajectories about a vertical axis: the estimator's simulation frame.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 
 __all__ = [
     "EulerOrders",
+    "YawFrame",
     "axis_angle_to_quat",
     "heading_matrix",
     "quat_conjugate",
@@ -224,4 +226,32 @@ class EulerOrders:
         if locked.any():  # take c = 0: column j is then cos a e_j + s sin a e_k
             out[locked, 0] = np.arctan2(s * rkj, rjj)[locked]
             out[locked, 2] = 0.0
+        return out
+
+
+class YawFrame:
+    """A turn by ``yaw`` (rad) about the vertical through ``pivot`` (x, y): poses (..., 7) (position +
+    wxyz quaternion, or the root of a qpos) from the world into the turned frame and back."""
+
+    def __init__(self, yaw: float, pivot) -> None:
+        self.matrix = heading_matrix(yaw)
+        self.quat = np.array([np.cos(0.5 * yaw), 0.0, 0.0, np.sin(0.5 * yaw)])
+        self.pivot = np.array([pivot[0], pivot[1], 0.0], dtype=np.float64)
+
+    @classmethod
+    def heading(cls, camera_pose: np.ndarray, heading_deg: float) -> "YawFrame":
+        """The frame in which ``camera_pose`` (7,) heads ``heading_deg`` degrees, turned about its position."""
+        return cls(np.radians(heading_deg) - quat_yaw(camera_pose[3:7]), camera_pose[:2])
+
+    def to_frame(self, poses: np.ndarray) -> np.ndarray:
+        return self._turn(poses, self.matrix, self.quat)
+
+    def to_world(self, poses: np.ndarray) -> np.ndarray:
+        return self._turn(poses, self.matrix.T, quat_conjugate(self.quat))
+
+    def _turn(self, poses: np.ndarray, matrix: np.ndarray, quat: np.ndarray) -> np.ndarray:
+        out = np.array(poses, dtype=np.float64)
+        flat = out.reshape(-1, out.shape[-1])
+        flat[:, :3] = (flat[:, :3] - self.pivot) @ matrix.T + self.pivot
+        flat[:, 3:7] = quat_standardize_rows(quat_mul_rows(quat, flat[:, 3:7]))
         return out

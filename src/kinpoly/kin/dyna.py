@@ -61,6 +61,7 @@ from torch import nn
 
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
+from kinpoly.geometry.fast import YawFrame
 from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.humanoid.skeleton import NQ
 from kinpoly.kin.check import check_sequences, closed_loop_check, improved_best
@@ -173,6 +174,7 @@ class DynaConfig:
     checkpoint_minutes: float = 5.0
     validate_every: int = 20  # iterations between closed-loop checks (0: never)
     validate_sequences: int = 16  # training sequences of the check (spread over actions; 8 was too noisy)
+    sim_heading: float | None = None  # ours: each sequence turned so its first input camera heads this (degrees)
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
@@ -546,6 +548,8 @@ class DynaTrainer:
         seqs = load_sequences(data)
         if not seqs:
             raise KinpolyError("no training sequences", data if isinstance(data, (str, Path)) else None)
+        if cfg.sim_heading is not None:  # the simulation frame test time uses (EstimateConfig.sim_heading)
+            seqs = [s.turned(YawFrame.heading(s.head_pose_input[0], cfg.sim_heading)) for s in seqs]
         warm = None
         if saved is None and cfg.init:
             warm = load_checkpoint(checkpoint_file(cfg.init))

@@ -154,6 +154,17 @@ class EgoSequence:
                        head_pose_input=cut(self.head_pose_input), object_pose=cut(self.object_pose),
                        object_pose_input=cut(self.object_pose_input))
 
+    def turned(self, frame) -> "EgoSequence":
+        """The whole sequence (truth, inputs, object, a recorded ``end_pos``) in ``frame`` (a
+        ``geometry.fast.YawFrame``): the same motion and scene at another heading."""
+        turn = lambda a: None if a is None else frame.to_frame(a)  # noqa: E731
+        meta = dict(self.meta)
+        if "end_pos" in meta:
+            meta["end_pos"] = frame.to_frame(np.r_[np.asarray(meta["end_pos"], dtype=np.float64), 1.0, 0, 0, 0])[:3].tolist()
+        return replace(self, qpos=frame.to_frame(self.qpos), head_pose=turn(self.head_pose),
+                       head_pose_input=turn(self.head_pose_input), object_pose=turn(self.object_pose),
+                       object_pose_input=turn(self.object_pose_input), meta=meta)
+
     def info(self) -> dict:
         return {"name": self.name, "action": self.action, "frames": self.num_frames, "fps": self.fps,
                 "duration_s": round(self.duration_s, 3), "object_class": self.object_class,
