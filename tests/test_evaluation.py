@@ -20,7 +20,7 @@ from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
 from kinpoly.scene.sequence import save_sequence
 
 torch.set_num_threads(1)
-ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "sequences", "repeats", "per_repeat", "per_sequence"}
+ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "target", "sequences", "repeats", "per_repeat", "per_sequence"}
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +63,11 @@ def test_cli_eval_json_has_every_method_in_the_schema(setup, capsys):
         assert entry["per_repeat"] == {k: [entry[k]] for k in ROW_KEYS}
     for name in KINEMATIC:
         assert report["methods"][name]["resets_per_seq"] == 0.0
+        # a kinematic method's targets are its poses
+        target, entry = report["methods"][name]["target"], report["methods"][name]
+        assert target == pytest.approx({k: entry[k] for k in ("e_root", "mpjpe_mm", "e_acc")})
+    # the simulated pose is not the kinematic target the controller was given
+    assert report["methods"]["kin_poly"]["target"]["mpjpe_mm"] != report["methods"]["kin_poly"]["mpjpe_mm"]
     # the kinematic policy alone and its post-processed run start from the same pi_init but differ
     assert report["methods"]["kin_sl"]["mpjpe_mm"] != report["methods"]["sl_post"]["mpjpe_mm"]
     assert report["methods"]["kin_poly"] == report["methods"]["dyna_no_rl"]  # same runner, same weights

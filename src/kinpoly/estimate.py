@@ -63,7 +63,7 @@ from kinpoly.kin import fast as kin_fast
 from kinpoly.kin.context import DT, context, object_static
 from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, StepPolicy
-from kinpoly.metrics import sequence_metrics
+from kinpoly.metrics import accel_error_mm, mpjpe_mm, root_error, sequence_metrics
 from kinpoly.motion.amass import qpos_to_smpl_pose
 from kinpoly.motion.clip import MotionClip, forward_differences
 from kinpoly.motion.fileio import atomic_save_npz
@@ -493,7 +493,9 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     """The paper's per-sequence metrics of an estimate against the sequence's ground truth: S_inter (a
     sequence that needed a fail-safe reset, or whose simulated pelvis ever dropped below 0.3 m, counts
     as failed), E_root, E_mpjpe (mm), E_acc, FS and PT (mm, on the simulated motion; PT by kinematic
-    replay with the object where the simulation had it in each frame), E_cam, and the resets."""
+    replay with the object where the simulation had it in each frame), E_cam, and the resets; and the
+    kinematic targets' own E_root, E_mpjpe and E_acc (``target_*``: the poses the controller was given,
+    so the difference to the simulated pose is what the controller loses; the same for a kinematic result)."""
     if result.num_frames != seq.num_frames:
         raise KinpolyError(f"the estimate has {result.num_frames} frames, the sequence {seq.num_frames}", seq.path)
     sim = MotionClip(result.sim_qpos, fps=seq.fps)
@@ -504,9 +506,13 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     obj = result.scene_object()
     replay = kinematic_replay(sim, () if obj is None else (obj,),
                               {obj.name: result.object_pose} if obj is not None and obj.free else None)
-    row = sequence_metrics(result.sim_qpos, seq.qpos, sim.joint_positions(), seq.clip().joint_positions(),
+    gt_joints = seq.clip().joint_positions()
+    row = sequence_metrics(result.sim_qpos, seq.qpos, sim.joint_positions(), gt_joints,
                            foot_pos=replay.toe_pos, depths=replay.penetration, action=seq.action,
                            success=success, pred_cam=head_camera_pose(result.sim_qpos), gt_cam=seq.head_pose)
-    return {"sequence": seq.name, "frames": result.num_frames, **row, "resets": len(result.resets),
+    target = MotionClip(result.kin_qpos, fps=seq.fps).joint_positions()
+    targets = {"target_e_root": root_error(result.kin_qpos, seq.qpos), "target_mpjpe_mm": mpjpe_mm(target, gt_joints),
+               "target_e_acc": accel_error_mm(target, gt_joints) if len(target) >= 3 else None}
+    return {"sequence": seq.name, "frames": result.num_frames, **row, **targets, "resets": len(result.resets),
             "retried": len(result.retried),
             "fps": round(result.fps, 1)}
