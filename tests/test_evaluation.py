@@ -4,6 +4,7 @@ method, the markdown table, kinematic results judged by kinematic replay, and cl
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -78,6 +79,8 @@ def test_cli_eval_prints_a_markdown_table_with_a_limit(setup, capsys):
     out = capsys.readouterr().out
     assert "| method | S_inter |" in out and "Kin_poly supervised (kinematic) †" in out and "EgoPose" in out
     assert "kinematic replay" in out and "| 1 |" in out
+    egopose = next(line for line in out.splitlines() if line.startswith("| EgoPose"))
+    assert re.search(r"\| 1 \| \d+\.\d{3} / \d+\.\d \|$", egopose)  # its targets' E_root / E_mpjpe
 
 
 def test_json_output_drops_the_progress_bar_unless_asked(setup, capsys):

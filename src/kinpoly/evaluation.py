@@ -190,13 +190,22 @@ def evaluate(data: str | Path, runners: Mapping[str, Runner], limit: int | None 
     return {"methods": {name: _report_row(r) for name, r in rows.items()}}
 
 
+def _targets(name: str, row: dict) -> str:
+    """The kinematic targets' E_root / E_mpjpe of a simulated row ("-" for a kinematic one, whose
+    targets are its poses, and for reports from before targets were recorded)."""
+    target = row.get("target")
+    if name in KINEMATIC or not target:
+        return "-"
+    return f"{target['e_root']:.3f} / {target['mpjpe_mm']:.1f}"
+
+
 def markdown_table(report: dict) -> str:
-    """The report as a markdown table (Table 1 columns, resets, S_inter per action)."""
+    """The report as a markdown table (Table 1 columns, resets, S_inter per action, the targets' errors)."""
     def cell(value, digits: int) -> str:
         return "-" if value is None else f"{value:.{digits}f}"
 
     lines = ["| method | S_inter | E_root | E_mpjpe (mm) | E_acc | FS (mm) | PT (mm) | resets/seq | "
-             "S_inter per action | sequences |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "S_inter per action | sequences | targets' E_root / E_mpjpe |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, row in report["methods"].items():
         label = METHODS.get(name, name) + (" †" if name in KINEMATIC else "")
         s_inter = "-" if row["s_inter"] is None else f"{100 * row['s_inter']:.1f}%"
@@ -209,7 +218,7 @@ def markdown_table(report: dict) -> str:
             resets += f" ({row['retries_per_seq']:.2f} retries)"
         lines.append(f"| {label} | {s_inter} | {cell(row['e_root'], 3)} | {cell(row['mpjpe_mm'], 1)} | "
                      f"{cell(row['e_acc'], 2)} | {cell(row['fs_mm'], 2)} | {cell(row['pt_mm'], 2)} | "
-                     f"{resets} | {per} | {row['sequences']} |")
+                     f"{resets} | {per} | {row['sequences']} | {_targets(name, row)} |")
     if any(name in KINEMATIC for name in report["methods"]):
         lines.append("")
         lines.append("† kinematic (no physics): S_inter judged on a kinematic replay (the object never moves; "
