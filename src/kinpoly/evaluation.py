@@ -35,8 +35,8 @@ deterministic and run once.
 The report (:func:`evaluate`) is ``{"methods": {name: {"s_inter", "e_root", "mpjpe_mm", "e_acc",
 "fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "retries_per_seq", "target": {"e_root",
 "mpjpe_mm", "e_acc"}, "sequences", "repeats", "per_repeat": {key: [one value per repeat]}, "per_sequence"}}}``
-(``target``: the same errors of the kinematic targets the controller was given, means over the runs; for
-a kinematic method they equal the row's) (``per_sequence``: one row per
+(``target``: the same errors of the kinematic targets the controller was given, means over the runs, for
+a kinematic method the row's own; ``per_sequence``: one row per
 sequence and repeat, ``{"sequence", "action", "repeat", "s_inter", ..., "resets", "retried"}``); S_inter is a
 fraction (0..1) in the summary and a bool per sequence, positions in mm, E_acc in mm/frame^2.
 """
@@ -138,6 +138,12 @@ def evaluation_files(data: str | Path, limit: int | None = None) -> list[Path]:
     return files
 
 
+def _mean(values: list) -> float | None:
+    """The mean of the values that are not None (None when there are none)."""
+    known = [v for v in values if v is not None]
+    return float(np.mean(known)) if known else None
+
+
 def _report_row(rows: list[dict]) -> dict:
     """The row of one method from its per-run metrics (each with its ``repeat``): means over every run,
     and each repeat's own summary in ``per_repeat``."""
@@ -146,7 +152,7 @@ def _report_row(rows: list[dict]) -> dict:
     out["per_action"] = {action: entry["s_inter"] for action, entry in sorted(s["per_action"].items())}
     out["resets_per_seq"] = float(np.mean([r["resets"] for r in rows]))
     out["retries_per_seq"] = float(np.mean([r["retried"] for r in rows]))
-    out["target"] = {key: float(np.mean([r["target_" + key] for r in rows])) for key in ("e_root", "mpjpe_mm", "e_acc")}
+    out["target"] = {key: _mean([r["target_" + key] for r in rows]) for key in ("e_root", "mpjpe_mm", "e_acc")}
     repeats = sorted({r["repeat"] for r in rows})
     out["sequences"] = sum(r["repeat"] == 0 for r in rows)
     out["repeats"] = len(repeats)
