@@ -200,7 +200,7 @@ def _targets(name: str, row: dict) -> str:
     """The kinematic targets' E_root / E_mpjpe of a simulated row ("-" for a kinematic one, whose
     targets are its poses, and for reports from before targets were recorded)."""
     target = row.get("target")
-    if name in KINEMATIC or not target:
+    if name in KINEMATIC or not target or target["e_root"] is None or target["mpjpe_mm"] is None:
         return "-"
     return f"{target['e_root']:.3f} / {target['mpjpe_mm']:.1f}"
 
