@@ -22,7 +22,6 @@ from pathlib import Path
 
 import torch
 
-from kinpoly.estimate import EstimateConfig
 from kinpoly.kin.check import check_sequences, closed_loop_check
 from kinpoly.kin.supervised import load_policies
 from kinpoly.scene.sequence import load_sequences
@@ -42,12 +41,11 @@ def main() -> None:
     p.add_argument("--failsafe", type=float, default=0.5, help="the fail-safe distance (m), as at test time")
     p.add_argument("--retries", type=int, default=0, help="the loop's retries (EstimateConfig.retries, ours)")
     p.add_argument("--retry-window", type=int, default=30, help="frames a retry goes back")
-    p.add_argument("--sim-heading", default="default",
-                   help="EstimateConfig.sim_heading (ours): degrees, 'none', or 'default' (EstimateConfig's)")
+    p.add_argument("--sim-heading", default="none",
+                   help="EstimateConfig.sim_heading (ours): degrees, or 'none' (the input's own frame, the default)")
     args = p.parse_args()
     torch.set_num_threads(1)
-    value = args.sim_heading.lower()
-    heading = EstimateConfig.sim_heading if value == "default" else None if value == "none" else float(value)
+    heading = None if args.sim_heading.lower() == "none" else float(args.sim_heading)
     seqs = check_sequences(load_sequences(args.data), args.sequences)
     controller = load_controller(args.uhc)
     for ckpt in args.checkpoints:

@@ -282,10 +282,9 @@ class StreamingEstimator:
             self._step()
         self.seconds += time.perf_counter() - start
         has_obj = bool(self.object_class)
-        world = self.to_world
-        return EstimateResult(world(self.sim_qpos), world(self.kin_qpos), self.object_class,
+        return EstimateResult(self.to_world(self.sim_qpos), self.to_world(self.kin_qpos), self.object_class,
                               self.object_size if has_obj else None,
-                              world(self.object_pose) if has_obj else None,
+                              self.to_world(self.object_pose) if has_obj else None,
                               np.array(self.object_contact) if has_obj else None, list(self.resets), self.seconds,
                               list(self.retried))
 

@@ -138,12 +138,6 @@ def evaluation_files(data: str | Path, limit: int | None = None) -> list[Path]:
     return files
 
 
-def _mean(values: list) -> float | None:
-    """The mean of the values that are not None (None when there are none)."""
-    known = [v for v in values if v is not None]
-    return float(np.mean(known)) if known else None
-
-
 def _report_row(rows: list[dict]) -> dict:
     """The row of one method from its per-run metrics (each with its ``repeat``): means over every run,
     and each repeat's own summary in ``per_repeat``."""
@@ -152,7 +146,9 @@ def _report_row(rows: list[dict]) -> dict:
     out["per_action"] = {action: entry["s_inter"] for action, entry in sorted(s["per_action"].items())}
     out["resets_per_seq"] = float(np.mean([r["resets"] for r in rows]))
     out["retries_per_seq"] = float(np.mean([r["retried"] for r in rows]))
-    out["target"] = {key: _mean([r["target_" + key] for r in rows]) for key in ("e_root", "mpjpe_mm", "e_acc")}
+    target_keys = ("e_root", "mpjpe_mm", "e_acc")
+    targets = summary([{key: r["target_" + key] for key in target_keys} for r in rows])
+    out["target"] = {key: targets[key] for key in target_keys}
     repeats = sorted({r["repeat"] for r in rows})
     out["sequences"] = sum(r["repeat"] == 0 for r in rows)
     out["repeats"] = len(repeats)
