@@ -15,7 +15,7 @@ from kinpoly.uhc.distill import DistillConfig, Distiller, ReplayBuffer, distill_
 from kinpoly.uhc.env import EnvConfig
 from kinpoly.uhc.evaluate import evaluate_clip, load_policy
 from kinpoly.uhc.expert import ComputedTorqueExpert
-from kinpoly.uhc.train import PolicyConfig
+from kinpoly.uhc.train import PolicyConfig, export_weights
 
 from conftest import bandai_files
 from test_uhc_env import _swaying_clip
@@ -150,11 +150,13 @@ def test_cli_distill_resume_and_eval_with_the_expert(tmp_path, capsys):
     common = ["uhc", "distill", "--data", str(folder), "--run", str(tmp_path / "run"), "--cache",
               str(tmp_path / "cache"), "--test", "happy", "--json"]
     assert main(common + ["--iterations", "1", "--envs", "2", "--threads", "1", "--policy", "mlp",
-                          "--action-noise", "0.05", "--heading-copies", "1"]) == 0
+                          "--action-noise", "0.05", "--heading-copies", "1", "--mirror",
+                          "--weight-average", "0.9"]) == 0
     first = json.loads(capsys.readouterr().out.splitlines()[-1])
     assert first["iteration"] == 1 and first["train_clips"] == 1 and first["test_clips"] == 1
     saved = json.loads((tmp_path / "run" / "config.json").read_text())["distill"]
     assert saved["action_noise"] == 0.05 and saved["heading_copies"] == 1
+    assert saved["mirror"] and saved["weight_average"] == 0.9 and (tmp_path / "run" / "average.pt").is_file()
     assert main(common + ["--resume", "--iterations", "2"]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["iteration"] == 2
     for checkpoint in (str(tmp_path / "run"), "expert"):
@@ -225,3 +227,34 @@ def test_resuming_with_another_check_set_forgets_the_old_best(tmp_path):
         changed = Distiller([other], run, resume=True, progress=False)
     assert changed.best is None
     changed.close()
+
+
+def test_distill_mirrors_clips_and_keeps_a_resumable_weight_average(tmp_path):
+    torch.set_num_threads(1)
+    clips = [_swaying_clip(40)]
+    run = tmp_path / "run"
+    cfg = dataclasses.replace(_tiny(3), mirror=True, weight_average=0.5)
+    d = Distiller(clips, run, cfg, progress=False)
+    assert len(d.env.refs.clips) == 2 and d.env.refs.clips[1].meta.get("mirrored")  # the clip and its mirror
+    start = {k: v.clone() for k, v in d.policy.named_parameters()}
+    d.train(iterations=1)
+    d.save()
+    trained = dict(d.policy.named_parameters())
+    for k, v in d.average.named_parameters():  # one step: half way from the start to the trained weights
+        torch.testing.assert_close(v, 0.5 * (start[k] + trained[k]))
+    assert any(not torch.equal(start[k], trained[k]) for k in start)
+    torch.testing.assert_close(d.average.obs_norm.mean, d.policy.obs_norm.mean)  # the normaliser is copied
+    averaged = load_policy(run / "average.pt")  # read as any UHC checkpoint, and exported as one
+    for k, v in averaged.state_dict().items():
+        torch.testing.assert_close(v, d.average.state_dict()[k].to(v.dtype))
+    exported = load_policy(export_weights(run / "average.pt", tmp_path / "average_fp16.pt"))
+    torch.testing.assert_close(exported.mean(torch.zeros(1, 640)), averaged.mean(torch.zeros(1, 640)),
+                               atol=1e-2, rtol=1e-2)
+    d.close()
+    resumed = Distiller(clips, run, resume=True, progress=False)
+    assert resumed.config.mirror and resumed.config.weight_average == 0.5
+    for k, v in resumed.average.state_dict().items():
+        assert torch.equal(v, d.average.state_dict()[k])
+    resumed.close()
+    with pytest.raises(KinpolyError, match="weight_average"):
+        Distiller(clips, tmp_path / "bad", dataclasses.replace(cfg, weight_average=1.0), progress=False)

@@ -143,10 +143,14 @@ def cmd_uhc_distill(args) -> None:
     """Train the controller by DAgger from the model-based teacher (checkpoints in --run; --resume)."""
     from dataclasses import replace
 
+    import torch
+
     from kinpoly.scene.sequence import load_sequences
     from kinpoly.uhc.distill import DistillConfig, Distiller
     from kinpoly.uhc.train import PolicyConfig
 
+    if args.threads:
+        torch.set_num_threads(args.threads)  # the updates too: two runs on two cores do not contend
     clips, test = _train_split(args)
     scenes = load_sequences(args.scenes) if args.scenes else []
     config = None
@@ -161,6 +165,10 @@ def cmd_uhc_distill(args) -> None:
             config = replace(config, action_noise=args.action_noise)
         if args.heading_copies is not None:
             config = replace(config, heading_copies=args.heading_copies)
+        if args.mirror:
+            config = replace(config, mirror=True)
+        if args.weight_average is not None:
+            config = replace(config, weight_average=args.weight_average)
         config = replace(config, env=replace(config.env, nthread=args.threads))
     distiller = Distiller(clips, args.run, config, resume=args.resume, progress=_progress(args), scenes=scenes,
                           init=args.init)
@@ -709,7 +717,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--iterations", type=int, default=None, help="total iterations (default 400)")
     sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")
     sp.add_argument("--envs", type=int, default=64)
-    sp.add_argument("--threads", type=int, default=None, help="physics threads (default: all cores)")
+    sp.add_argument("--threads", type=int, default=None, help="physics and torch threads (default: all cores)")
     sp.add_argument("--policy", choices=["mcp", "mlp"], default="mcp")
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--scenes", default=None,
@@ -727,6 +735,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "student visits states off its own path and learns the teacher's recovery from them")
     sp.add_argument("--heading-copies", type=int, default=None,
                     help="K more copies of each training clip, each turned to a random heading (default 0)")
+    sp.add_argument("--mirror", action="store_true", help="also train on every clip mirrored left-right")
+    sp.add_argument("--weight-average", type=float, default=None, metavar="D",
+                    help="keep an exponential moving average of the policy's weights (decay D per iteration, "
+                         "e.g. 0.95) and write it to RUN/average.pt with every checkpoint (default: none)")
     _add_split_args(sp)
 
     sp = add(uhc, "export", cmd_uhc_export, "write a run's networks as a small fp16 weights file")

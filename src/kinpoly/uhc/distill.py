@@ -16,6 +16,13 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
   feet), and standing clips dominate the data.
 - ``heading_copies``: the clips again at random headings (``turned_copies``), for a controller that works
   whichever way the motion faces.
+- ``mirror``: every training clip also mirrored left-right (``synth.mirror.mirror_clip``): a turn to the
+  left becomes one to the right, a limp on one leg one on the other (twice the motion, same styles).
+- ``weight_average`` d > 0: an exponential moving average of the policy's weights (each iteration
+  ``avg = d avg + (1 - d) policy``; the normaliser copied) is kept beside the trained policy and written to
+  ``average.pt`` with every checkpoint, in the checkpoint's format (``uhc eval`` and ``uhc export`` read
+  it). It averages out the last iterations' swings between minibatches of a ring buffer that keeps
+  changing; the executed actions stay the trained policy's.
 - With egocentric sequences (``scenes``), ``scene_envs`` more environments imitate their ground truth
   in their scenes (``kinpoly.uhc.scene_env``: the chair, the pushed box, the step box, the obstacle are
   simulated, and the teacher plans with them). Without them the controller never meets an object and
@@ -41,6 +48,7 @@ data validate``); the best one so far (the success rate, averaged over the two, 
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 import warnings
@@ -55,6 +63,7 @@ from kinpoly.errors import KinpolyError
 from kinpoly.motion.clip import MotionClip
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.scene.sequence import EgoSequence
+from kinpoly.synth.mirror import mirror_clip
 from kinpoly.uhc.env import ACT_DIM, RESIDUAL_SCALE, EnvConfig, VecImitationEnv
 from kinpoly.uhc.expert import ComputedTorqueExpert, ExpertConfig
 from kinpoly.uhc.scene_env import SceneImitationEnv
@@ -122,6 +131,8 @@ class DistillConfig:
     action_noise: float = 0.0  # std of Gaussian noise on the executed policy actions
     speed_weight: float = 4.0  # start frames drawn with probability ∝ 1 + this * root speed (m/s, ≤ 2)
     heading_copies: int = 0  # more copies of each training clip, each at a random heading (turned_copies)
+    mirror: bool = False  # also every training clip mirrored left-right
+    weight_average: float = 0.0  # decay per iteration of the weight average written to average.pt (0: none)
     buffer_size: int = 300_000
     batch_size: int = 512
     updates_per_iteration: int = 64
@@ -199,6 +210,8 @@ class Distiller:
             raise KinpolyError("already holds a run; pass --resume to continue it or choose another folder",
                                self.run_dir)
         self.config = cfg = config or DistillConfig()
+        if not 0.0 <= cfg.weight_average < 1.0:
+            raise KinpolyError(f"weight_average must be in [0, 1), got {cfg.weight_average}", self.run_dir)
         torch.manual_seed(cfg.seed)
         self.policy, self.value, self.norm = build_networks(cfg.policy)
         self.optimizer = torch.optim.Adam(self.policy.mean_net.parameters(), lr=cfg.lr)
@@ -215,8 +228,14 @@ class Distiller:
             self.value.load_state_dict(saved["value"])
             self.optimizer.load_state_dict(saved["optimizer"])
             self.iteration = int(saved["iteration"])
+        self.average = None
+        if cfg.weight_average > 0:
+            self.average = copy.deepcopy(self.policy)  # starts at the initial (or --init) weights
+            if saved is not None and "policy_average" in saved:
+                self.average.load_state_dict(saved["policy_average"])
         self.rng = np.random.default_rng(cfg.seed + self.iteration)
-        self.env = VecImitationEnv(clips + turned_copies(clips, cfg.heading_copies, cfg.seed), cfg.n_envs, cfg.env,
+        train = clips + [mirror_clip(c) for c in clips] if cfg.mirror else clips
+        self.env = VecImitationEnv(train + turned_copies(train, cfg.heading_copies, cfg.seed), cfg.n_envs, cfg.env,
                                    seed=cfg.seed + self.iteration)
         self.env.refs.probabilities = _speed_weights(self.env.refs, cfg.speed_weight)
         self.scene_env = None
@@ -249,9 +268,25 @@ class Distiller:
         payload = {"config": asdict(self.ppo_config()), "distill": asdict(self.config),
                    "iteration": self.iteration, "policy": self.policy.state_dict(),
                    "value": self.value.state_dict(), "optimizer": self.optimizer.state_dict(), "best": self.best}
+        if self.average is not None:
+            payload["policy_average"] = self.average.state_dict()
         with atomic_path(ckpt) as tmp:
             torch.save(payload, tmp)
+        if self.average is not None:
+            averaged = {k: v for k, v in payload.items() if k not in ("optimizer", "policy_average", "best")}
+            with atomic_path(self.run_dir / "average.pt") as tmp:
+                torch.save({**averaged, "policy": payload["policy_average"],
+                            "weight_average": self.config.weight_average}, tmp)
         return ckpt
+
+    @torch.no_grad()
+    def update_average(self) -> None:
+        """One step of the weight average (``weight_average``): parameters move ``1 - d`` of the way to the
+        policy's, buffers (the observation normaliser, the fixed std) are copied."""
+        for a, p in zip(self.average.parameters(), self.policy.parameters()):
+            a.lerp_(p, 1.0 - self.config.weight_average)
+        for a, b in zip(self.average.buffers(), self.policy.buffers()):
+            a.copy_(b)
 
     def validate(self) -> dict:
         """Closed-loop check on the validation clips (training clips, from their first frame, mean action,
@@ -353,6 +388,8 @@ class Distiller:
                 obs, stats = self.collect(obs, beta)
                 t1 = time.perf_counter()
                 loss = self.fit()
+                if self.average is not None:
+                    self.update_average()
                 t2 = time.perf_counter()
                 self.iteration += 1
                 samples = sum(env.n for env in self.envs()) * cfg.steps_per_iteration
