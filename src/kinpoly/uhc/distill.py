@@ -21,8 +21,8 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
 - ``weight_average`` d > 0: an exponential moving average of the policy's weights (each iteration
   ``avg = d avg + (1 - d) policy``; the normaliser copied) is kept beside the trained policy and written to
   ``average.pt`` with every checkpoint, in the checkpoint's format (``uhc eval`` and ``uhc export`` read
-  it). It averages out the last iterations' swings between minibatches of a ring buffer that keeps
-  changing; the executed actions stay the trained policy's.
+  it); the executed actions stay the trained policy's. Measured on 75-min fine-tunes of the shipped
+  controller, neither option changed its success on training walks beyond the noise (README).
 - With egocentric sequences (``scenes``), ``scene_envs`` more environments imitate their ground truth
   in their scenes (``kinpoly.uhc.scene_env``: the chair, the pushed box, the step box, the obstacle are
   simulated, and the teacher plans with them). Without them the controller never meets an object and
