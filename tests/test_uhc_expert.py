@@ -33,6 +33,8 @@ def test_standing_weight_is_carried_by_the_feet_not_the_residual():
 def test_expert_tracks_a_swaying_stand():
     result = evaluate_clip(ComputedTorqueExpert(), _swaying_clip(90))
     assert result.success and result.mpjpe_mm < 20.0 and result.residual_force_mean < 50.0
+    assert result.residual_force.shape == (89, 3)  # one world-frame force per control step
+    assert result.residual_force_mean == pytest.approx(np.linalg.norm(result.residual_force, axis=1).mean())
     assert result.ref_fs_mm == 0.0 and result.fs_mm < 3.0  # the planted feet stay planted
 
 

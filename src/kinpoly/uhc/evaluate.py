@@ -76,6 +76,8 @@ class ClipResult:
     object_pos: dict[str, np.ndarray] = field(default_factory=dict)
     #: object name -> (T, 24) bool: which humanoid bodies (MuJoCo order) touch it per frame
     object_contact: dict[str, np.ndarray] = field(default_factory=dict)
+    #: (steps, 3) the residual root force (N, world frame) applied at each control step
+    residual_force: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def row(self) -> dict:
         return {"clip": self.name, "frames": self.frames, "success": self.success,
@@ -142,7 +144,7 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
             pd, residual = control(policy, qpos, qvel, ref[t], target_vel, *map(_batch_of_one, (sim_fk, target_fk)),
                                    sim.scene_qpos)
         qpos, qvel = sim.step(pd, residual)
-        force.append(float(np.linalg.norm(residual[:3])))
+        force.append(np.array(residual[:3], dtype=np.float64))
         if sim.diverged or not np.all(np.isfinite(qpos)):
             failed = True  # the rest of the clip keeps the last good pose, so the metrics stay defined
             sim_qpos += [sim_qpos[-1]] * (clip.num_frames - t)
@@ -163,7 +165,8 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     return ClipResult(name=clip.name, frames=clip.num_frames, success=not failed,
                       e_root=root_error(simulated.qpos, ref), mpjpe_mm=mpjpe_mm(pj, gj),
                       e_acc=accel_error_mm(pj, gj) if clip.num_frames >= 3 else float("nan"),
-                      residual_force_mean=float(np.mean(force)) if force else 0.0, simulated=simulated,
+                      residual_force_mean=float(np.linalg.norm(force, axis=1).mean()) if force else 0.0,
+                      simulated=simulated, residual_force=np.array(force).reshape(-1, 3),
                       fs_mm=foot_sliding_mm(toe_positions(simulated)) if clip.num_frames >= 2 else float("nan"),
                       ref_fs_mm=foot_sliding_mm(toe_positions(clip)) if clip.num_frames >= 2 else float("nan"),
                       object_pos={n: np.array([p[i] for p in obj_pos]) for i, n in enumerate(names)},

@@ -1,0 +1,75 @@
+"""How much "hand of god" the synthesized push sequences need: the residual root force per controller.
+
+A push sequence (synthetic: a real walk edited into a stooped push, ``kinpoly.synth.push``) is imitated
+from its first frame by each controller (``uhc.evaluate.evaluate_clip``, as ``kinpoly data validate``
+runs it), once in its scene with the push box and once with the box taken out. Per run it prints
+whether the humanoid tracked the motion to the end, the first frame where it deviated by more than the
+0.5 m failure threshold, the mean residual root force, and the median of its vertical and forward
+(along the walker's direction of travel) components after ``--after`` frames (the stooped walk). A
+motion the humanoid can perform with its joints needs little residual force; a large steady one means
+the reference itself is not dynamically feasible for this body.
+
+Run: ``python benchmarks/push_feasibility.py --data ego/train [--sequences 6]
+[--controllers checkpoints/uhc/uhc_scene.pt,expert] [--after 90] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from kinpoly.scene.sequence import load_sequence
+from kinpoly.uhc.evaluate import FAIL_DEVIATION_M, evaluate_clip, load_controller
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(controller, seq, with_box: bool, after: int) -> dict:
+    obj = seq.scene_object()
+    result = evaluate_clip(controller, seq.clip(), objects=(obj,) if with_box else ())
+    deviation = np.linalg.norm(result.simulated.joint_positions() - seq.clip().joint_positions(), axis=-1).mean(-1)
+    over = np.flatnonzero(deviation > FAIL_DEVIATION_M)
+    travel = np.gradient(seq.qpos[:, :2], axis=0)[1:]
+    travel /= np.linalg.norm(travel, axis=1, keepdims=True) + 1e-9
+    force = result.residual_force
+    late = slice(min(after, len(force) - 1), None)
+    return {"box": with_box, "tracked": result.success, "first_fail_frame": int(over[0]) if over.size else None,
+            "residual_force_mean": round(result.residual_force_mean, 1),
+            "late_vertical_median": round(float(np.median(force[late, 2])), 1),
+            "late_forward_median": round(float(np.median(np.sum(force[late, :2] * travel[late], axis=1))), 1),
+            "mpjpe_mm": round(result.mpjpe_mm, 1)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data", required=True, help="an egocentric folder with a push/ subfolder (e.g. ego/train)")
+    p.add_argument("--sequences", type=int, default=6, help="the first N push sequences (sorted by name)")
+    p.add_argument("--controllers", default=str(ROOT / "checkpoints" / "uhc" / "uhc_scene.pt") + ",expert")
+    p.add_argument("--after", type=int, default=90, help="frames before the late-force medians start")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args()
+    files = sorted((Path(args.data) / "push").glob("*.npz"))[:args.sequences]
+    if not files:
+        raise SystemExit(f"{args.data}: no push/*.npz sequences (make them with `kinpoly data synth`)")
+    rows = []
+    for name in args.controllers.split(","):
+        controller = load_controller(name)
+        for f in files:
+            seq = load_sequence(f)
+            for with_box in (True, False):
+                row = {"controller": Path(name).name, "sequence": f.stem, **run(controller, seq, with_box, args.after)}
+                rows.append(row)
+                if not args.json:
+                    print(f"{row['controller']:14s} {row['sequence'][:40]:40s} box={'yes' if with_box else 'no ':3s} "
+                          f"tracked={row['tracked']!s:5s} fail@{row['first_fail_frame']} "
+                          f"F={row['residual_force_mean']:6.1f} N  late vertical {row['late_vertical_median']:7.1f} "
+                          f"forward {row['late_forward_median']:7.1f} N  {row['mpjpe_mm']:.0f} mm")
+    if args.json:
+        print(json.dumps({"synthetic": True, "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()
