@@ -28,9 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run(controller, seq, with_box: bool, after: int) -> dict:
-    obj = seq.scene_object()
-    result = evaluate_clip(controller, seq.clip(), objects=(obj,) if with_box else ())
-    deviation = np.linalg.norm(result.simulated.joint_positions() - seq.clip().joint_positions(), axis=-1).mean(-1)
+    obj, clip = seq.scene_object(), seq.clip()
+    result = evaluate_clip(controller, clip, objects=(obj,) if with_box else ())
+    deviation = np.linalg.norm(result.simulated.joint_positions() - clip.joint_positions(), axis=-1).mean(-1)
     over = np.flatnonzero(deviation > FAIL_DEVIATION_M)
     travel = np.gradient(seq.qpos[:, :2], axis=0)[1:]
     travel /= np.linalg.norm(travel, axis=1, keepdims=True) + 1e-9

@@ -159,14 +159,15 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
         if names:
             obj_pos.append(sim.object_positions())
             contact.append(sim.contacts().objects)
+    residual_force = np.array(force).reshape(-1, 3)
     simulated = MotionClip(np.array(sim_qpos), fps=clip.fps, name=f"{clip.name} (simulated)",
                            source_format="simulated")
     pj, gj = simulated.joint_positions(), clip.joint_positions()
     return ClipResult(name=clip.name, frames=clip.num_frames, success=not failed,
                       e_root=root_error(simulated.qpos, ref), mpjpe_mm=mpjpe_mm(pj, gj),
                       e_acc=accel_error_mm(pj, gj) if clip.num_frames >= 3 else float("nan"),
-                      residual_force_mean=float(np.linalg.norm(force, axis=1).mean()) if force else 0.0,
-                      simulated=simulated, residual_force=np.array(force).reshape(-1, 3),
+                      residual_force_mean=float(np.linalg.norm(residual_force, axis=1).mean()) if force else 0.0,
+                      simulated=simulated, residual_force=residual_force,
                       fs_mm=foot_sliding_mm(toe_positions(simulated)) if clip.num_frames >= 2 else float("nan"),
                       ref_fs_mm=foot_sliding_mm(toe_positions(clip)) if clip.num_frames >= 2 else float("nan"),
                       object_pos={n: np.array([p[i] for p in obj_pos]) for i, n in enumerate(names)},
