@@ -11,7 +11,7 @@ import torch
 from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.mjcf import default_model
 from kinpoly.motion.io import load_motion
-from kinpoly.uhc.distill import DistillConfig, Distiller, ReplayBuffer, distill_config_from_dict
+from kinpoly.uhc.distill import DistillConfig, Distiller, ReplayBuffer, distill_config_from_dict, failure_weights
 from kinpoly.uhc.env import EnvConfig
 from kinpoly.uhc.evaluate import evaluate_clip, load_policy
 from kinpoly.uhc.expert import ComputedTorqueExpert
@@ -153,11 +153,12 @@ def test_cli_distill_resume_and_eval_with_the_expert(tmp_path, capsys):
               str(tmp_path / "cache"), "--test", "happy", "--json"]
     assert main(common + ["--iterations", "1", "--envs", "2", "--threads", "1", "--policy", "mlp",
                           "--action-noise", "0.05", "--heading-copies", "1", "--mirror",
-                          "--weight-average", "0.9"]) == 0
+                          "--weight-average", "0.9", "--hard-fraction", "0.5"]) == 0
     first = json.loads(capsys.readouterr().out.splitlines()[-1])
     assert first["iteration"] == 1 and first["train_clips"] == 1 and first["test_clips"] == 1
     saved = json.loads((tmp_path / "run" / "config.json").read_text())["distill"]
     assert saved["action_noise"] == 0.05 and saved["heading_copies"] == 1
+    assert saved["hard_fraction"] == 0.5
     assert saved["mirror"] and saved["weight_average"] == 0.9 and (tmp_path / "run" / "average.pt").is_file()
     assert main(common + ["--resume", "--iterations", "2"]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["iteration"] == 2
@@ -260,3 +261,43 @@ def test_distill_mirrors_clips_and_keeps_a_resumable_weight_average(tmp_path):
     resumed.close()
     with pytest.raises(KinpolyError, match="weight_average"):
         Distiller(clips, tmp_path / "bad", dataclasses.replace(cfg, weight_average=1.0), progress=False)
+
+
+def test_failure_weights_point_at_the_frames_before_a_failure_within_its_clip():
+    from kinpoly.uhc.env import ReferenceMotions
+
+    refs = ReferenceMotions([_swaying_clip(40), _swaying_clip(30)])
+    base = np.full(len(refs.start_frames), 1.0 / len(refs.start_frames))
+    failures = np.zeros(len(refs.qpos))
+    assert np.array_equal(failure_weights(refs, failures, base, 10), base)  # no failure: the base weights
+    failures[45] = 2.0  # frame 5 of the second clip (it starts at frame 40)
+    p = failure_weights(refs, failures, base, 10)
+    reach = (refs.start_frames >= 40) & (refs.start_frames < 45)  # within its clip, before the failure
+    assert np.all(p[reach] > 0) and np.all(p[~reach] == 0) and p.sum() == pytest.approx(1.0)
+    skewed = base.copy()
+    skewed[reach.nonzero()[0][0]] *= 3.0
+    q = failure_weights(refs, failures, skewed / skewed.sum(), 10)
+    assert q[reach][0] == pytest.approx(3.0 * q[reach][1])  # proportional to the base weights
+
+
+def test_distill_counts_student_failures_and_draws_starts_before_them(tmp_path):
+    torch.set_num_threads(1)
+    clips = [_swaying_clip(40), _swaying_clip(30)]
+    # no teacher share and a tight termination: the untrained student's episodes end early
+    cfg = dataclasses.replace(_tiny(2), expert_decay_iterations=0, hard_fraction=0.5, hard_decay=0.5,
+                              env=EnvConfig(episode_len=30, termination_m=0.01, nthread=1))
+    d = Distiller(clips, tmp_path / "run", cfg, progress=False)
+    d.train(iterations=1)
+    failures = d.failures[0].copy()
+    assert failures.sum() > 0
+    hard = failure_weights(d.env.refs, failures, d.base_probabilities[0], cfg.hard_window)
+    np.testing.assert_allclose(d.env.refs.probabilities, 0.5 * d.base_probabilities[0] + 0.5 * hard)
+    assert not np.allclose(d.env.refs.probabilities, d.base_probabilities[0])
+    d.save()
+    d.close()
+    resumed = Distiller(clips, tmp_path / "run", resume=True, progress=False)
+    np.testing.assert_allclose(resumed.failures[0], failures, rtol=1e-6)  # saved in the checkpoint
+    np.testing.assert_allclose(resumed.env.refs.probabilities, d.env.refs.probabilities, rtol=1e-5)
+    resumed.close()
+    with pytest.raises(KinpolyError, match="hard_fraction"):
+        Distiller(clips, tmp_path / "bad", dataclasses.replace(cfg, hard_fraction=1.5), progress=False)

@@ -169,6 +169,8 @@ def cmd_uhc_distill(args) -> None:
             config = replace(config, mirror=True)
         if args.weight_average is not None:
             config = replace(config, weight_average=args.weight_average)
+        if args.hard_fraction is not None:
+            config = replace(config, hard_fraction=args.hard_fraction)
         config = replace(config, env=replace(config.env, nthread=args.threads))
     distiller = Distiller(clips, args.run, config, resume=args.resume, progress=_progress(args), scenes=scenes,
                           init=args.init)
@@ -739,6 +741,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--weight-average", type=float, default=None, metavar="D",
                     help="keep an exponential moving average of the policy's weights (decay D per iteration, "
                          "e.g. 0.95) and write it to RUN/average.pt with every checkpoint (default: none)")
+    sp.add_argument("--hard-fraction", type=float, default=None, metavar="H",
+                    help="draw this share of the start frames from the 2 s before where the student recently "
+                         "fell (default 0: all by the speed weights)")
     _add_split_args(sp)
 
     sp = add(uhc, "export", cmd_uhc_export, "write a run's networks as a small fp16 weights file")

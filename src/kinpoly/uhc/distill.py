@@ -23,6 +23,12 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
   ``average.pt`` with every checkpoint, in the checkpoint's format (``uhc eval`` and ``uhc export`` read
   it); the executed actions stay the trained policy's. Measured on 75-min fine-tunes of the shipped
   controller, neither option changed its success on training walks beyond the noise (README).
+- ``hard_fraction`` h > 0 (ours): start frames come with probability h from just before where the student
+  recently failed (``failure_weights``: each student early termination counts at its reference frame,
+  counts decay by ``hard_decay`` per iteration, and a start frame's weight is the count in the
+  ``hard_window`` frames after it, within its clip, times its speed weight) and with 1 - h by the speed
+  weights. The shipped controller's held-out failures are falls in the second half of a turn after
+  about a hundred frames of good tracking, states a start drawn anywhere in a long clip rarely reaches.
 - With egocentric sequences (``scenes``), ``scene_envs`` more environments imitate their ground truth
   in their scenes (``kinpoly.uhc.scene_env``: the chair, the pushed box, the step box, the obstacle are
   simulated, and the teacher plans with them). Without them the controller never meets an object and
@@ -115,6 +121,19 @@ def turned_copies(clips: list[MotionClip], k: int, seed: int) -> list[MotionClip
     return [c.rotated(float(rng.uniform(-np.pi, np.pi))) for _ in range(k) for c in clips]
 
 
+def failure_weights(refs, failures: np.ndarray, base: np.ndarray, window: int) -> np.ndarray:
+    """Start-frame probabilities (one per ``refs.start_frames``) proportional to ``base`` times the
+    failure count (``failures``: one per reference frame) in the ``window`` frames after each start frame,
+    within its clip; ``base`` itself where no failure is in reach."""
+    total = np.concatenate([[0.0], np.cumsum(failures)])  # total[i] = failures before frame i
+    starts = refs.start_frames
+    end = np.minimum(starts + window, refs.clip_end[refs.clip_of_frame[starts]] - 1)
+    weight = base * (total[end + 1] - total[starts + 1])
+    if weight.sum() <= 0:
+        return base
+    return weight / weight.sum()
+
+
 def _speed_weights(refs, speed_weight: float) -> np.ndarray:
     """Start-frame probabilities ∝ 1 + ``speed_weight`` * horizontal root speed (m/s, clipped at 2)."""
     speed = np.linalg.norm(refs.qvel[refs.start_frames, :2], axis=1)
@@ -133,6 +152,9 @@ class DistillConfig:
     heading_copies: int = 0  # more copies of each training clip, each at a random heading (turned_copies)
     mirror: bool = False  # also every training clip mirrored left-right
     weight_average: float = 0.0  # decay per iteration of the weight average written to average.pt (0: none)
+    hard_fraction: float = 0.0  # share of start frames drawn just before recent student failures
+    hard_window: int = 60  # frames before a failure a start frame may be drawn from
+    hard_decay: float = 0.95  # per iteration, of the failure counts
     buffer_size: int = 300_000
     batch_size: int = 512
     updates_per_iteration: int = 64
@@ -212,6 +234,8 @@ class Distiller:
         self.config = cfg = config or DistillConfig()
         if not 0.0 <= cfg.weight_average < 1.0:
             raise KinpolyError(f"weight_average must be in [0, 1), got {cfg.weight_average}", self.run_dir)
+        if not 0.0 <= cfg.hard_fraction <= 1.0:
+            raise KinpolyError(f"hard_fraction must be in [0, 1], got {cfg.hard_fraction}", self.run_dir)
         torch.manual_seed(cfg.seed)
         self.policy, self.value, self.norm = build_networks(cfg.policy)
         self.optimizer = torch.optim.Adam(self.policy.mean_net.parameters(), lr=cfg.lr)
@@ -243,6 +267,13 @@ class Distiller:
             self.scene_env = SceneImitationEnv(scenes, cfg.scene_envs, cfg.env, seed=cfg.seed + 1 + self.iteration,
                                                expert=cfg.expert)
             self.scene_env.refs.probabilities = _speed_weights(self.scene_env.refs, cfg.speed_weight)
+        self.base_probabilities = [env.refs.probabilities.copy() for env in self.envs()]
+        self.failures = [np.zeros(len(env.refs.qpos)) for env in self.envs()]
+        if saved is not None and cfg.hard_fraction > 0:
+            restored = saved.get("failures")
+            if restored is not None and [len(f) for f in restored] == [len(f) for f in self.failures]:
+                self.failures = [np.asarray(f, dtype=np.float64) for f in restored]
+                self.update_start_probabilities()
         self.expert = ComputedTorqueExpert(cfg.expert)
         self.buffer = ReplayBuffer(cfg.buffer_size)
         self.validation = validation_clips(clips, cfg.validation_clips, cfg.validation_moving, cfg.seed)
@@ -270,10 +301,12 @@ class Distiller:
                    "value": self.value.state_dict(), "optimizer": self.optimizer.state_dict(), "best": self.best}
         if self.average is not None:
             payload["policy_average"] = self.average.state_dict()
+        if self.config.hard_fraction > 0:
+            payload["failures"] = [f.astype(np.float32) for f in self.failures]
         with atomic_path(ckpt) as tmp:
             torch.save(payload, tmp)
         if self.average is not None:
-            averaged = {k: v for k, v in payload.items() if k not in ("optimizer", "policy_average", "best")}
+            averaged = {k: v for k, v in payload.items() if k not in ("optimizer", "policy_average", "best", "failures")}
             with atomic_path(self.run_dir / "average.pt") as tmp:
                 torch.save({**averaged, "policy": payload["policy_average"],
                             "weight_average": self.config.weight_average}, tmp)
@@ -287,6 +320,14 @@ class Distiller:
             a.lerp_(p, 1.0 - self.config.weight_average)
         for a, b in zip(self.average.buffers(), self.policy.buffers()):
             a.copy_(b)
+
+    def update_start_probabilities(self) -> None:
+        """Each environment's start-frame probabilities: ``1 - hard_fraction`` of the speed weights plus
+        ``hard_fraction`` of ``failure_weights`` (see the module docstring)."""
+        h = self.config.hard_fraction
+        for env, base, failures in zip(self.envs(), self.base_probabilities, self.failures):
+            hard = failure_weights(env.refs, failures, base, self.config.hard_window)
+            env.refs.probabilities = (1.0 - h) * base + h * hard
 
     def validate(self) -> dict:
         """Closed-loop check on the validation clips (training clips, from their first frame, mean action,
@@ -336,6 +377,7 @@ class Distiller:
             rewards, ended, terminated_count, student_steps = [], 0, 0, 0
             o = obs[k]
             for _ in range(cfg.steps_per_iteration):
+                frame = env.frame.copy()
                 label = self.expert_action(env)
                 student = self.policy.mean(torch.as_tensor(o, dtype=torch.float32)).double().numpy()
                 if cfg.action_noise > 0:
@@ -349,11 +391,16 @@ class Distiller:
                 ended += int(np.sum(terminated | truncated))
                 terminated_count += int(np.sum(terminated & ~use_expert))
                 student_steps += int(np.sum(~use_expert))
+                np.add.at(self.failures[k], frame[terminated & ~use_expert] + 1, 1.0)
             obs[k] = o
+            self.failures[k] *= cfg.hard_decay
             prefix = "scene_" if isinstance(env, SceneImitationEnv) else ""
             stats.update({f"{prefix}mean_reward": float(np.mean(rewards)), f"{prefix}episodes_ended": ended,
                           # early terminations per 1000 steps the policy acted in (a fall-rate proxy)
                           f"{prefix}student_terminations_per_1000": 1000.0 * terminated_count / max(student_steps, 1)})
+        if cfg.hard_fraction > 0:
+            self.update_start_probabilities()
+            stats["hard_failures"] = float(sum(f.sum() for f in self.failures))
         obs_batch = np.concatenate(obs_list)
         self.buffer.add(obs_batch, np.concatenate(act_list))
         self.norm.update(torch.as_tensor(obs_batch))
