@@ -306,7 +306,8 @@ class Distiller:
         with atomic_path(ckpt) as tmp:
             torch.save(payload, tmp)
         if self.average is not None:
-            averaged = {k: v for k, v in payload.items() if k not in ("optimizer", "policy_average", "best", "failures")}
+            skip = ("optimizer", "policy_average", "best", "failures")
+            averaged = {k: v for k, v in payload.items() if k not in skip}
             with atomic_path(self.run_dir / "average.pt") as tmp:
                 torch.save({**averaged, "policy": payload["policy_average"],
                             "weight_average": self.config.weight_average}, tmp)
