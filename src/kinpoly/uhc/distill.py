@@ -27,7 +27,7 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
   recently failed (``failure_weights``: each student early termination counts at its reference frame,
   counts decay by ``hard_decay`` per iteration, and a start frame's weight is the count in the
   ``hard_window`` frames after it, within its clip, times its speed weight) and with 1 - h by the speed
-  weights. Four of the shipped controller's six held-out failures are falls late in a turn after 90-120
+  weights. Four of the shipped controller's six held-out failures are falls late in a turn after 80-110
   frames of good tracking, states a start drawn anywhere in a long clip rarely reaches. Measured on
   93-min fine-tunes of the shipped controller: better on training walks, worse on held-out ones (README).
 - With egocentric sequences (``scenes``), ``scene_envs`` more environments imitate their ground truth
