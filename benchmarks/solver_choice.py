@@ -35,7 +35,7 @@ import numpy as np
 from kinpoly.motion.io import load_motion
 from kinpoly.sim import CONTROL_SUBSTEPS, HumanoidSim
 
-from sim_throughput import STEPS_PER_EPISODE, compose_state_single, make_targets, time_raw
+from sim_throughput import STEPS_PER_EPISODE, make_targets, time_raw
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "pgs": mujoco.mjtSolver.mjSOL_PGS,
@@ -68,7 +68,6 @@ def main() -> None:
 
     model = HumanoidSim().model
     targets = make_targets(64)
-    compose_state_single(model)
     speed: dict[str, list[float]] = {k: [] for k in SOLVERS}
     for _ in range(args.repeats):  # solvers interleaved so that drift in the machine's load hits all alike
         for name, solver in SOLVERS.items():
