@@ -7,24 +7,43 @@ whether the humanoid tracked the motion to the end, the first frame where it dev
 0.5 m failure threshold, the mean residual root force, and the median of its vertical and forward
 (along the walker's direction of travel) components after ``--after`` frames (the stooped walk). A
 motion the humanoid can perform with its joints needs little residual force; a large steady one means
-the reference itself is not dynamically feasible for this body.
+the reference itself is not dynamically feasible for this body. ``--source`` also imitates each push's
+real source walk (mirrored and slowed down as the push was, the same frames, no box): the residual force
+the walk needed before it was edited into a push.
 
 Run: ``python benchmarks/push_feasibility.py --data ego/train [--sequences 6]
-[--controllers checkpoints/uhc/uhc_scene.pt,expert] [--after 90] [--json]``.
+[--controllers checkpoints/uhc/uhc_scene.pt,expert] [--after 90] [--source] [--json]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from kinpoly.scene.sequence import load_sequence
+from kinpoly.motion.io import load_motion
+from kinpoly.scene.sequence import EgoSequence, load_sequence
+from kinpoly.synth.mirror import mirror_clip
 from kinpoly.uhc.evaluate import FAIL_DEVIATION_M, evaluate_clip, load_controller
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def source_walk(seq: EgoSequence) -> EgoSequence:
+    """The push's real source walk as the push synthesizer used it (``meta``: mirrored, time-stretched,
+    the same frames), in place of the push's poses (the box is left out by the caller)."""
+    clip = load_motion(seq.meta["source"])
+    if seq.meta.get("mirrored"):
+        clip = mirror_clip(clip)
+    stretch = float(seq.meta.get("time_stretch", 1.0))
+    if stretch != 1.0:
+        clip = replace(clip, fps=clip.fps / stretch).resampled(clip.fps)
+    if clip.num_frames < seq.num_frames:
+        raise SystemExit(f"{seq.name}: its source {seq.meta['source']} is shorter than the push")
+    return replace(seq, qpos=clip.qpos[:seq.num_frames])
 
 
 def run(controller, seq, with_box: bool, after: int) -> dict:
@@ -49,6 +68,7 @@ def main() -> None:
     p.add_argument("--sequences", type=int, default=6, help="the first N push sequences (sorted by name)")
     p.add_argument("--controllers", default=str(ROOT / "checkpoints" / "uhc" / "uhc_scene.pt") + ",expert")
     p.add_argument("--after", type=int, default=90, help="frames before the late-force medians start")
+    p.add_argument("--source", action="store_true", help="also imitate each push's source walk (no box)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     files = sorted((Path(args.data) / "push").glob("*.npz"))[:args.sequences]
@@ -59,11 +79,12 @@ def main() -> None:
         controller = load_controller(name)
         for f in files:
             seq = load_sequence(f)
-            for with_box in (True, False):
-                row = {"controller": Path(name).name, "sequence": f.stem, **run(controller, seq, with_box, args.after)}
+            runs = [("push", seq, True), ("push", seq, False)] + ([("source", source_walk(seq), False)] if args.source else [])
+            for motion, s, with_box in runs:
+                row = {"controller": Path(name).name, "sequence": f.stem, "motion": motion, **run(controller, s, with_box, args.after)}
                 rows.append(row)
                 if not args.json:
-                    print(f"{row['controller']:14s} {row['sequence'][:40]:40s} box={'yes' if with_box else 'no ':3s} "
+                    print(f"{row['controller']:14s} {row['sequence'][:40]:40s} {motion:6s} box={'yes' if with_box else 'no ':3s} "
                           f"tracked={row['tracked']!s:5s} fail@{row['first_fail_frame']} "
                           f"F={row['residual_force_mean']:6.1f} N  late vertical {row['late_vertical_median']:7.1f} "
                           f"forward {row['late_forward_median']:7.1f} N  {row['mpjpe_mm']:.0f} mm")
