@@ -14,7 +14,7 @@ from kinpoly.motion.io import load_motion
 from kinpoly.scene.objects import PUSH_BOX_HALF
 from kinpoly.sim.simulator import HumanoidSim, contacts_from_data, penetration_by_body_from_data
 from kinpoly.synth.common import SynthSkip
-from kinpoly.synth.ik import ARMS, LEGS, SPINE, hinge_limits
+from kinpoly.humanoid.ik import ARMS, LEGS, SPINE, hinge_limits
 from kinpoly.synth.push import box_surface_distance, synth_push
 
 CLIP = "dataset-2_walk_normal_001"  # 9 s at 1.08 m/s: slowed to 1 m/s

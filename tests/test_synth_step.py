@@ -15,7 +15,7 @@ from kinpoly.scene.objects import STEP_BOX_HALF
 from kinpoly.sim.replay import kinematic_replay
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.synth.common import SynthSkip, max_joint_accel
-from kinpoly.synth.ik import LEGS, hinge_limits
+from kinpoly.humanoid.ik import LEGS, hinge_limits
 from kinpoly.synth.mirror import mirror_clip
 from kinpoly.synth.step import TOP, footfalls, synth_step
 

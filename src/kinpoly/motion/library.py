@@ -28,7 +28,7 @@ from kinpoly.motion.clip import DEFAULT_FPS, MotionClip
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.motion.io import MOTION_SUFFIXES, load_motion, read_clip_npz, write_clip_npz
 
-CACHE_VERSION = 4  # bump whenever a reader or the retargeting changes its output
+CACHE_VERSION = 5  # bump whenever a reader or the retargeting changes its output
 _BANDAI = re.compile(r"^dataset-(?P<dataset>\d+)_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<take>\d+)$")
 
 

@@ -18,7 +18,7 @@ zero pose is not a T-pose), so retargeting goes through world orientations:
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +27,7 @@ from kinpoly.errors import KinpolyError
 from kinpoly.geometry.rotations import axis_angle_to_matrix as axis_angle_matrix
 from kinpoly.humanoid.skeleton import BODIES, MUJOCO_NAMES, MUJOCO_PARENTS
 from kinpoly.motion.bvh import BvhMotion, read_bvh
+from kinpoly.motion.clearance import SWING_CLEARANCE_M, swing_clearance
 from kinpoly.motion.clip import DEFAULT_FPS, MotionClip, qpos_from_world_rotations
 
 #: BVH world axes -> our Z-up world (x forward, y left, z up) for a Y-up rig facing +z with left at +x.
@@ -229,8 +230,10 @@ def _leg_length_smpl() -> float:
 
 
 def retarget_bvh(motion: BvhMotion, smap: SkeletonMap | None = None, path=None,
-                 fps: float = DEFAULT_FPS) -> MotionClip:
-    """Retarget a parsed BVH motion onto the SMPL humanoid; returns a ground-aligned clip at ``fps``."""
+                 fps: float = DEFAULT_FPS, clearance: float = SWING_CLEARANCE_M) -> MotionClip:
+    """Retarget a parsed BVH motion onto the SMPL humanoid; returns a ground-aligned clip at ``fps``
+    whose swinging feet clear the stance level by ``clearance`` metres (``motion.clearance``; 0: off;
+    ground-aligned rigs only). ``meta["swing_clearance"]``: the frames edited and the largest lift."""
     smap = detect_skeleton(motion, path) if smap is None else smap
     calib = calibrate(motion, smap)
     axes = np.asarray(smap.axes)
@@ -261,7 +264,13 @@ def retarget_bvh(motion: BvhMotion, smap: SkeletonMap | None = None, path=None,
     clip = MotionClip(qpos, fps=motion.fps, name=name, source_format="bvh",
                       source_path=str(path or ""), meta={"skeleton": smap.name, "retarget_scale": scale})
     clip = clip.resampled(fps)
-    return clip.ground_aligned() if smap.ground_align else clip
+    if not smap.ground_align:
+        return clip
+    clip = clip.ground_aligned()
+    if clearance > 0:
+        qpos, info = swing_clearance(clip.qpos, clip.fps, margin=clearance)
+        clip = replace(clip, qpos=qpos, meta={**clip.meta, "swing_clearance": {"margin_m": clearance, **info}})
+    return clip
 
 
 def read_bvh_clip(path: str | Path, skeleton: str | None = None, fps: float = DEFAULT_FPS) -> MotionClip:

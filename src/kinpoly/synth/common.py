@@ -11,22 +11,23 @@ that moves (a pushed box) is put at each frame's pose for its frame.
 
 Also shared: ``smootherstep`` (the blend weights of every edit), ``walk_path`` (where a walker is
 heading, smoothed over the gait), ``geom_extent`` (how far the body reaches in a direction) and
-``one_torch_thread`` (synthesis runs torch single-threaded).
+``one_torch_thread`` (synthesis runs torch single-threaded, ``humanoid.ik``'s) and ``blend_poses`` (a
+slerp from one motion into another).
 """
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 from scipy.ndimage import gaussian_filter1d
 
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.metrics.physics import foot_sliding_mm, penetration_mm
-from kinpoly.motion.clip import MotionClip
+from kinpoly.humanoid.ik import hinge_limits, one_torch_thread  # noqa: F401 (one_torch_thread: re-exported)
+from kinpoly.humanoid.skeleton import MUJOCO_NAMES
+from kinpoly.motion.clip import MotionClip, qpos_from_quaternions
 from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.sequence import ACTION_OBJECTS, EgoSequence
 from kinpoly.sim.replay import kinematic_replay
@@ -74,19 +75,6 @@ def physics_checks(seq: EgoSequence, source: MotionClip | None = None) -> dict:
                    source_pt_mm=round(penetration_mm(src.penetration), 3),
                    source_max_accel=round(max_joint_accel(source.qpos, source.fps), 2))
     return out
-
-
-@contextmanager
-def one_torch_thread():
-    """Run torch on one thread inside (the caller's setting is restored after): synthesis is many small
-    batched products (forward kinematics, IK steps), which intra-op threads only slow down, by 4 to 10x
-    on two busy cores."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def smootherstep(u) -> np.ndarray:
@@ -139,3 +127,26 @@ def _smooth_trend(x: np.ndarray, sigma: float) -> np.ndarray:
     return gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[n:n + len(x)]
 
 
+def blend_poses(a: np.ndarray, b: np.ndarray, w: np.ndarray, joints: Sequence[str] = ()) -> np.ndarray:
+    """Poses (T, 76) from ``a`` (w = 0) to ``b`` (w = 1) by the weights ``w`` (T,): root position
+    linearly, root and joint rotations by slerp (the shortest path of each joint, which Euler angles
+    do not follow). The hinges of ``joints`` are kept inside the joint limits (a slerp between two poses
+    inside the limits can leave them slightly)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    w = np.asarray(w, dtype=np.float64)[:, None]
+    qa, qb = MotionClip(a).joint_quaternions(), MotionClip(b).joint_quaternions()
+    out = qpos_from_quaternions(a[:, :3] + w * (b[:, :3] - a[:, :3]), rot.quat_slerp(qa, qb, w))
+    # three hinges reach each rotation twice, (a0, a1, a2) and (a0 + pi, pi - a1, a2 + pi); the
+    # conversion returns |a1| <= pi/2, so keep whichever is nearer the angles' own blend (a shoulder
+    # raised past 90 degrees must stay raised, not turn into its twin)
+    ha, hb = a[:, 7:].reshape(len(a), -1, 3), b[:, 7:].reshape(len(b), -1, 3)
+    near = ha + w[:, :, None] * rot.wrap_angle(hb - ha)
+    one = out[:, 7:].reshape(len(a), -1, 3)
+    twin = rot.wrap_angle(np.stack([one[..., 0] + np.pi, np.pi - one[..., 1], one[..., 2] + np.pi], axis=-1))
+    dist = lambda h: np.abs(rot.wrap_angle(h - near)).sum(-1, keepdims=True)  # noqa: E731
+    out[:, 7:] = np.where(dist(twin) < dist(one), twin, one).reshape(len(a), -1)
+    for name in joints:
+        k = 7 + 3 * (MUJOCO_NAMES.index(name) - 1)
+        lim = hinge_limits(name)
+        out[:, k:k + 3] = np.clip(out[:, k:k + 3], lim[:, 0], lim[:, 1])
+    return out

@@ -17,7 +17,7 @@ walking clip (Bandai ``walk``), whose footfalls are kept:
   which met it that much farther ahead, give by as much while it gets going.
 * **the posture**: the box is 24 cm tall, far below the hands of an upright walker, so reaching its
   rear face means stooping, the way people push a low box along the floor. Leg, spine and arm IK
-  (``synth.ik.solve_ik``) with the pelvis lowered by ``crouch`` (the first level at which the hands
+  (``humanoid.ik.solve_ik``) with the pelvis lowered by ``crouch`` (the first level at which the hands
   reach) puts the hands on the face (``hand_height`` up it, ``hand_spread`` apart) and keeps the feet
   where the real feet were (three points each, so the walk keeps its footfalls while the knees bend);
   the regularization lets the spine bend forward freely but hardly twist, the knees bend only forward,
@@ -25,7 +25,7 @@ walking clip (Bandai ``walk``), whose footfalls are kept:
   solved first around the contact and starts every frame's solve, so no frame settles in another arm
   configuration. The head tilts back by a fraction (``gaze_lift``) of the added spine flexion, so the
   walker looks ahead at the box rather than at its feet.
-* **the glide**: over the ``blend_s`` before the contact every joint slerps (``ik.blend_poses``,
+* **the glide**: over the ``blend_s`` before the contact every joint slerps (``common.blend_poses``,
   ``smootherstep`` weights) from the real walk into that posture while the hands follow their own path
   from the real swinging hands to the face, bowed forward past the thighs (``hand_bow``), and the feet
   stay put: the walker approaches with natural arms and bends down to the box in one motion.
@@ -45,14 +45,14 @@ import numpy as np
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics_np, geom_extent
 from kinpoly.humanoid.hinges import HINGE_ORDERS
+from kinpoly.humanoid.ik import (ARMS, KNEE_LIMITS, KNEE_REG, LEGS, SPINE, foot_points, hinge_limits,
+                                 point_positions, solve_ik)
 from kinpoly.humanoid.skeleton import BODIES, MUJOCO_NAMES, MUJOCO_PARENTS
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.objects import PUSH_BOX_HALF
 from kinpoly.scene.sequence import EgoSequence
-from kinpoly.synth.common import (SynthSkip, WalkPath, make_sequence, max_joint_accel,
+from kinpoly.synth.common import (SynthSkip, WalkPath, blend_poses, make_sequence, max_joint_accel,
                                   one_torch_thread, physics_checks, smootherstep, walk_path)
-from kinpoly.synth.ik import (ARMS, KNEE_LIMITS, KNEE_REG, LEGS, SPINE, blend_poses, foot_points, hinge_limits,
-                              point_positions, solve_ik)
 
 HANDS = ("L_Hand", "R_Hand")
 WRISTS = ("L_Wrist", "R_Wrist")

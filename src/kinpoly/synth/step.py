@@ -48,13 +48,13 @@ from scipy.interpolate import CubicHermiteSpline
 
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics_np, geom_extent, geom_lowest_z
+from kinpoly.humanoid.ik import KNEE_LIMITS, KNEE_REG, LEGS, foot_points, point_positions, solve_ik, target_errors
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.objects import STEP_BOX_HALF
 from kinpoly.scene.sequence import EgoSequence
 from kinpoly.synth.common import (SynthSkip, WalkPath, make_sequence, max_joint_accel,
                                   one_torch_thread, physics_checks, smootherstep, walk_path)
-from kinpoly.synth.ik import KNEE_LIMITS, KNEE_REG, LEGS, foot_points, point_positions, solve_ik, target_errors
 
 #: box top height (m)
 TOP = 2.0 * STEP_BOX_HALF[2]

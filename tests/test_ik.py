@@ -1,4 +1,4 @@
-"""Batched inverse kinematics (synth.ik): exact Jacobians, convergence on reachable targets, limits."""
+"""Batched inverse kinematics (humanoid.ik): exact Jacobians, convergence on reachable targets, limits."""
 
 from __future__ import annotations
 
@@ -9,10 +9,11 @@ import pytest
 import torch
 
 from kinpoly.errors import KinpolyError
+from kinpoly.humanoid import ik
 from kinpoly.humanoid.fk import rest_qpos
 from kinpoly.humanoid.hinges import hinge_axis_names
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES, NQ
-from kinpoly.synth import ik
+from kinpoly.synth.common import blend_poses
 
 
 def _cols(bodies) -> np.ndarray:
@@ -154,10 +155,10 @@ def test_blend_poses_ends_exactly_keeps_a_raised_arm_raised_and_stays_in_limits(
     b = a.copy()
     col = 7 + 3 * (MUJOCO_NAMES.index("L_Shoulder") - 1) + 1  # the middle hinge of "zxy"
     b[:, col] = np.deg2rad(150.0)  # past 90 degrees: Euler angles have a twin triple for it
-    out = ik.blend_poses(a, b, np.array([0.0, 1.0, 0.0, 1.0, 1.0]), ik.ARMS + ik.LEGS)
+    out = blend_poses(a, b, np.array([0.0, 1.0, 0.0, 1.0, 1.0]), ik.ARMS + ik.LEGS)
     np.testing.assert_allclose(out[[0, 2]], a[[0, 2]], atol=1e-9)
     np.testing.assert_allclose(out[[1, 3, 4]], b[[1, 3, 4]], atol=1e-9)  # the same triple, not its twin
-    half = ik.blend_poses(a, b, np.full(5, 0.5), ik.ARMS + ik.LEGS)
+    half = blend_poses(a, b, np.full(5, 0.5), ik.ARMS + ik.LEGS)
     for body in ik.ARMS + ik.LEGS:
         k = 7 + 3 * (MUJOCO_NAMES.index(body) - 1)
         lim = ik.hinge_limits(body)

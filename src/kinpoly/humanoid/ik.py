@@ -23,6 +23,7 @@ only by about ``reg / |J|^2`` times the joint change, well under a millimetre at
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -34,11 +35,9 @@ from kinpoly.humanoid.fk import forward_kinematics_matrices
 from kinpoly.humanoid.hinges import HINGE_ORDERS
 from kinpoly.humanoid.mjcf import JOINT_LIMITS_DEG
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES, MUJOCO_PARENTS, NQ
-from kinpoly.motion.clip import MotionClip, qpos_from_quaternions
-from kinpoly.synth.common import one_torch_thread
 
-__all__ = ["ARMS", "KNEE_LIMITS", "KNEE_REG", "LEGS", "SPINE", "blend_poses", "foot_points", "hinge_limits",
-           "point_positions", "solve_ik", "target_errors"]
+__all__ = ["ARMS", "KNEE_LIMITS", "KNEE_REG", "LEGS", "SPINE", "foot_points", "hinge_limits", "one_torch_thread",
+           "point_positions", "solve_ik", "target_errors", "target_point"]
 
 #: body groups whose hinges an edit typically moves
 ARMS = ("L_Thorax", "L_Shoulder", "L_Elbow", "L_Wrist", "R_Thorax", "R_Shoulder", "R_Elbow", "R_Wrist")
@@ -49,6 +48,19 @@ SPINE = ("Torso", "Spine", "Chest")
 KNEE_LIMITS = {f"{side}_Knee_y": (0.0, np.inf) for side in "LR"}
 #: ... and hardly turns about its other two axes (a regularization weight, see ``solve_ik``)
 KNEE_REG = {f"{side}_Knee_{axis}": 1e-2 for side in "LR" for axis in "xz"}
+
+
+@contextmanager
+def one_torch_thread():
+    """Run torch on one thread inside (the caller's setting is restored after): IK and synthesis are many
+    small batched products (forward kinematics, IK steps), which intra-op threads only slow down, by 4 to
+    10x on two busy cores."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def hinge_limits(body: str) -> np.ndarray:
@@ -71,7 +83,7 @@ def _body_index(name: str, what: str) -> int:
     return MUJOCO_NAMES.index(name)
 
 
-def _target_point(key) -> tuple[int, np.ndarray]:
+def target_point(key) -> tuple[int, np.ndarray]:
     """A target key -> (body index, point in the body frame): a body name is its origin, a pair
     ``(name, (x, y, z))`` a point fixed in that body."""
     if isinstance(key, str):
@@ -90,7 +102,7 @@ def point_positions(qpos: np.ndarray, keys) -> dict:
     pos, mats = pos.numpy(), mats.numpy()
     out = {}
     for key in keys:
-        b, offset = _target_point(key)
+        b, offset = target_point(key)
         out[key] = pos[:, b] + mats[:, b] @ offset
     return out
 
@@ -111,7 +123,7 @@ class _Problem:
         T = len(q0)
         if not targets:
             raise KinpolyError("IK needs at least one target")
-        points = [_target_point(key) for key in targets]
+        points = [target_point(key) for key in targets]
         self.target_bodies = [b for b, _ in points]
         self.offsets = np.stack([o for _, o in points])  # (K, 3)
         goal = []
@@ -370,31 +382,6 @@ def _solve(prob: _Problem, iters: int, tol: float) -> np.ndarray:
         if (reached and moved < 5e-3) or moved < 1e-6 or gain < 1e-12 * max(cost, 1e-12):
             break
     return prob.qpos(x)
-
-
-def blend_poses(a: np.ndarray, b: np.ndarray, w: np.ndarray, joints: Sequence[str] = ()) -> np.ndarray:
-    """Poses (T, 76) from ``a`` (w = 0) to ``b`` (w = 1) by the weights ``w`` (T,): root position
-    linearly, root and joint rotations by slerp (the shortest path of each joint, which Euler angles
-    do not follow). The hinges of ``joints`` are kept inside the joint limits (a slerp between two poses
-    inside the limits can leave them slightly)."""
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    w = np.asarray(w, dtype=np.float64)[:, None]
-    qa, qb = MotionClip(a).joint_quaternions(), MotionClip(b).joint_quaternions()
-    out = qpos_from_quaternions(a[:, :3] + w * (b[:, :3] - a[:, :3]), rot.quat_slerp(qa, qb, w))
-    # three hinges reach each rotation twice, (a0, a1, a2) and (a0 + pi, pi - a1, a2 + pi); the
-    # conversion returns |a1| <= pi/2, so keep whichever is nearer the angles' own blend (a shoulder
-    # raised past 90 degrees must stay raised, not turn into its twin)
-    ha, hb = a[:, 7:].reshape(len(a), -1, 3), b[:, 7:].reshape(len(b), -1, 3)
-    near = ha + w[:, :, None] * rot.wrap_angle(hb - ha)
-    one = out[:, 7:].reshape(len(a), -1, 3)
-    twin = rot.wrap_angle(np.stack([one[..., 0] + np.pi, np.pi - one[..., 1], one[..., 2] + np.pi], axis=-1))
-    dist = lambda h: np.abs(rot.wrap_angle(h - near)).sum(-1, keepdims=True)  # noqa: E731
-    out[:, 7:] = np.where(dist(twin) < dist(one), twin, one).reshape(len(a), -1)
-    for name in joints:
-        k = 7 + 3 * (_body_index(name, "joints") - 1)
-        lim = hinge_limits(name)
-        out[:, k:k + 3] = np.clip(out[:, k:k + 3], lim[:, 0], lim[:, 1])
-    return out
 
 
 def target_errors(qpos: np.ndarray, targets: Mapping) -> dict:
