@@ -7,7 +7,7 @@ median over clips of the mean residual root force (the "hand of god" a reference
 MPJPE; and how far the edit moved the clips (frames edited, largest lift).
 
 Run: ``python benchmarks/swing_clearance.py [--data ../shared/data/bandai] [--every 6] [--json]``
-(every 6th locomotion clip of both datasets, sorted by path: 47 clips).
+(every 6th locomotion clip of both datasets, sorted by path: 49 clips).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from kinpoly.motion.bvh import read_bvh
+from kinpoly.motion.clearance import SWING_CLEARANCE_M
 from kinpoly.motion.retarget import retarget_bvh
 from kinpoly.uhc.evaluate import evaluate_clip, load_controller
 
@@ -41,12 +42,12 @@ def main() -> None:
     for f in files:
         motion = read_bvh(f)
         row = {"clip": f.stem, "frames": 0}
-        for tag, margin in (("before", 0.0), ("after", None)):
-            clip = retarget_bvh(motion, path=f) if margin is None else retarget_bvh(motion, path=f, clearance=margin)
+        for tag, margin in (("before", 0.0), ("after", SWING_CLEARANCE_M)):
+            clip = retarget_bvh(motion, path=f, clearance=margin)
             r = evaluate_clip(teacher, clip)
             row[tag] = {"tracked": r.success, "residual_force_mean": round(r.residual_force_mean, 1),
                         "mpjpe_mm": round(r.mpjpe_mm, 1)}
-            if margin is None:
+            if margin > 0:
                 row["edit"], row["frames"] = clip.meta["swing_clearance"], clip.num_frames
         rows.append(row)
         if not args.json:
