@@ -515,3 +515,30 @@ def test_properties(a, b, order):
     assert 0 <= d <= math.pi + 1e-12
     assert np.isclose(d, rot.quat_distance(b, a), atol=1e-9)
     assert np.isclose(d, np.linalg.norm(rot.matrix_to_axis_angle(Ra.T @ Rb)), atol=1e-7)
+
+
+def test_euler_rows_equal_the_per_order_functions():
+    """EulerRows (every row its own order) gives what euler_to_matrix / matrix_to_euler give order by
+    order (to float64 rounding: torch's vectorized atan2 may differ in the last bit), for torch and numpy,
+    with leading dims, gimbal lock and gradients."""
+    rng = np.random.default_rng(3)
+    orders = ["yxz", "zxy", "xyz", "zyx", "yxz", "xzy", "yzx"]
+    rows = rot.EulerRows(orders)
+    e = rand_euler(rng, (5, 2, len(orders)))
+    e[0, 0, 2, 1] = np.pi / 2  # a row at gimbal lock
+    R = rows.to_matrix(e)
+    assert isinstance(R, np.ndarray) and R.shape == (5, 2, len(orders), 3, 3)
+    back = rows.to_euler(R)
+    for r, order in enumerate(orders):
+        assert np.array_equal(R[..., r, :, :], rot.euler_to_matrix(e[..., r, :], order))
+        assert np.allclose(back[..., r, :], rot.matrix_to_euler(R[..., r, :, :], order), rtol=0, atol=1e-15)
+    assert back[0, 0, 2, 2] == 0.0  # locked: the third angle is 0, as matrix_to_euler
+    assert np.allclose(rows.to_matrix(back), R, atol=1e-12)
+    t = torch.tensor(e[1], requires_grad=True)
+    loss = (rows.to_euler(rows.to_matrix(t) @ rows.to_matrix(0.5 * t)) ** 2).sum()
+    ref = sum((rot.matrix_to_euler(rot.euler_to_matrix(t[:, r], o) @ rot.euler_to_matrix(0.5 * t[:, r], o), o) ** 2).sum()
+              for r, o in enumerate(orders))
+    g, g_ref = torch.autograd.grad(loss, t)[0], torch.autograd.grad(ref, t)[0]
+    assert torch.allclose(g, g_ref, atol=1e-12)
+    with pytest.raises(ValueError, match="end in"):
+        rows.to_matrix(np.zeros((2, 3)))

@@ -43,6 +43,7 @@ import numpy as np
 import torch
 
 __all__ = [
+    "EulerRows",
     "axis_angle_to_matrix",
     "axis_angle_to_quat",
     "euler_to_matrix",
@@ -510,20 +511,78 @@ def matrix_to_euler(R: torch.Tensor, order: str) -> torch.Tensor:
     """
     _check_mat(R)
     i, j, k = _parse_order(order)
-    s = _parity(i, j, k)
+    pairs = ((i, i), (i, j), (i, k), (j, k), (k, k), (k, j), (j, j))
+    return _euler_from_entries(*(R[..., a, b] for a, b in pairs), _parity(i, j, k))
+
+
+def _euler_from_entries(rii, rij, rik, rjk, rkk, rkj, rjj, s) -> torch.Tensor:
+    """``matrix_to_euler`` from the seven entries it reads (each (...)) and the order's parity ``s``
+    (+-1, a float or a tensor that broadcasts)."""
     # For R = R_i(a) R_j(b) R_k(c):
     #   R[i,k] = s sin b,  R[i,i] = cos b cos c,  R[i,j] = -s cos b sin c,
     #   R[k,k] = cos a cos b,  R[j,k] = -s sin a cos b.
-    cos_b = _safe_sqrt(R[..., i, i] ** 2 + R[..., i, j] ** 2)
-    b = torch.atan2(s * R[..., i, k], cos_b)
+    cos_b = _safe_sqrt(rii ** 2 + rij ** 2)
+    b = torch.atan2(s * rik, cos_b)
     locked = cos_b < 1e-6
-    a_free = _safe_atan2(-s * R[..., j, k], R[..., k, k])
-    c_free = _safe_atan2(-s * R[..., i, j], R[..., i, i])
+    a_free = _safe_atan2(-s * rjk, rkk)
+    c_free = _safe_atan2(-s * rij, rii)
     # Locked: take c = 0, so R = R_i(a) R_j(b) and column j is R_i(a) e_j = cos a e_j + s sin a e_k.
-    a_lock = _safe_atan2(s * R[..., k, j], R[..., j, j])
+    a_lock = _safe_atan2(s * rkj, rjj)
     a = torch.where(locked, a_lock, a_free)
     c = torch.where(locked, torch.zeros_like(c_free), c_free)
     return torch.stack([a, b, c], dim=-1)
+
+
+class EulerRows:
+    """``euler_to_matrix`` / ``matrix_to_euler`` for N rows that each have their own order (``orders``:
+    N order strings), batched over leading dimensions: ``(..., N, 3) <-> (..., N, 3, 3)``, the same
+    values as calling those functions once per order. Each call is a fixed dozen torch ops whatever N
+    and the mix of orders (the per-order loop cost ~25 ops per order and one per row), since the
+    entries are gathered by index tables built here once."""
+
+    def __init__(self, orders: Sequence[str]):
+        axes = np.array([_parse_order(o) for o in orders])  # (N, 3)
+        self.n = n = len(orders)
+        # the elementary matrix of slot m (= 3 row + hinge) about axis k, as 9 indices into
+        # [0, 1, cos(a_0..a_3N-1), sin(...), -sin(...)]: 1 at (k, k), cos at (k1, k1) and (k2, k2),
+        # -sin at (k1, k2), sin at (k2, k1), with (k, k1, k2) cyclic
+        m = np.arange(3 * n)
+        k = axes.ravel()
+        k1, k2 = (k + 1) % 3, (k + 2) % 3
+        source = np.zeros((3 * n, 3, 3), dtype=np.int64)
+        source[m, k, k] = 1
+        source[m, k1, k1] = source[m, k2, k2] = 2 + m
+        source[m, k2, k1] = 2 + 3 * n + m
+        source[m, k1, k2] = 2 + 6 * n + m
+        self._source = torch.as_tensor(source.ravel())
+        # matrix_to_euler's seven entries of each row, as indices into the flattened (N, 3, 3)
+        i, j, kk = axes.T
+        pairs = ((i, i), (i, j), (i, kk), (j, kk), (kk, kk), (kk, j), (j, j))
+        self._read = torch.as_tensor(np.concatenate([np.arange(n) * 9 + 3 * a + b for a, b in pairs]))
+        self._parity = torch.as_tensor(np.where((axes[:, 1] - axes[:, 0]) % 3 == 1, 1.0, -1.0))
+
+    @_dual("angles")
+    def to_matrix(self, angles: torch.Tensor) -> torch.Tensor:
+        """Angles (..., N, 3), row r in ``orders[r]`` -> matrices (..., N, 3, 3)."""
+        if angles.shape[-2:] != (self.n, 3):
+            raise ValueError(f"angles must end in ({self.n}, 3), got {tuple(angles.shape)}")
+        lead = angles.shape[:-2]
+        flat = angles.reshape(*lead, 3 * self.n)
+        c, s = torch.cos(flat), torch.sin(flat)
+        const = torch.tensor([0.0, 1.0], dtype=flat.dtype, device=flat.device).expand(*lead, 2)
+        values = torch.cat([const, c, s, -s], dim=-1)
+        e = values.index_select(-1, self._source.to(flat.device)).reshape(*lead, self.n, 3, 3, 3)
+        return e[..., 0, :, :] @ e[..., 1, :, :] @ e[..., 2, :, :]
+
+    @_dual("R")
+    def to_euler(self, R: torch.Tensor) -> torch.Tensor:
+        """Matrices (..., N, 3, 3) -> angles (..., N, 3) as ``matrix_to_euler`` of each row's order."""
+        if R.shape[-3:] != (self.n, 3, 3):
+            raise ValueError(f"rotations must end in ({self.n}, 3, 3), got {tuple(R.shape)}")
+        lead = R.shape[:-3]
+        entries = R.reshape(*lead, 9 * self.n).index_select(-1, self._read.to(R.device))
+        parity = self._parity.to(dtype=R.dtype, device=R.device)
+        return _euler_from_entries(*entries.reshape(*lead, 7, self.n).unbind(-2), parity)
 
 
 @_dual("angles")

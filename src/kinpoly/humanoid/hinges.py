@@ -16,9 +16,6 @@ retargeted Bandai and SAMP frame; see ``benchmarks/motion_io.py``):
 
 from __future__ import annotations
 
-import numpy as np
-import torch
-
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES, NUM_JOINTS
 
@@ -32,10 +29,7 @@ HINGE_ORDERS: dict[str, str] = {
 }
 #: hinge order of each of the 23 non-root bodies, MuJoCo order
 BODY_HINGE_ORDERS: tuple[str, ...] = tuple(HINGE_ORDERS[n] for n in MUJOCO_NAMES[1:])
-#: (order, indices of the bodies using it) so conversions run once per order, vectorized
-_GROUPS = [(o, np.array([k for k, b in enumerate(BODY_HINGE_ORDERS) if b == o]))
-           for o in sorted(set(BODY_HINGE_ORDERS))]
-
+_ROWS = rot.EulerRows(BODY_HINGE_ORDERS)
 
 def hinge_axis_names() -> list[str]:
     """Names of the 69 hinges in qpos order, e.g. ``L_Hip_y, L_Hip_x, L_Hip_z, ...``."""
@@ -53,26 +47,14 @@ def hinge_to_matrix(angles):
     numpy in -> numpy out; torch in -> torch out (differentiable).
     """
     _check(angles, "hinge angles")
-    is_torch = isinstance(angles, torch.Tensor)
-    parts = [None] * NUM_JOINTS
-    for order, idx in _GROUPS:
-        mats = rot.euler_to_matrix(angles[..., idx, :], order)
-        for i, k in enumerate(idx):
-            parts[k] = mats[..., i, :, :]
-    return torch.stack(parts, dim=-3) if is_torch else np.stack(parts, axis=-3)
+    return _ROWS.to_matrix(angles)
 
 
 def matrix_to_hinge(mats):
     """Local rotation matrices (..., 23, 3, 3) -> hinge angles (..., 23, 3) in each body's order."""
     if mats.shape[-3:] != (NUM_JOINTS, 3, 3):
         raise ValueError(f"rotations must end in ({NUM_JOINTS}, 3, 3), got {tuple(mats.shape)}")
-    is_torch = isinstance(mats, torch.Tensor)
-    parts = [None] * NUM_JOINTS
-    for order, idx in _GROUPS:
-        ang = rot.matrix_to_euler(mats[..., idx, :, :], order)
-        for i, k in enumerate(idx):
-            parts[k] = ang[..., i, :]
-    return torch.stack(parts, dim=-2) if is_torch else np.stack(parts, axis=-2)
+    return _ROWS.to_euler(mats)
 
 
 def hinge_to_quat(angles):
