@@ -536,9 +536,11 @@ def _euler_from_entries(rii, rij, rik, rjk, rkk, rkj, rjj, s) -> torch.Tensor:
 class EulerRows:
     """``euler_to_matrix`` / ``matrix_to_euler`` for N rows that each have their own order (``orders``:
     N order strings), batched over leading dimensions: ``(..., N, 3) <-> (..., N, 3, 3)``, the same
-    values as calling those functions once per order. Each call is a fixed dozen torch ops whatever N
-    and the mix of orders (the per-order loop cost ~25 ops per order and one per row), since the
-    entries are gathered by index tables built here once."""
+    values as calling those functions once per order. The entries are gathered by index tables built
+    here once, so a call costs a fixed number of torch ops whatever N and the mix of orders (the
+    humanoid's 23 rows in three orders: 61 ops for ``to_matrix`` against 574 by a loop over the orders
+    and a stack of the rows; forward and backward of both directions 3.7x faster,
+    ``benchmarks/kin_train_speed.py``)."""
 
     def __init__(self, orders: Sequence[str]):
         axes = np.array([_parse_order(o) for o in orders])  # (N, 3)

@@ -29,7 +29,9 @@ HINGE_ORDERS: dict[str, str] = {
 }
 #: hinge order of each of the 23 non-root bodies, MuJoCo order
 BODY_HINGE_ORDERS: tuple[str, ...] = tuple(HINGE_ORDERS[n] for n in MUJOCO_NAMES[1:])
+#: the conversions of all 23 rows at once, each in its body's order
 _ROWS = rot.EulerRows(BODY_HINGE_ORDERS)
+
 
 def hinge_axis_names() -> list[str]:
     """Names of the 69 hinges in qpos order, e.g. ``L_Hip_y, L_Hip_x, L_Hip_z, ...``."""
