@@ -36,22 +36,23 @@ SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "kin" / "kin_sl.
 _ORDER_GROUPS = [(o, [k for k, b in enumerate(BODY_HINGE_ORDERS) if b == o]) for o in sorted(set(BODY_HINGE_ORDERS))]
 
 
-def _per_order_to_matrix(angles: torch.Tensor) -> torch.Tensor:
+def _per_order(fn, x: torch.Tensor) -> torch.Tensor:
+    """``fn(rows, order)`` once per hinge order on a (B, 23, ...) batch, then the 23 rows stacked back in
+    place: the conversion as ``humanoid.hinges`` ran it before ``EulerRows``."""
     parts = [None] * NUM_JOINTS
     for order, idx in _ORDER_GROUPS:
-        mats = rot.euler_to_matrix(angles[..., idx, :], order)
+        out = fn(x[:, idx], order)
         for i, k in enumerate(idx):
-            parts[k] = mats[..., i, :, :]
-    return torch.stack(parts, dim=-3)
+            parts[k] = out[:, i]
+    return torch.stack(parts, dim=1)
+
+
+def _per_order_to_matrix(angles: torch.Tensor) -> torch.Tensor:
+    return _per_order(rot.euler_to_matrix, angles)
 
 
 def _per_order_to_euler(mats: torch.Tensor) -> torch.Tensor:
-    parts = [None] * NUM_JOINTS
-    for order, idx in _ORDER_GROUPS:
-        ang = rot.matrix_to_euler(mats[..., idx, :, :], order)
-        for i, k in enumerate(idx):
-            parts[k] = ang[..., i, :]
-    return torch.stack(parts, dim=-2)
+    return _per_order(rot.matrix_to_euler, mats)
 
 
 def _hinge_ms(to_matrix, to_euler, calls: int = 200) -> float:

@@ -17,6 +17,8 @@ import math
 
 import numpy as np
 
+from kinpoly.geometry.rotations import euler_row_tables
+
 __all__ = [
     "EulerOrders",
     "YawFrame",
@@ -179,37 +181,17 @@ def sixd_to_matrix(x: np.ndarray) -> np.ndarray:
 class EulerOrders:
     """Intrinsic Tait-Bryan conversions for N rows that each have their own axis order (``orders``: N
     strings of ``'xyz'`` letters), ``R = R_o0(a0) R_o1(a1) R_o2(a2)`` as ``rotations.euler_to_matrix``
-    and ``rotations.matrix_to_euler``; the index arrays are built once."""
+    and ``rotations.matrix_to_euler``; the index tables (``rotations.euler_row_tables``) are built once."""
 
     def __init__(self, orders: tuple[str, ...]):
-        axes = np.array([["xyz".index(c) for c in o.lower()] for o in orders])  # (N, 3)
-        n = len(orders)
-        self.n = n
-        # the elementary matrix of slot (row, m) about axis k: 1 at (k, k), cos at (k1, k1) and (k2, k2),
-        # -sin at (k1, k2), sin at (k2, k1), with (k, k1, k2) cyclic; flat indices into (N, 3, 3, 3)
-        base = ((np.arange(n)[:, None] * 3 + np.arange(3)[None]) * 9).ravel()  # (3N,)
-        k = axes.ravel()
-        k1, k2 = (k + 1) % 3, (k + 2) % 3
-        self._ones = np.zeros(n * 27)
-        self._ones[base + 4 * k] = 1.0
-        self._cos = np.concatenate([base + 4 * k1, base + 4 * k2])
-        self._msin, self._sin = base + 3 * k1 + k2, base + 3 * k2 + k1
-        # matrix_to_euler reads R[i,i], R[i,j], R[i,k], R[j,k], R[k,k], R[k,j], R[j,j]: flat indices (7, N)
-        i, j, kk = axes.T
-        r9 = np.arange(n) * 9
-        pairs = ((i, i), (i, j), (i, kk), (j, kk), (kk, kk), (kk, j), (j, j))
-        self._read = np.stack([r9 + 3 * a + b for a, b in pairs])
-        self._parity = np.where((j - i) % 3 == 1, 1.0, -1.0)
+        self.n = len(orders)
+        self._source, self._read, self._parity = euler_row_tables(orders)
 
     def to_matrix(self, angles: np.ndarray) -> np.ndarray:
         """Angles (N, 3) -> matrices (N, 3, 3)."""
         flat = angles.ravel()
-        c, s = np.cos(flat), np.sin(flat)
-        m = self._ones.copy()
-        m[self._cos] = np.concatenate([c, c])
-        m[self._msin] = -s
-        m[self._sin] = s
-        m = m.reshape(self.n, 3, 3, 3)
+        s = np.sin(flat)
+        m = np.concatenate([(0.0, 1.0), np.cos(flat), s, -s])[self._source].reshape(self.n, 3, 3, 3)
         return m[:, 0] @ m[:, 1] @ m[:, 2]
 
     def from_matrix(self, r: np.ndarray) -> np.ndarray:

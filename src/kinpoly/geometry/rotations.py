@@ -47,6 +47,7 @@ __all__ = [
     "axis_angle_to_matrix",
     "axis_angle_to_quat",
     "euler_to_matrix",
+    "euler_row_tables",
     "euler_to_quat",
     "hinge_xyz_to_matrix",
     "hinge_xyz_to_quat",
@@ -533,35 +534,49 @@ def _euler_from_entries(rii, rij, rik, rjk, rkk, rkj, rjj, s) -> torch.Tensor:
     return torch.stack([a, b, c], dim=-1)
 
 
+def euler_row_tables(orders: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Index tables for Euler conversions of N rows that each have their own order (``orders``: N order
+    strings), shared by :class:`EulerRows` and its numpy mirror ``geometry.fast.EulerOrders``:
+
+    * ``source`` (N * 27,): row r's three elementary matrices, (N, 3, 3, 3) flattened, as indices into
+      ``[0, 1, cos(a), sin(a), -sin(a)]`` with ``a`` the (N * 3,) flattened angles;
+    * ``read`` (7, N): the entries ``R[i,i], R[i,j], R[i,k], R[j,k], R[k,k], R[k,j], R[j,j]`` that
+      ``matrix_to_euler`` reads, as indices into the flattened (N, 3, 3);
+    * ``parity`` (N,): +1 where the order is a cyclic permutation of ``xyz``, else -1.
+    """
+    axes = np.array([_parse_order(o) for o in orders])  # (N, 3)
+    n = len(orders)
+    # the elementary matrix of slot m (= 3 row + hinge) about axis k: 1 at (k, k), cos at (k1, k1) and
+    # (k2, k2), -sin at (k1, k2), sin at (k2, k1), with (k, k1, k2) cyclic
+    m = np.arange(3 * n)
+    k = axes.ravel()
+    k1, k2 = (k + 1) % 3, (k + 2) % 3
+    source = np.zeros((3 * n, 3, 3), dtype=np.int64)
+    source[m, k, k] = 1
+    source[m, k1, k1] = source[m, k2, k2] = 2 + m
+    source[m, k2, k1] = 2 + 3 * n + m
+    source[m, k1, k2] = 2 + 6 * n + m
+    i, j, kk = axes.T
+    pairs = ((i, i), (i, j), (i, kk), (j, kk), (kk, kk), (kk, j), (j, j))
+    read = np.stack([np.arange(n) * 9 + 3 * a + b for a, b in pairs])
+    parity = np.where((j - i) % 3 == 1, 1.0, -1.0)
+    return source.ravel(), read, parity
+
+
 class EulerRows:
     """``euler_to_matrix`` / ``matrix_to_euler`` for N rows that each have their own order (``orders``:
     N order strings), batched over leading dimensions: ``(..., N, 3) <-> (..., N, 3, 3)``, the same
-    values as calling those functions once per order. The entries are gathered by index tables built
-    here once, so a call costs a fixed number of torch ops whatever N and the mix of orders (the
-    humanoid's 23 rows in three orders: 61 ops for ``to_matrix`` against 574 by a loop over the orders
-    and a stack of the rows; forward and backward of both directions 3.7x faster,
+    values as calling those functions once per order. The entries are gathered by the index tables of
+    :func:`euler_row_tables`, built once, so a call costs a fixed number of torch ops whatever N and the
+    mix of orders (the humanoid's 23 rows in three orders: 61 ops for ``to_matrix`` against 574 by a loop
+    over the orders and a stack of the rows; forward and backward of both directions 3.7x faster,
     ``benchmarks/kin_train_speed.py``)."""
 
     def __init__(self, orders: Sequence[str]):
-        axes = np.array([_parse_order(o) for o in orders])  # (N, 3)
-        self.n = n = len(orders)
-        # the elementary matrix of slot m (= 3 row + hinge) about axis k, as 9 indices into
-        # [0, 1, cos(a_0..a_3N-1), sin(...), -sin(...)]: 1 at (k, k), cos at (k1, k1) and (k2, k2),
-        # -sin at (k1, k2), sin at (k2, k1), with (k, k1, k2) cyclic
-        m = np.arange(3 * n)
-        k = axes.ravel()
-        k1, k2 = (k + 1) % 3, (k + 2) % 3
-        source = np.zeros((3 * n, 3, 3), dtype=np.int64)
-        source[m, k, k] = 1
-        source[m, k1, k1] = source[m, k2, k2] = 2 + m
-        source[m, k2, k1] = 2 + 3 * n + m
-        source[m, k1, k2] = 2 + 6 * n + m
-        self._source = torch.as_tensor(source.ravel())
-        # matrix_to_euler's seven entries of each row, as indices into the flattened (N, 3, 3)
-        i, j, kk = axes.T
-        pairs = ((i, i), (i, j), (i, kk), (j, kk), (kk, kk), (kk, j), (j, j))
-        self._read = torch.as_tensor(np.concatenate([np.arange(n) * 9 + 3 * a + b for a, b in pairs]))
-        self._parity = torch.as_tensor(np.where((axes[:, 1] - axes[:, 0]) % 3 == 1, 1.0, -1.0))
+        self.n = len(orders)
+        source, read, parity = euler_row_tables(orders)
+        self._source, self._read = torch.as_tensor(source), torch.as_tensor(read.ravel())
+        self._parity = torch.as_tensor(parity)
 
     @_dual("angles")
     def to_matrix(self, angles: torch.Tensor) -> torch.Tensor:
