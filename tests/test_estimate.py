@@ -11,6 +11,8 @@ import torch
 from kinpoly.errors import KinpolyError
 from kinpoly.estimate import (EstimateConfig, StreamingEstimator, YawFrame, estimate, estimate_sequence_inputs,
                               result_metrics)
+from kinpoly.humanoid.fk import lowest_point
+from kinpoly.scene.camera import head_camera_pose, place_start
 from kinpoly.geometry.fast import quat_yaw
 from kinpoly.kin.networks import NetworkConfig, build_policies
 from kinpoly.motion.fileio import load_npz
@@ -213,3 +215,33 @@ def test_sim_heading_simulates_in_the_turned_frame_and_returns_the_world(policie
     assert np.abs(plain.sim_qpos[:, :3] - base.sim_qpos[:, :3]).max() < 0.05
     with pytest.raises(KinpolyError, match="sim_heading"):
         EstimateConfig(sim_heading=float("nan"))
+
+
+def test_start_placement_moves_the_first_pose_onto_the_camera_and_the_floor(policies):
+    seq = make_sequence(12, seed=4)
+    q, cam = seq.qpos[0], seq.head_pose[0]
+    off = q.copy()
+    off[:3] += [0.1, -0.2, 0.15]  # a first pose 15 cm in the air, beside the camera
+    np.testing.assert_array_equal(place_start(off, cam, "pi_init"), off)
+    np.testing.assert_allclose(place_start(off, cam, "camera"), q, atol=1e-12)  # the camera is on the head
+    floor = place_start(off, cam, "camera_floor")
+    np.testing.assert_allclose(floor[:2], q[:2], atol=1e-12)
+    np.testing.assert_array_equal(floor[3:], q[3:])  # orientation and joints kept
+    assert abs(lowest_point(floor)) < 1e-12
+    # the closed loop starts there: its first frame's head camera at the first input camera
+    inputs = estimate_sequence_inputs(seq)
+    out = estimate(*policies, ComputedTorqueExpert(), **inputs, config=EstimateConfig(start="camera"))
+    np.testing.assert_allclose(head_camera_pose(out.sim_qpos[:1])[0, :3], inputs["camera"][0, :3], atol=1e-9)
+    np.testing.assert_array_equal(out.sim_qpos[0], out.kin_qpos[0])
+    base = estimate(*policies, ComputedTorqueExpert(), **inputs)
+    np.testing.assert_array_equal(base.sim_qpos[0, 3:], out.sim_qpos[0, 3:])
+    # the kinematic rollout (the kin_sl method) starts placed the same way
+    from kinpoly.kin.supervised import estimate_sequence
+
+    kin = estimate_sequence(*policies, seq, start="camera_floor")
+    assert abs(lowest_point(kin[0])) < 1e-6
+    np.testing.assert_allclose(head_camera_pose(kin[:1])[0, :2], inputs["camera"][0, :2], atol=1e-6)
+    with pytest.raises(KinpolyError, match="start"):
+        EstimateConfig(start="floor")
+    with pytest.raises(KinpolyError, match="placement"):
+        place_start(q, cam, "floor")

@@ -246,3 +246,17 @@ def test_sl_target_is_the_truth_at_full_correction_and_its_own_motion_at_none():
     torch.testing.assert_close(moved[:, :2] - off[:, :2], nxt[:, :2] - now[:, :2])
     part = sl_target(off, now, nxt, 0.25)
     torch.testing.assert_close(part[:, :2], moved[:, :2] + 0.25 * (nxt[:, :2] - moved[:, :2]))
+
+
+def test_first_poses_are_placed_as_test_time_places_them(tmp_path):
+    from kinpoly.humanoid.fk import lowest_point
+    from kinpoly.scene.camera import place_start
+
+    seqs = _sequences()
+    raw = DynaTrainer(seqs, tmp_path / "a", _config(validate_every=0, start="pi_init"), progress=False)
+    placed = DynaTrainer(seqs, tmp_path / "b", _config(validate_every=0, start="camera_floor"), progress=False)
+    for seq, q, p in zip(seqs, raw._first_poses(), placed._first_poses()):
+        np.testing.assert_allclose(p, place_start(q, seq.head_pose_input[0], "camera_floor"), atol=1e-6)
+        assert abs(lowest_point(p)) < 1e-9
+    with pytest.raises(KinpolyError, match="start"):
+        DynaTrainer(seqs, tmp_path / "c", _config(start="floor"), progress=False)

@@ -251,6 +251,7 @@ def _kin_train_dyna(args) -> None:
                             rollout_updates=args.rollout_updates,
                             terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
                             validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
+                            start=_start(args),
                             validate_every=DynaConfig().validate_every if args.check_every is None else args.check_every)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=_progress(args),
                           workers=args.workers, ray_address=args.ray_address)
@@ -377,7 +378,8 @@ def cmd_eval(args) -> None:
         raise KinpolyError(f"--start-jitter must be a finite number >= 0, got {jitter}")
     if args.retries < 0:
         raise KinpolyError(f"--retries must be >= 0, got {args.retries}")
-    runners = {m: method_runner(m, checkpoints.get(m), controller, jitter, args.retries, args.sim_heading)
+    runners = {m: method_runner(m, checkpoints.get(m), controller, jitter, args.retries, args.sim_heading,
+                                _start(args))
                for m in methods}
     report = evaluate(args.data, runners, limit=args.limit, progress=_progress(args), clean=args.clean_inputs,
                       repeats=args.repeats)
@@ -574,7 +576,7 @@ def cmd_estimate(args) -> None:
     init, step, controller = _estimator(args)
     result = estimate(init, step, controller, **inputs,
                       config=EstimateConfig(regulated=not args.post, retries=args.retries,
-                                            sim_heading=args.sim_heading))
+                                            sim_heading=args.sim_heading, start=_start(args)))
     result.save(args.out)
     report = {"output": args.out, "frames": result.num_frames, "resets": len(result.resets),
               "retried": len(result.retried), "fps": round(result.fps, 1)}
@@ -622,9 +624,19 @@ def _add_split_args(sp) -> None:
 
 RETRIES_HELP = ("ours: before a fail-safe reset, simulate the last 30 frames again with 0.01 rad of noise on "
                 "the targets, up to N times per failure (default 0: the paper's loop)")
+START_HELP = ("ours: where the simulation starts: 'camera' moves pi_init's first pose so that its head camera "
+              "is at the first input camera, 'camera_floor' so horizontally and onto the floor vertically; "
+              "'pi_init': as pi_init gives it, the paper's loop (default: estimate.EstimateConfig.start)")
 SIM_HEADING_HELP = ("ours: simulate in a frame turned about the vertical so that the first camera frame heads DEG "
                     "degrees there (the result is turned back); 'none': the input's own world frame, the paper's "
                     "loop (default: %(default)s)")
+
+
+def _start(args) -> str:
+    """``--start``, or the estimator's default placement."""
+    from kinpoly.estimate import EstimateConfig
+
+    return args.start or EstimateConfig.start
 
 
 def _heading(value: str) -> float | None:
@@ -782,6 +794,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "only follows (the paper's 'SL + controller as post-processing' ablation)")
     sp.add_argument("--retries", type=int, default=0, help=RETRIES_HELP)
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG", help=SIM_HEADING_HELP)
+    sp.add_argument("--start", default=None, metavar="PLACEMENT", help=START_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -811,6 +824,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="updates between closed-loop checks on training sequences that pick best.pt (the "
                     "controller tracks the policy's estimate; default: 20 dyna, never sl; 0: never)")
     sp.add_argument("--check-sequences", type=int, default=16, help="training sequences of that check")
+    sp.add_argument("--start", default=None, metavar="PLACEMENT",
+                    help="dyna: where episodes from pi_init's pose start, as estimate --start (default: "
+                         "estimate.EstimateConfig.start)")
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG",
                     help="dyna (ours): each training sequence turned so that its first input camera heads DEG "
                          "degrees, the frame estimate --sim-heading simulates in (default: as recorded)")
@@ -872,6 +888,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="feed the ground-truth camera and object instead of the noisy VIO/detector inputs")
     sp.add_argument("--retries", type=int, default=0, help=RETRIES_HELP)
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG", help=SIM_HEADING_HELP)
+    sp.add_argument("--start", default=None, metavar="PLACEMENT", help=START_HELP)
 
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
                          ).add_subparsers(dest="sub", required=True)

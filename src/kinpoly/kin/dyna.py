@@ -74,7 +74,7 @@ from kinpoly.motion.clip import forward_differences
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.rl.networks import MLP
 from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
-from kinpoly.scene.camera import head_camera_from_bodies
+from kinpoly.scene.camera import START_PLACEMENTS, head_camera_from_bodies, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim
@@ -175,6 +175,7 @@ class DynaConfig:
     validate_every: int = 20  # iterations between closed-loop checks (0: never)
     validate_sequences: int = 16  # training sequences of the check (spread over actions; 8 was too noisy)
     sim_heading: float | None = None  # ours: each sequence turned so its first input camera heads this (degrees)
+    start: str = "pi_init"  # where episodes from pi_init's pose start (scene.camera.place_start; EstimateConfig.start)
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
@@ -545,6 +546,8 @@ class DynaTrainer:
             cfg.workers = workers
         if ray_address is not None:
             cfg.ray_address = ray_address
+        if cfg.start not in START_PLACEMENTS:
+            raise KinpolyError(f"start must be one of {', '.join(START_PLACEMENTS)}, got {cfg.start!r}")
         seqs = load_sequences(data)
         if not seqs:
             raise KinpolyError("no training sequences", data if isinstance(data, (str, Path)) else None)
@@ -619,11 +622,13 @@ class DynaTrainer:
 
     @torch.no_grad()
     def _first_poses(self) -> list[np.ndarray]:
-        """pi_init's first-frame pose of every training sequence (pi_init is not trained here)."""
+        """pi_init's first-frame pose of every training sequence (pi_init is not trained here), placed as
+        test time places it (``start``)."""
         out = []
         for seq in self.sequences:
             w = SequenceBank([seq]).window([0], [0], min(seq.num_frames, self.init_policy.frames))
-            out.append(self.init_policy.qpos(w.camera, w.object_input, w.object_static, DT)[0].double().numpy())
+            q = self.init_policy.qpos(w.camera, w.object_input, w.object_static, DT)[0].double().numpy()
+            out.append(place_start(q, seq.head_pose_input[0], self.config.start))
         return out
 
     def sl_update(self, batch: dict) -> dict:
@@ -702,7 +707,7 @@ class DynaTrainer:
         """The closed-loop check (``kin.check``) on the check's sequences; writes ``best.pt`` when it
         improves."""
         check = closed_loop_check(self.init_policy, self.step_policy, self.controller, self.validation,
-                                  self.config.failsafe_m, self.config.fall_height)
+                                  self.config.failsafe_m, self.config.fall_height, start=self.config.start)
         best = improved_best(self.best, check, self.iteration)
         if best is not None:
             self.best = best
