@@ -5,7 +5,12 @@ The closed loop, one frame at a time and causal:
 
 1. ``pi_init`` reads the first ``K`` input frames (camera pose, detected object pose; ``K`` = the
    policy's ``init_frames``, 1 s by default) and estimates the first pose; the simulated humanoid starts
-   there at rest, the object at its first detected pose.
+   there at rest, the object at its first detected pose. Ours, on by default (``EstimateConfig.start``,
+   ``scene.camera.place_start``): that pose is first moved, keeping its joints and orientation, so that its
+   head camera is above the first input camera and its lowest geom on the floor. The shipped ``pi_init``s
+   put their head camera 6-25 cm from the input camera and sit-downs' feet 12-17 cm in the air (medians
+   per action on the training split, ``benchmarks/start_pose.py``); the simulation then starts with a
+   drop, or with the feet in the floor. ``"pi_init"`` keeps the paper's start.
 2. For each next frame, ``pi_step`` reads ``T_AC`` of the *simulated* pose (dynamics-regulated; with
    ``regulated=False`` its own kinematic pose - the ablation "SL + controller as post-processing"), the
    next camera and object pose, and ``T_finite`` turns its mean action into the next kinematic pose.
@@ -92,7 +97,7 @@ class EstimateConfig:
     retry_window: int = 30  # frames a retry goes back (1 s; chosen on training sequences); also the final frames' lag
     retry_noise: float = 0.01  # rad: N(0, s) on the kinematic targets' joint angles in a retry's frames
     sim_heading: float | None = None  # ours: degrees the first camera frame heads in the simulation's frame
-    start: str = "pi_init"  # where the first pose is placed (START_PLACEMENTS; "pi_init": as it comes, the paper)
+    start: str = "camera_floor"  # ours: where the first pose is placed (scene.camera.place_start; "pi_init": the paper)
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:

@@ -86,14 +86,15 @@ _FLAGS = {"kin_poly": "--checkpoint: a dynamics-regulated kinematic policy", "dy
 
 def method_runner(method: str, checkpoint: str | Path | None, controller=None,
                   start_jitter: float = START_JITTER, retries: int = 0, sim_heading: float | None = None,
-                  start: str = "pi_init") -> Runner:
+                  start: str = EstimateConfig.start) -> Runner:
     """One method as ``(sequence, repeat) -> EstimateResult``, its weights loaded now (a missing or wrong
     file is an error naming it). ``checkpoint``: a kinematic-policy checkpoint for ``kin_poly``,
     ``dyna_no_rl``, ``sl_post`` and ``kin_sl``, a baseline file for ``posereg``/``egopose``; ``controller``:
     the loaded controller (``uhc.evaluate.load_controller``) for the methods that simulate; repeat r > 0
     starts the simulation perturbed by ``start_jitter`` with seed r (kinematic methods ignore it);
     ``retries``, ``sim_heading`` and ``start``: the simulated methods' ``EstimateConfig`` fields of those
-    names (ours; 0, None and "pi_init": the paper's loop); ``start`` also places ``kin_sl``'s first pose."""
+    names (ours; 0, None and "pi_init" are the paper's loop; ``kin_sl`` never simulates and keeps pi_init's
+    first pose: placing it made its kinematic replay worse on training sequences)."""
     if method not in METHODS:
         raise KinpolyError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     if checkpoint is None:
@@ -109,7 +110,7 @@ def method_runner(method: str, checkpoint: str | Path | None, controller=None,
                                                   config=_repeat_config(config, start_jitter, repeat))
     init, step, _ = load_policies(checkpoint)
     if method == "kin_sl":
-        return lambda seq, repeat=0: _kinematic(init, step, seq, start)
+        return lambda seq, repeat=0: _kinematic(init, step, seq)
     config = EstimateConfig(regulated=method != "sl_post", retries=retries, sim_heading=sim_heading, start=start)
     return lambda seq, repeat=0: estimate(init, step, controller, **estimate_sequence_inputs(seq),
                                           config=_repeat_config(config, start_jitter, repeat))
@@ -119,14 +120,13 @@ def _repeat_config(config: EstimateConfig, start_jitter: float, repeat: int) -> 
     return replace(config, start_jitter=start_jitter, seed=repeat) if repeat else config
 
 
-def _kinematic(init, step, seq: EgoSequence, start: str = "pi_init") -> EstimateResult:
-    """The kinematic policy alone (Alg. 1's rollout on the inputs, its first pose placed by ``start``) as a
-    kinematic result."""
-    began = time.perf_counter()
-    qpos = estimate_sequence(init, step, seq, start=start)
+def _kinematic(init, step, seq: EgoSequence) -> EstimateResult:
+    """The kinematic policy alone (Alg. 1's rollout on the inputs) as a kinematic result."""
+    start = time.perf_counter()
+    qpos = estimate_sequence(init, step, seq)
     inputs = estimate_sequence_inputs(seq)
     return kinematic_result(qpos, inputs["object_class"], inputs["object_size"], inputs["object_pose"],
-                            time.perf_counter() - began)
+                            time.perf_counter() - start)
 
 
 def evaluation_files(data: str | Path, limit: int | None = None) -> list[Path]:

@@ -175,7 +175,7 @@ class DynaConfig:
     validate_every: int = 20  # iterations between closed-loop checks (0: never)
     validate_sequences: int = 16  # training sequences of the check (spread over actions; 8 was too noisy)
     sim_heading: float | None = None  # ours: each sequence turned so its first input camera heads this (degrees)
-    start: str = "pi_init"  # where episodes from pi_init's pose start (scene.camera.place_start; EstimateConfig.start)
+    start: str = "camera_floor"  # where episodes from pi_init's pose start (scene.camera.place_start), as EstimateConfig.start
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)

@@ -42,7 +42,6 @@ from kinpoly.kin.context import DT, context, init_context, object_static, pose_i
 from kinpoly.kin.integrate import t_finite
 from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
 from kinpoly.motion.fileio import atomic_path
-from kinpoly.scene.camera import place_start
 from kinpoly.scene.sequence import EgoSequence, load_sequences
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT
 from kinpoly.training import TrainingLoop, float_state, half_parameters, open_run
@@ -321,16 +320,10 @@ class SequenceBank:
 # ---------------------------------------------------------------------------
 
 
-def rollout(init_policy: InitPolicy, step_policy: StepPolicy, window: Window, dt: float = DT,
-            start: str = "pi_init") -> torch.Tensor:
+def rollout(init_policy: InitPolicy, step_policy: StepPolicy, window: Window, dt: float = DT) -> torch.Tensor:
     """Alg. 1's autoregressive estimate (B, L, 76) of a window: ``q~_1 = pi_init(first frames)``, then
-    ``q~_{t+1} = T_finite(q~_t, mean pi_step(T_AC(q~_t, o_{t+1}, h_{t+1})))``; differentiable. ``start``:
-    where ``q~_1`` is placed (``scene.camera.place_start``; its root position then carries no gradient)."""
+    ``q~_{t+1} = T_finite(q~_t, mean pi_step(T_AC(q~_t, o_{t+1}, h_{t+1})))``; differentiable."""
     q = init_policy.qpos(window.camera, window.object_input, window.object_static, dt)
-    if start != "pi_init":
-        cams = window.camera[:, 0].detach().double().cpu().numpy()
-        placed = np.array([place_start(p, c, start) for p, c in zip(q.detach().double().cpu().numpy(), cams)])
-        q = torch.cat([torch.as_tensor(placed[:, :3], dtype=q.dtype, device=q.device), q[:, 3:]], dim=-1)
     cam, obj, static = (x.to(q.dtype) for x in (window.camera, window.object_input, window.object_static))
     hidden = step_policy.initial_hidden(q.shape[0])
     poses = [q]
@@ -352,12 +345,12 @@ def window_loss(init_policy: InitPolicy, step_policy: StepPolicy, window: Window
 
 @torch.no_grad()
 def estimate_sequence(init_policy: InitPolicy, step_policy: StepPolicy, sequence: EgoSequence,
-                      dt: float = DT, start: str = "pi_init") -> np.ndarray:
+                      dt: float = DT) -> np.ndarray:
     """The kinematic policy's estimate (T, 76) of a whole sequence from its inputs (camera, detected
-    object), as numpy float64; the first pose placed by ``start`` (:func:`rollout`)."""
+    object), as numpy float64."""
     device = step_policy.std.device
     window = SequenceBank([sequence], dt).whole(0).to(device)
-    return rollout(init_policy, step_policy, window, dt, start)[0].double().cpu().numpy()
+    return rollout(init_policy, step_policy, window, dt)[0].double().cpu().numpy()
 
 
 @torch.no_grad()
