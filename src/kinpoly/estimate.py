@@ -72,7 +72,7 @@ from kinpoly.metrics import accel_error_mm, mpjpe_mm, root_error, sequence_metri
 from kinpoly.motion.amass import qpos_to_smpl_pose
 from kinpoly.motion.clip import MotionClip, forward_differences
 from kinpoly.motion.fileio import atomic_save_npz
-from kinpoly.scene.camera import START_PLACEMENTS, head_camera_pose, place_start
+from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_pose, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence
 from kinpoly.sim.replay import kinematic_replay
@@ -97,7 +97,7 @@ class EstimateConfig:
     retry_window: int = 30  # frames a retry goes back (1 s; chosen on training sequences); also the final frames' lag
     retry_noise: float = 0.01  # rad: N(0, s) on the kinematic targets' joint angles in a retry's frames
     sim_heading: float | None = None  # ours: degrees the first camera frame heads in the simulation's frame
-    start: str = "camera_floor"  # ours: where the first pose is placed (scene.camera.place_start; "pi_init": the paper)
+    start: str = DEFAULT_START  # ours: where the first pose is placed (scene.camera.place_start; "pi_init": the paper)
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
@@ -105,8 +105,7 @@ class EstimateConfig:
                                f"{self.retries}, {self.retry_window} and {self.retry_noise}")
         if self.sim_heading is not None and not np.isfinite(self.sim_heading):
             raise KinpolyError(f"sim_heading must be a finite number of degrees or None, got {self.sim_heading}")
-        if self.start not in START_PLACEMENTS:
-            raise KinpolyError(f"start must be one of {', '.join(START_PLACEMENTS)}, got {self.start!r}")
+        check_start(self.start)
 
 
 @dataclass

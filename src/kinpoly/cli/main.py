@@ -626,17 +626,17 @@ RETRIES_HELP = ("ours: before a fail-safe reset, simulate the last 30 frames aga
                 "the targets, up to N times per failure (default 0: the paper's loop)")
 START_HELP = ("ours: where the simulation starts: 'camera' moves pi_init's first pose so that its head camera "
               "is at the first input camera, 'camera_floor' so horizontally and onto the floor vertically; "
-              "'pi_init': as pi_init gives it, the paper's loop (default: estimate.EstimateConfig.start)")
+              "'pi_init': as pi_init gives it, the paper's loop (default: scene.camera.DEFAULT_START)")
 SIM_HEADING_HELP = ("ours: simulate in a frame turned about the vertical so that the first camera frame heads DEG "
                     "degrees there (the result is turned back); 'none': the input's own world frame, the paper's "
                     "loop (default: %(default)s)")
 
 
 def _start(args) -> str:
-    """``--start``, or the estimator's default placement."""
-    from kinpoly.estimate import EstimateConfig
+    """``--start``, or the default placement."""
+    from kinpoly.scene.camera import DEFAULT_START
 
-    return args.start or EstimateConfig.start
+    return args.start or DEFAULT_START
 
 
 def _heading(value: str) -> float | None:
@@ -826,7 +826,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--check-sequences", type=int, default=16, help="training sequences of that check")
     sp.add_argument("--start", default=None, metavar="PLACEMENT",
                     help="dyna: where episodes from pi_init's pose start, as estimate --start (default: "
-                         "estimate.EstimateConfig.start)")
+                         "scene.camera.DEFAULT_START)")
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG",
                     help="dyna (ours): each training sequence turned so that its first input camera heads DEG "
                          "degrees, the frame estimate --sim-heading simulates in (default: as recorded)")

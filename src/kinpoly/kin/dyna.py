@@ -74,7 +74,7 @@ from kinpoly.motion.clip import forward_differences
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.rl.networks import MLP
 from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
-from kinpoly.scene.camera import START_PLACEMENTS, head_camera_from_bodies, place_start
+from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_from_bodies, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim
@@ -175,7 +175,7 @@ class DynaConfig:
     validate_every: int = 20  # iterations between closed-loop checks (0: never)
     validate_sequences: int = 16  # training sequences of the check (spread over actions; 8 was too noisy)
     sim_heading: float | None = None  # ours: each sequence turned so its first input camera heads this (degrees)
-    start: str = "camera_floor"  # where episodes from pi_init's pose start (scene.camera.place_start), as EstimateConfig.start
+    start: str = DEFAULT_START  # where episodes from pi_init's pose start (scene.camera.place_start), as EstimateConfig.start
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
@@ -546,8 +546,7 @@ class DynaTrainer:
             cfg.workers = workers
         if ray_address is not None:
             cfg.ray_address = ray_address
-        if cfg.start not in START_PLACEMENTS:
-            raise KinpolyError(f"start must be one of {', '.join(START_PLACEMENTS)}, got {cfg.start!r}")
+        check_start(cfg.start)
         seqs = load_sequences(data)
         if not seqs:
             raise KinpolyError("no training sequences", data if isinstance(data, (str, Path)) else None)

@@ -37,6 +37,14 @@ def head_camera_from_bodies(body_pos: torch.Tensor, body_quat: torch.Tensor, off
 
 #: where a first pose can be placed (:func:`place_start`)
 START_PLACEMENTS = ("pi_init", "camera", "camera_floor")
+#: the placement test time and dynamics-regulated training use unless told otherwise
+DEFAULT_START = "camera_floor"
+
+
+def check_start(placement: str) -> None:
+    """Raise ``KinpolyError`` unless ``placement`` is one of :data:`START_PLACEMENTS`."""
+    if placement not in START_PLACEMENTS:
+        raise KinpolyError(f"start placement must be one of {', '.join(START_PLACEMENTS)}, got {placement!r}")
 
 
 def place_start(qpos: np.ndarray, camera: np.ndarray, placement: str = "pi_init") -> np.ndarray:
@@ -49,8 +57,7 @@ def place_start(qpos: np.ndarray, camera: np.ndarray, placement: str = "pi_init"
       floor (z = 0): for a wearer who starts standing on the floor, as every sequence of our data does;
       not for one who starts on a raised surface.
     """
-    if placement not in START_PLACEMENTS:
-        raise KinpolyError(f"start placement must be one of {', '.join(START_PLACEMENTS)}, got {placement!r}")
+    check_start(placement)
     out = np.array(qpos, dtype=np.float64)
     if placement == "pi_init":
         return out
