@@ -188,9 +188,15 @@ def test_cli_trains_dyna_and_refuses_to_resume_the_wrong_kind(tmp_path, capsys):
     fresh = tmp_path / "fresh"
     assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(fresh), "--init",
                  str(sl_run / "checkpoint.pt"), "--uhc", "expert", "--iterations", "1", "--envs", "2",
-                 "--check-sequences", "3", "--threads", "1", "--json"]) == 0
+                 "--check-sequences", "3", "--sl-correction", "0.5", "--threads", "1", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["iteration"] == 1
-    assert DynaTrainer(_sequences(), fresh, resume=True, progress=False).config.validate_sequences == 3
+    resumed = DynaTrainer(_sequences(), fresh, resume=True, progress=False).config
+    assert resumed.validate_sequences == 3 and resumed.sl_correction == 0.5
+    with pytest.raises(SystemExit) as exit_info:
+        main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(tmp_path / "y"),
+              "--sl-correction", "1.5"])
+    assert exit_info.value.code == 2 and not (tmp_path / "y").exists()
+    assert "--sl-correction: expected a number in [0, 1]" in capsys.readouterr().err
     assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(tmp_path / "x"),
                  "--uhc", str(tmp_path / "missing.pt")]) == 2
     assert "missing.pt: checkpoint not found" in capsys.readouterr().err

@@ -250,6 +250,7 @@ def _kin_train_dyna(args) -> None:
                             init=args.init, loss=_loss_weights(args.loss), num_envs=args.envs,
                             rollout_updates=args.rollout_updates,
                             terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
+                            sl_correction=args.sl_correction,
                             validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
                             start=_start(args),
                             validate_every=DynaConfig().validate_every if args.check_every is None else args.check_every)
@@ -652,6 +653,17 @@ def _heading(value: str) -> float | None:
     return deg
 
 
+def _fraction(value: str) -> float:
+    """A number in [0, 1] (``--sl-correction``)."""
+    try:
+        x = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value!r}") from None
+    if not 0.0 <= x <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value!r}")
+    return x
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="kinpoly", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -818,6 +830,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--rollout-updates", type=int, default=0,
                     help="dyna: Alg. 1 updates on ground-truth windows per iteration (holds the kinematic estimate)")
     sp.add_argument("--sl-epochs", type=int, default=10, help="dyna: SL passes over each collected batch")
+    sp.add_argument("--sl-correction", type=_fraction, default=1.0, metavar="C",
+                    help="dyna: L_SL's target from a simulated pose is the ground truth's own motion of that frame "
+                         "plus C times the rest of the gap to the next ground-truth pose (1: the whole gap, the "
+                         "paper's; kin/dyna.py: sl_target)")
     sp.add_argument("--terminate-gt", type=float, default=0.5,
                     help="dyna: mean joint distance (m) from the ground truth that ends an episode")
     sp.add_argument("--check-every", type=int, default=None,
