@@ -247,6 +247,45 @@ def test_a_new_run_can_start_from_a_checkpoint(tmp_path):
         assert json.loads((tmp_path / name / "config.json").read_text())["init"] == str(source)
 
 
+def test_export_averages_the_checkpoints_of_one_run(tmp_path):
+    import shutil
+
+    from kinpoly.cli.main import main
+
+    run = tmp_path / "run"
+    trainer = SupervisedTrainer(_sequences(), run, _tiny_config(2), progress=False)
+    trainer.train()
+    shutil.copy(run / "checkpoint.pt", tmp_path / "at2.pt")
+    trainer.config.iterations = 4
+    trainer.train()
+    a, b = (torch.load(p, map_location="cpu", weights_only=False) for p in (tmp_path / "at2.pt", run / "checkpoint.pt"))
+    assert main(["kin", "export", str(tmp_path / "at2.pt"), str(run), str(tmp_path / "soup.pt")]) == 0
+    soup = torch.load(tmp_path / "soup.pt", map_location="cpu", weights_only=False)
+    assert soup["step"] == 4 and [x["step"] for x in soup["averaged_from"]] == [2, 4]
+    params = {k for k, _ in trainer.step_policy.named_parameters()}
+    for name, value in soup["step_policy"].items():
+        if name in params:
+            assert value.dtype == torch.float16 and not torch.equal(a["step_policy"][name], b["step_policy"][name])
+            torch.testing.assert_close(value, ((a["step_policy"][name] + b["step_policy"][name]) / 2).half())
+        else:
+            assert torch.equal(value, b["step_policy"][name])
+    _, step, _ = load_policies(tmp_path / "soup.pt")
+    torch.testing.assert_close(step.state_dict()["head.0.weight"], soup["step_policy"]["head.0.weight"].float())
+    # one file is the plain export; another run's sizes or normalizers are refused, and nothing is written
+    single = export_policies(run, tmp_path / "one.pt")
+    assert "averaged_from" not in torch.load(single, map_location="cpu", weights_only=False)
+    other = SupervisedTrainer(_sequences(), tmp_path / "other",
+                              replace(_tiny_config(1), network=replace(TINY, step_hidden=40)), progress=False)
+    other.save()
+    with pytest.raises(KinpolyError, match="network sizes"):
+        export_policies([run, tmp_path / "other"], tmp_path / "bad.pt")
+    b["step_policy"]["norm.mean"] = b["step_policy"]["norm.mean"] + 1.0
+    torch.save(b, tmp_path / "shifted.pt")
+    with pytest.raises(KinpolyError, match="norm.mean differs"):
+        export_policies([tmp_path / "at2.pt", tmp_path / "shifted.pt"], tmp_path / "bad.pt")
+    assert not (tmp_path / "bad.pt").exists()
+
+
 def test_the_closed_loop_check_picks_best_pt_and_survives_a_resume(tmp_path):
     run = tmp_path / "run"
     cfg = _tiny_config(4, validate_every=2, validate_sequences=1, uhc="expert")

@@ -266,7 +266,8 @@ def _kin_train_dyna(args) -> None:
 
 
 def cmd_kin_export(args) -> None:
-    """The kinematic policy of a run as a small fp16 file (for checkpoints/kin/)."""
+    """The kinematic policy of a run (or the average of several checkpoints of one run) as a small fp16
+    file (for checkpoints/kin/)."""
     from kinpoly.kin.supervised import export_policies
 
     out = export_policies(args.checkpoint, args.out, **_metrics_extra(args.metrics))
@@ -855,7 +856,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0)
 
     sp = add(kin, "export", cmd_kin_export, "write a run's kinematic policy as a small fp16 file")
-    sp.add_argument("checkpoint", help="checkpoint.pt or its run folder")
+    sp.add_argument("checkpoint", nargs="+", help="checkpoint.pt or its run folder; several: the uniform "
+                    "average of their parameters (checkpoints of one run; ours)")
     sp.add_argument("out", help="output .pt")
     sp.add_argument("--metrics", help="a JSON file of the metrics it reached, stored beside the weights")
 

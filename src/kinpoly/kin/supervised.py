@@ -461,19 +461,53 @@ def load_policies(checkpoint: str | Path) -> tuple[InitPolicy, StepPolicy, objec
     return init_policy.eval(), step_policy.eval(), cfg
 
 
-def export_policies(checkpoint: str | Path, out: str | Path, **extra) -> Path:
+def export_policies(checkpoint: str | Path | Sequence[str | Path], out: str | Path, **extra) -> Path:
     """The two networks of a training checkpoint (or run folder; SL or dynamics-regulated) as a small
     file: config, step, parameters in fp16 (normalizer statistics kept), no optimizer state, plus
-    ``extra`` (e.g. the metrics it reached). ``load_policies`` reads it."""
-    saved = load_checkpoint(checkpoint_file(checkpoint))
-    init_policy, step_policy = build_policies(network_config(saved))
-    payload = {"format": saved["format"], "config": saved["config"], "step": saved["step"],
-               "init_policy": half_parameters(saved["init_policy"], {k for k, _ in init_policy.named_parameters()}),
-               "step_policy": half_parameters(saved["step_policy"], {k for k, _ in step_policy.named_parameters()}),
-               **extra}
+    ``extra`` (e.g. the metrics it reached). ``load_policies`` reads it.
+
+    Given several checkpoints (of one run: the same kind, network sizes and normalizer statistics), the
+    file holds the uniform average of their parameters (a weight "soup", ours), its config that of
+    the first, its step the largest, and ``averaged_from`` lists the files and their steps."""
+    items = [checkpoint] if isinstance(checkpoint, (str, Path)) else list(checkpoint)
+    if not items:
+        raise KinpolyError("export needs at least one checkpoint")
+    files = [checkpoint_file(c) for c in items]
+    saved = [load_checkpoint(f) for f in files]
+    first = saved[0]
+    for f, s in zip(files[1:], saved[1:]):
+        if s["format"] != first["format"] or network_config(s) != network_config(first):
+            raise KinpolyError(f"not the same kind of run or network sizes as {files[0]}; average the "
+                               "checkpoints of one run", f)
+    nets = dict(zip(("init_policy", "step_policy"), build_policies(network_config(first))))
+    payload = {"format": first["format"], "config": first["config"], "step": max(s["step"] for s in saved)}
+    for key, net in nets.items():
+        params = {k for k, _ in net.named_parameters()}
+        payload[key] = half_parameters(_average_states([s[key] for s in saved], params, files), params)
+    if len(saved) > 1:
+        payload["averaged_from"] = [{"file": str(f), "step": s["step"]} for f, s in zip(files, saved)]
+    payload.update(extra)
     with atomic_path(out) as tmp:
         torch.save(payload, tmp)
     return Path(out)
+
+
+def _average_states(states: list[dict], params: set[str], files: list[Path]) -> dict:
+    """The parameters of ``states`` averaged (in float64, stored as float32); every other entry (the
+    normalizers) must be the same in all of them."""
+    if len(states) == 1:
+        return states[0]
+    out = {}
+    for name, value in states[0].items():
+        if name in params:
+            out[name] = (sum(s[name].double() for s in states) / len(states)).float()
+            continue
+        for f, s in zip(files[1:], states[1:]):
+            if not torch.equal(s[name], value):
+                raise KinpolyError(f"its {name} differs from that of {files[0]} (averaging needs the "
+                                   "checkpoints of one run, whose normalizers are fixed)", f)
+        out[name] = value
+    return out
 
 
 class SupervisedTrainer:
