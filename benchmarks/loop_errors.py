@@ -1,0 +1,108 @@
+"""Where the closed loop's root and pose errors come from: heading against position.
+
+For each sequence of ``--data`` (a split built by ``kinpoly data synth``), the shipped loop (``kinpoly
+estimate``'s defaults, or ``--checkpoint``) runs once, and the simulated motion and the policy's kinematic
+targets are compared with the ground truth. Per sequence, then the means over sequences, of:
+
+* ``heading_deg``: the root's heading (yaw) error against the truth, simulated and targets (degrees);
+* ``lead_deg``: how far each target's heading is from the simulated root it was built from, one frame
+  earlier (the turn the policy asks the controller for in one 1/30 s step);
+* ``xy_m``: the root's horizontal position error (m);
+* ``origin_m``: the truth root's horizontal distance from the world origin (m). The paper's 4x4
+  E_root multiplies a heading error by roughly this distance (``metrics.pose.root_error``);
+* ``e_root``: E_root itself, simulated and targets;
+* ``mpjpe_mm`` and ``local_mpjpe_mm``: the root-relative joint error, with the root's orientation kept
+  (the paper's) and removed (each pose in its own root frame): the difference is the root's share.
+
+Run: ``python benchmarks/loop_errors.py --data EGO/test [--checkpoint CKPT] [--limit N] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs
+from kinpoly.evaluation import evaluation_files
+from kinpoly.geometry import rotations as rot
+from kinpoly.kin.supervised import load_policies
+from kinpoly.metrics import mpjpe_mm, root_error
+from kinpoly.motion.clip import MotionClip
+from kinpoly.scene.sequence import load_sequence
+from kinpoly.uhc.evaluate import load_controller
+
+ROOT = Path(__file__).resolve().parents[1]
+KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
+UHC = ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"
+
+
+def _yaw(qpos: np.ndarray) -> np.ndarray:
+    return rot.quat_yaw(torch.as_tensor(qpos[:, 3:7])).numpy()
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|a - b| wrapped to [0, 180] degrees, for angles in radians."""
+    return np.degrees(np.abs((a - b + np.pi) % (2 * np.pi) - np.pi))
+
+
+def _local_mpjpe_mm(qpos: np.ndarray, gt: np.ndarray) -> float:
+    """Joint error (mm) with every pose's joints in its own root frame."""
+    def local(q):
+        joints = torch.as_tensor(MotionClip(q, fps=30).joint_positions())
+        root = torch.as_tensor(q[:, None, 3:7]).expand(-1, joints.shape[1], -1)
+        return rot.quat_apply_inverse(root, joints - joints[:, :1]).numpy()
+    return float(np.linalg.norm(local(qpos) - local(gt), axis=-1).mean() * 1000.0)
+
+
+def sequence_row(seq, result) -> dict:
+    gt, sim, kin = seq.qpos, result.sim_qpos, result.kin_qpos
+    gt_joints = seq.clip().joint_positions()
+    row = {"resets": len(result.resets), "origin_m": float(np.linalg.norm(gt[:, :2], axis=-1).mean()),
+           "lead_deg": float(_angle_deg(_yaw(kin[1:]), _yaw(sim[:-1])).mean())}
+    for name, q in (("sim", sim), ("target", kin)):
+        row[f"{name}_heading_deg"] = float(_angle_deg(_yaw(q), _yaw(gt)).mean())
+        row[f"{name}_xy_m"] = float(np.linalg.norm(q[:, :2] - gt[:, :2], axis=-1).mean())
+        row[f"{name}_e_root"] = root_error(q, gt)
+        row[f"{name}_mpjpe_mm"] = mpjpe_mm(MotionClip(q, fps=seq.fps).joint_positions(), gt_joints)
+        row[f"{name}_local_mpjpe_mm"] = _local_mpjpe_mm(q, gt)
+    return row
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True, help="a folder of egocentric sequences (e.g. ego/test)")
+    ap.add_argument("--checkpoint", default=str(KIN), help="kinematic policy (default: the shipped kin_dyna.pt)")
+    ap.add_argument("--uhc", default=str(UHC), help="controller (default: the shipped uhc_scene.pt)")
+    ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    init, step, _ = load_policies(args.checkpoint)
+    controller = load_controller(args.uhc)
+    rows = []
+    for path in evaluation_files(args.data, args.limit):
+        seq = load_sequence(path)
+        result = estimate(init, step, controller, **estimate_sequence_inputs(seq), config=EstimateConfig())
+        rows.append({"sequence": seq.name, "action": seq.action, **sequence_row(seq, result)})
+    keys = [k for k in rows[0] if k not in ("sequence", "action")]
+    mean = {k: round(float(np.mean([r[k] for r in rows])), 3) for k in keys}
+    if args.json:
+        print(json.dumps({"checkpoint": args.checkpoint, "sequences": len(rows), "mean": mean, "rows": rows}))
+        return 0
+    print(f"{args.checkpoint}: {len(rows)} sequences of {args.data}, one run each (means)")
+    print("| measure | simulated | targets |")
+    print("|---|---|---|")
+    for k in ("heading_deg", "xy_m", "e_root", "mpjpe_mm", "local_mpjpe_mm"):
+        print(f"| {k} | {mean['sim_' + k]} | {mean['target_' + k]} |")
+    print(f"lead of the targets' heading over the simulated root: {mean['lead_deg']} deg; truth's distance "
+          f"from the origin: {mean['origin_m']} m; resets per sequence: {mean['resets']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
