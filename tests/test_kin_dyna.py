@@ -127,6 +127,31 @@ def test_a_short_run_executes_end_to_end_and_resumes(tmp_path):
         DynaTrainer(seqs, run, _config(), progress=False)
 
 
+def test_the_weight_average_follows_pi_step_and_survives_a_resume(tmp_path):
+    seqs, run = _sequences(), tmp_path / "run"
+    trainer = DynaTrainer(seqs, run, _config(iterations=3, validate_every=0, weight_average=0.5), progress=False)
+    params = lambda net: {k: v.detach().clone() for k, v in net.named_parameters()}
+    expected = params(trainer.step_policy)  # the average starts at the starting weights
+    for _ in range(2):
+        trainer.train(iterations=1)
+        expected = {k: 0.5 * v + 0.5 * params(trainer.step_policy)[k] for k, v in expected.items()}
+    for k, v in params(trainer.average).items():
+        torch.testing.assert_close(v, expected[k])
+    assert any(not torch.equal(v, params(trainer.step_policy)[k]) for k, v in expected.items())
+    _, step, cfg = load_policies(run / "average.pt")  # written with the checkpoint, loadable as a policy
+    assert cfg.weight_average == 0.5
+    torch.testing.assert_close(step.state_dict()["head.0.weight"], expected["head.0.weight"])
+    resumed = DynaTrainer(seqs, run, resume=True, progress=False)
+    for k, v in params(resumed.average).items():
+        torch.testing.assert_close(v, expected[k])
+    assert [r["step"] for r in resumed.train()] == [3]
+    with pytest.raises(KinpolyError, match="weight_average must be in"):
+        DynaTrainer(seqs, tmp_path / "bad", _config(weight_average=1.0), progress=False)
+    assert not (tmp_path / "bad").exists()
+    DynaTrainer(seqs, tmp_path / "plain", _config(iterations=1, validate_every=0), progress=False).train()
+    assert not (tmp_path / "plain" / "average.pt").exists()
+
+
 def test_rollout_updates_add_alg1_steps_on_pi_step_only(tmp_path):
     trainer = DynaTrainer(_sequences(), tmp_path / "run", _config(iterations=1, validate_every=0, rollout_updates=2,
                                                                   rollout_batch=2, rollout_window=(10, 12)),

@@ -250,7 +250,7 @@ def _kin_train_dyna(args) -> None:
                             init=args.init, loss=_loss_weights(args.loss), num_envs=args.envs,
                             rollout_updates=args.rollout_updates,
                             terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
-                            sl_correction=args.sl_correction,
+                            sl_correction=args.sl_correction, weight_average=args.weight_average,
                             validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
                             start=_start(args),
                             validate_every=DynaConfig().validate_every if args.check_every is None else args.check_every)
@@ -837,6 +837,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "paper's; kin/dyna.py: sl_target)")
     sp.add_argument("--terminate-gt", type=float, default=0.5,
                     help="dyna: mean joint distance (m) from the ground truth that ends an episode")
+    sp.add_argument("--weight-average", type=float, default=0.0, metavar="D",
+                    help="dyna (ours): keep an exponential moving average of pi_step's weights (decay D per "
+                         "iteration, e.g. 0.98) and write it to RUN/average.pt with every checkpoint (default 0: none)")
     sp.add_argument("--check-every", type=int, default=None,
                     help="updates between closed-loop checks on training sequences that pick best.pt (the "
                     "controller tracks the policy's estimate; default: 20 dyna, never sl; 0: never)")

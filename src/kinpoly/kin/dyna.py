@@ -49,6 +49,7 @@ trainer's.
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from collections.abc import Sequence
@@ -172,6 +173,7 @@ class DynaConfig:
     value_hidden: tuple[int, ...] = (512, 256)
     grad_clip: float = 1.0  # SL update's gradient norm clip
     checkpoint_minutes: float = 5.0
+    weight_average: float = 0.0  # ours: decay per iteration of pi_step's weight average in average.pt (0: none)
     validate_every: int = 20  # iterations between closed-loop checks (0: never)
     validate_sequences: int = 16  # training sequences of the check (spread over actions; 8 was too noisy)
     sim_heading: float | None = None  # ours: each sequence turned so its first input camera heads this (degrees)
@@ -529,7 +531,9 @@ class DynaTrainer:
     run folder: ``config.json``, ``checkpoint.pt``
     (format ``kinpoly-kin-dyna``: both policies, the value net, both optimizers, the iteration, samples,
     the random state and the best check so far; ``kin.supervised.load_policies`` reads it), ``best.pt``
-    (the iteration with the highest S_inter in the closed-loop check, then the lowest MPJPE) and
+    (the iteration with the highest S_inter in the closed-loop check, then the lowest MPJPE),
+    ``average.pt`` with ``weight_average`` > 0 (ours: an exponential moving average of pi_step's weights,
+    updated every iteration and written with every checkpoint; the closed-loop check does not see it) and
     ``tb/`` (TensorBoard: reward and each term, episode length and failures, PPO diagnostics, L_SL and
     its terms, samples/s, the check's numbers)."""
 
@@ -547,6 +551,8 @@ class DynaTrainer:
         if ray_address is not None:
             cfg.ray_address = ray_address
         check_start(cfg.start)
+        if not 0.0 <= cfg.weight_average < 1.0:
+            raise KinpolyError(f"weight_average must be in [0, 1), got {cfg.weight_average}", self.run_dir)
         seqs = load_sequences(data)
         if not seqs:
             raise KinpolyError("no training sequences", data if isinstance(data, (str, Path)) else None)
@@ -581,6 +587,11 @@ class DynaTrainer:
                 self.rollout_optimizer.load_state_dict(saved["rollout_optimizer"])
             self.rng.bit_generator.state = saved["rng_state"]
             self.iteration, self.samples, self.best = int(saved["step"]), int(saved["samples"]), saved.get("best")
+        self.average = None  # pi_step's weight average (weight_average > 0), from the starting weights
+        if cfg.weight_average > 0:
+            self.average = copy.deepcopy(self.step_policy)
+            if saved is not None and "step_policy_average" in saved:
+                self.average.load_state_dict(saved["step_policy_average"])
         self.validation = check_sequences(seqs, cfg.validate_sequences)
         self.sequences, self.envs, self.collector = seqs, None, None  # built at the first collection
         self._bank = None  # the sequences as windows for rollout_update, built at its first call
@@ -596,13 +607,30 @@ class DynaTrainer:
                 "value_optimizer": self.ppo.value_optimizer.state_dict(),
                 "sl_optimizer": self.sl_optimizer.state_dict(),
                 "rollout_optimizer": self.rollout_optimizer.state_dict(), "rng_state": self.rng.bit_generator.state,
-                "best": self.best}
+                "best": self.best,
+                **({} if self.average is None else {"step_policy_average": self.average.state_dict()})}
 
     def save(self, name: str = "checkpoint.pt") -> Path:
+        """``name`` in the run folder; with a weight average, every ``checkpoint.pt`` also writes
+        ``average.pt``: the averaged pi_step in the checkpoint's format, without the training state
+        (``load_policies``, ``kin export`` and ``eval --checkpoint`` read it)."""
         path = self.run_dir / name
+        payload = self._payload()
         with atomic_path(path) as tmp:
-            torch.save(self._payload(), tmp)
+            torch.save(payload, tmp)
+        if self.average is not None and name == "checkpoint.pt":
+            keep = ("format", "config", "step", "samples", "init_policy")
+            with atomic_path(self.run_dir / "average.pt") as tmp:
+                torch.save({**{k: payload[k] for k in keep}, "step_policy": payload["step_policy_average"],
+                            "weight_average": self.config.weight_average}, tmp)
         return path
+
+    @torch.no_grad()
+    def update_average(self) -> None:
+        """One step of the weight average: its parameters move ``1 - weight_average`` of the way to
+        pi_step's (the normalizers are fixed here and stay as they are)."""
+        for a, p in zip(self.average.parameters(), self.step_policy.parameters()):
+            a.lerp_(p, 1.0 - self.config.weight_average)
 
     # -- one iteration ------------------------------------------------------------------------------
     def collect(self) -> tuple[dict, dict, dict, list[dict]]:
@@ -688,6 +716,8 @@ class DynaTrainer:
         t_rl = time.perf_counter() - t0 - t_collect
         stats.update(self.sl_update(sl_batch))
         stats.update(self.rollout_update())
+        if self.average is not None:
+            self.update_average()
         stats.update(collect_s=t_collect, rl_s=t_rl, sl_s=time.perf_counter() - t0 - t_collect - t_rl)
         n = ppo_batch["obs"].shape[0]
         self.samples += n
