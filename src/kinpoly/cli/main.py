@@ -860,7 +860,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = add(kin, "export", cmd_kin_export, "write a run's kinematic policy as a small fp16 file")
     sp.add_argument("checkpoint", nargs="+", help="checkpoint.pt or its run folder; several: the uniform "
-                    "average of their parameters (checkpoints of one run; ours)")
+                    "average of their parameters (checkpoints of one run, or of runs started from one checkpoint; ours)")
     sp.add_argument("out", help="output .pt")
     sp.add_argument("--metrics", help="a JSON file of the metrics it reached, stored beside the weights")
 

@@ -466,7 +466,8 @@ def export_policies(checkpoint: str | Path | Sequence[str | Path], out: str | Pa
     file: config, step, parameters in fp16 (normalizer statistics kept), no optimizer state, plus
     ``extra`` (e.g. the metrics it reached). ``load_policies`` reads it.
 
-    Given several checkpoints (of one run: the same kind, network sizes and normalizer statistics), the
+    Given several checkpoints (of one run, or of runs started from one checkpoint: the same kind,
+    network sizes and normalizer statistics), the
     file holds the uniform average of their parameters (a weight "soup", ours), its config that of
     the first, its step the largest, and ``averaged_from`` lists the files and their steps."""
     items = [checkpoint] if isinstance(checkpoint, (str, Path)) else list(checkpoint)
@@ -478,7 +479,7 @@ def export_policies(checkpoint: str | Path | Sequence[str | Path], out: str | Pa
     for f, s in zip(files[1:], saved[1:]):
         if s["format"] != first["format"] or network_config(s) != network_config(first):
             raise KinpolyError(f"not the same kind of run or network sizes as {files[0]}; average the "
-                               "checkpoints of one run", f)
+                               "checkpoints of one run (or of runs started from one checkpoint)", f)
     nets = dict(zip(("init_policy", "step_policy"), build_policies(network_config(first))))
     payload = {"format": first["format"], "config": first["config"], "step": max(s["step"] for s in saved)}
     for key, net in nets.items():
@@ -505,7 +506,8 @@ def _average_states(states: list[dict], params: set[str], files: list[Path]) -> 
         for f, s in zip(files[1:], states[1:]):
             if not torch.equal(s[name], value):
                 raise KinpolyError(f"its {name} differs from that of {files[0]} (averaging needs the "
-                                   "checkpoints of one run, whose normalizers are fixed)", f)
+                                   "checkpoints of one run, or of runs started from one checkpoint, whose "
+                                   "normalizers are the same)", f)
         out[name] = value
     return out
 
