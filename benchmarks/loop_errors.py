@@ -50,26 +50,26 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.abs((a - b + np.pi) % (2 * np.pi) - np.pi))
 
 
-def _local_mpjpe_mm(qpos: np.ndarray, gt: np.ndarray) -> float:
-    """Joint error (mm) with every pose's joints in its own root frame."""
-    def local(q):
-        joints = torch.as_tensor(MotionClip(q, fps=30).joint_positions())
-        root = torch.as_tensor(q[:, None, 3:7]).expand(-1, joints.shape[1], -1)
-        return rot.quat_apply_inverse(root, joints - joints[:, :1]).numpy()
-    return float(np.linalg.norm(local(qpos) - local(gt), axis=-1).mean() * 1000.0)
+def _local(qpos: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """Joint positions (T, J, 3) relative to the root, in the root's own frame."""
+    j = torch.as_tensor(joints)
+    root = torch.as_tensor(qpos[:, None, 3:7]).expand(-1, j.shape[1], -1)
+    return rot.quat_apply_inverse(root, j - j[:, :1]).numpy()
 
 
 def sequence_row(seq, result) -> dict:
     gt, sim, kin = seq.qpos, result.sim_qpos, result.kin_qpos
     gt_joints = seq.clip().joint_positions()
+    gt_local = _local(gt, gt_joints)
     row = {"resets": len(result.resets), "origin_m": float(np.linalg.norm(gt[:, :2], axis=-1).mean()),
            "lead_deg": float(_angle_deg(_yaw(kin[1:]), _yaw(sim[:-1])).mean())}
     for name, q in (("sim", sim), ("target", kin)):
+        joints = MotionClip(q, fps=seq.fps).joint_positions()
         row[f"{name}_heading_deg"] = float(_angle_deg(_yaw(q), _yaw(gt)).mean())
         row[f"{name}_xy_m"] = float(np.linalg.norm(q[:, :2] - gt[:, :2], axis=-1).mean())
         row[f"{name}_e_root"] = root_error(q, gt)
-        row[f"{name}_mpjpe_mm"] = mpjpe_mm(MotionClip(q, fps=seq.fps).joint_positions(), gt_joints)
-        row[f"{name}_local_mpjpe_mm"] = _local_mpjpe_mm(q, gt)
+        row[f"{name}_mpjpe_mm"] = mpjpe_mm(joints, gt_joints)
+        row[f"{name}_local_mpjpe_mm"] = float(np.linalg.norm(_local(q, joints) - gt_local, axis=-1).mean() * 1000.0)
     return row
 
 

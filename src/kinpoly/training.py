@@ -51,6 +51,17 @@ def half_parameters(state: dict, params: set[str]) -> dict:
     return {k: v.half() if k in params else v for k, v in state.items()}
 
 
+@torch.no_grad()
+def update_weight_average(average: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    """One step of an exponential moving average of ``model``'s weights kept in ``average`` (a copy of
+    it): parameters move ``1 - decay`` of the way to the model's, buffers (normalizers, fixed stds) are
+    copied."""
+    for a, p in zip(average.parameters(), model.parameters()):
+        a.lerp_(p, 1.0 - decay)
+    for a, b in zip(average.buffers(), model.buffers()):
+        a.copy_(b)
+
+
 def float_state(state: dict) -> dict:
     """fp16 tensors of a state dict back to fp32 (shipped weights are stored in fp16)."""
     return {k: v.float() if v.dtype == torch.float16 else v for k, v in state.items()}

@@ -79,7 +79,7 @@ from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_from_bo
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim
-from kinpoly.training import TrainingLoop, float_state, open_run
+from kinpoly.training import TrainingLoop, float_state, open_run, update_weight_average
 from kinpoly.uhc.env import reference_fk
 from kinpoly.uhc.evaluate import control, load_controller, policy_control
 from kinpoly.uhc.expert import ComputedTorqueExpert
@@ -625,13 +625,6 @@ class DynaTrainer:
                             "weight_average": self.config.weight_average}, tmp)
         return path
 
-    @torch.no_grad()
-    def update_average(self) -> None:
-        """One step of the weight average: its parameters move ``1 - weight_average`` of the way to
-        pi_step's (the normalizers are fixed here and stay as they are)."""
-        for a, p in zip(self.average.parameters(), self.step_policy.parameters()):
-            a.lerp_(p, 1.0 - self.config.weight_average)
-
     # -- one iteration ------------------------------------------------------------------------------
     def collect(self) -> tuple[dict, dict, dict, list[dict]]:
         """One iteration's transitions: in this process, or from every Ray actor (concatenated; each
@@ -717,7 +710,7 @@ class DynaTrainer:
         stats.update(self.sl_update(sl_batch))
         stats.update(self.rollout_update())
         if self.average is not None:
-            self.update_average()
+            update_weight_average(self.average, self.step_policy, self.config.weight_average)
         stats.update(collect_s=t_collect, rl_s=t_rl, sl_s=time.perf_counter() - t0 - t_collect - t_rl)
         n = ppo_batch["obs"].shape[0]
         self.samples += n

@@ -75,7 +75,7 @@ from kinpoly.uhc.env import ACT_DIM, RESIDUAL_SCALE, EnvConfig, VecImitationEnv
 from kinpoly.uhc.expert import ComputedTorqueExpert, ExpertConfig
 from kinpoly.uhc.scene_env import SceneImitationEnv
 from kinpoly.uhc.observation import OBS_DIM
-from kinpoly.training import TrainingLoop
+from kinpoly.training import TrainingLoop, update_weight_average
 from kinpoly.uhc.train import PolicyConfig, TrainConfig, build_networks
 
 
@@ -314,15 +314,6 @@ class Distiller:
                             "weight_average": self.config.weight_average}, tmp)
         return ckpt
 
-    @torch.no_grad()
-    def update_average(self) -> None:
-        """One step of the weight average (``weight_average``): parameters move ``1 - d`` of the way to the
-        policy's, buffers (the observation normaliser, the fixed std) are copied."""
-        for a, p in zip(self.average.parameters(), self.policy.parameters()):
-            a.lerp_(p, 1.0 - self.config.weight_average)
-        for a, b in zip(self.average.buffers(), self.policy.buffers()):
-            a.copy_(b)
-
     def update_start_probabilities(self) -> None:
         """Each environment's start-frame probabilities: ``1 - hard_fraction`` of the speed weights plus
         ``hard_fraction`` of ``failure_weights`` (see the module docstring)."""
@@ -438,7 +429,7 @@ class Distiller:
                 t1 = time.perf_counter()
                 loss = self.fit()
                 if self.average is not None:
-                    self.update_average()
+                    update_weight_average(self.average, self.policy, self.config.weight_average)
                 t2 = time.perf_counter()
                 self.iteration += 1
                 samples = sum(env.n for env in self.envs()) * cfg.steps_per_iteration
