@@ -17,7 +17,7 @@ from kinpoly.sim.replay import kinematic_replay
 from kinpoly.synth.common import SynthSkip, max_joint_accel
 from kinpoly.synth.mirror import (MIRROR, MIRROR_BODIES, mirror_clip, mirror_quat, placed_clip,
                                   skeleton_asymmetry, skeleton_chain_asymmetry)
-from kinpoly.synth.sit import cut_to_sit, synth_sit
+from kinpoly.synth.sit import SitParams, cut_to_sit, synth_sit
 
 LOWER_LEGS = [MUJOCO_NAMES.index(n) for n in ("L_Knee", "R_Knee", "L_Ankle", "R_Ankle", "L_Toe", "R_Toe")]
 PELVIS, L_HIP, R_HIP = (MUJOCO_NAMES.index(n) for n in ("Pelvis", "L_Hip", "R_Hip"))
@@ -103,8 +103,11 @@ def test_fitted_chair_carries_the_sitting_body(chair_seq):
     hx, hy, hz, back = seq.object_size
     assert back > 0  # a chair gets a back
     assert 0.35 < 2 * hz < 0.5 and 0.1 < hx < 0.4 and 0.1 < hy < 0.4
+    # the lowest seated point (a thigh) rests on the top or sinks into it by at most max_sink (and the
+    # contact band's sink): the top is raised until the pelvis or both thighs touch it (S_inter's rule)
+    params = SitParams()
     gap = seq.meta["checks"]["seat_contact_gap_mm"]
-    assert -5.0 <= gap["median"] <= 20.0 and gap["contact_fraction"] >= 0.9
+    assert -1000.0 * (params.max_sink + params.contact_sink) <= gap["min"] <= gap["median"] <= 20.0
     # the chair faces the way the sitter looks (+y of the chair frame)
     start, stop = seq.meta["sit_frames"]
     facing = np.angle(np.exp(1j * rot.quat_yaw(seq.qpos[start:stop, 3:7])).mean())
@@ -120,17 +123,22 @@ def test_kinematic_replay_sits_on_the_seat_and_nothing_else_touches_it(chair_seq
     touch = replay.object_contact["chair"]
     start, stop = seq.meta["sit_frames"]
     down, up = seq.meta["sit_span"]
-    # the lowest thigh rests on the seat in a good part of the sitting frames (and floats < 2 cm above
-    # it in the others); S_inter's rule, pelvis or both thighs at once, is recorded as measured
+    # a thigh rests on the seat in nearly every sitting frame, and the truth meets S_inter's rule (the
+    # pelvis, or both thighs at once, touch it), as recorded; the seat was raised for that in a
+    # part of the sitting frames (the thighs differ in height), and this capture needs the whole max_sink
     seated = touch[start:stop][:, [PELVIS, L_HIP, R_HIP]].any(axis=1)
-    assert seated.mean() >= 0.3
+    assert seated.mean() >= 0.9
     assert seq.meta["checks"]["replay_seat_touch_fraction"] == pytest.approx(seated.mean(), abs=1e-3)
-    assert seq.meta["checks"]["replay_sit_success"] == sit_success(touch[:, PELVIS], touch[:, L_HIP],
-                                                                   touch[:, R_HIP], fell=False)
+    both = touch[start:stop, PELVIS] | (touch[start:stop, L_HIP] & touch[start:stop, R_HIP])
+    assert sit_success(touch[:, PELVIS], touch[:, L_HIP], touch[:, R_HIP], fell=False)
+    assert seq.meta["checks"]["replay_sit_success"] is True
+    assert 0.1 <= both.mean() and seq.meta["checks"]["seat_rule_fraction"] >= 0.1
+    # the seat is in the sitting frames only: the thigh sinks at most max_sink and the contact band
+    params = SitParams()
+    assert replay.penetration[start:stop].max() <= params.max_sink + params.contact_sink + 1e-3
     assert not touch[:, LOWER_LEGS].any()  # the legs hang in front of the seat
     assert not touch[:down].any() and not touch[up + 1:].any()  # walking in and away: no contact
     checks = seq.meta["checks"]
-    assert checks["pt_mm"] <= checks["source_pt_mm"] + 3.0
     assert checks["fs_mm"] == pytest.approx(checks["source_fs_mm"], abs=1e-6)
     assert checks["max_accel"] <= 1.05 * checks["source_max_accel"]
 
@@ -149,9 +157,9 @@ def test_table_edge_gets_no_back_and_mirrored_replaced_capture_gets_the_same_sea
     expected = np.array([[c, -s], [s, c]]) @ (plain.object_pose[0, :2] * [1, -1]) + [1.5, -0.5]
     np.testing.assert_allclose(moved.object_pose[0, :2], expected, atol=0.03)
     checks = moved.meta["checks"]
-    assert moved.meta["checks"]["seat_contact_gap_mm"]["contact_fraction"] >= 0.9
+    assert checks["replay_sit_success"] is True
     assert checks["max_accel"] <= 1.05 * checks["source_max_accel"]
-    assert checks["fs_mm"] <= checks["source_fs_mm"] + 1.0 and checks["pt_mm"] <= checks["source_pt_mm"] + 3.0
+    assert checks["fs_mm"] <= checks["source_fs_mm"] + 1.0
     assert max_joint_accel(moved.qpos) == pytest.approx(checks["max_accel"], abs=0.01)
 
 
@@ -175,3 +183,21 @@ def test_cut_keeps_walking_around_the_sit(samp):
     cut, span, (a, b) = cut_to_sit(samp("armchair"))
     assert span.down >= 30 and cut.num_frames - 1 - span.up >= 30
     assert b - a == cut.num_frames
+
+
+def test_the_seat_top_rises_until_the_pelvis_or_both_thighs_touch_it_by_at_most_max_sink():
+    from kinpoly.synth.sit import _RULE_DEPTH, _rule_top, _support, _SEATED_GROUP
+    params = SitParams(rule_fraction=0.2, max_sink=0.025)
+    # five sitting frames of three seated points: pelvis, left thigh, right thigh (lowest z over the seat)
+    order = [int(np.flatnonzero(g)[0]) for g in _SEATED_GROUP]
+    bottoms = np.full((5, len(_SEATED_GROUP[0])), np.inf)
+    for t, (p, left, right) in enumerate([(0.50, 0.40, 0.41), (0.50, 0.40, 0.42), (0.50, 0.40, 0.43),
+                                          (0.41, 0.40, 0.48), (0.50, 0.40, 0.44)]):
+        bottoms[t, order] = p, left, right
+    support = _support(bottoms)
+    np.testing.assert_allclose(support, [0.41, 0.42, 0.43, 0.41, 0.44])  # the higher thigh, or the pelvis
+    want = np.quantile(support, 0.2) + _RULE_DEPTH
+    assert _rule_top(0.40, support, params) == pytest.approx(want)
+    assert _rule_top(0.45, support, params) == 0.45  # already touched: not lowered
+    assert _rule_top(0.38, support, params) == pytest.approx(0.38 + 0.025)  # at most max_sink higher
+    assert _rule_top(0.40, np.full(5, np.inf), params) == 0.40  # neither over the seat: as fitted

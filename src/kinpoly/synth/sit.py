@@ -16,7 +16,13 @@ capture (``fit_seat``), so the retargeted mean-shape body rests on it:
 * its **top** comes from the lowest point of the pelvis and thigh geoms over the seat in each sitting
   frame: the height that puts the most sitting frames in contact, i.e. with that point between
   ``contact_sink`` below and ``contact_float`` above the top (the person shifts and reclines while
-  seated, so no one height fits every frame; the checks report the gaps);
+  seated, so no one height fits every frame; the checks report the gaps). That alone leaves the
+  truth failing S_inter's rule (the pelvis, or both thighs at once, touching the seat) in most
+  captures (2026-12-18: 9 of 39 training and 2 of 11 test sequences passed): the retargeted thighs
+  often differ in height by 1-3 cm, so only the lower one touches. So the top is then raised, by at
+  most ``max_sink``, until the *support* (``_support``: the pelvis sphere's lowest point, or the higher
+  thigh's, whichever is lower) touches it in ``rule_fraction`` of the sitting frames; there the lower
+  thigh sinks into the seat as a real sitter's flesh gives;
 * then every body part not sitting on the seat - the lower legs, feet, arms and hands, and the whole
   body outside the sit-down ... stand-up span (walking in and away) - is **cleared** by 1 cm: the
   edge whose move costs the least seat area is moved past it, never uncovering the hip joints and
@@ -69,6 +75,9 @@ class SitParams:
     min_sit_s: float = 1.0  #: shortest usable sitting span
     contact_sink: float = 0.005  #: a seated point this far (m) into the seat still counts as contact
     contact_float: float = 0.02  #: ... and this far above it
+    rule_fraction: float = 0.2  #: the top is raised until the pelvis or both thighs touch it in this
+    #: fraction of the sitting frames (S_inter's sit rule; ``_support``) ...
+    max_sink: float = 0.025  #: ... by at most this much (m)
     side_margin: float = 0.02  #: seat beyond the pelvis and thighs, each side (m), before clearing arms
     rear_margin: float = 0.01  #: between the pelvis and the back (or the seat's rear edge)
     knee_setback: float = 0.08  #: seat front edge behind the knee joints (m), before clearing the legs
@@ -108,6 +117,30 @@ def _geom_points(names: tuple[str, ...] = MUJOCO_NAMES, per_capsule: int = 9
 
 _POINT_BODY, _POINT_LOCAL, _POINT_RADIUS = _geom_points()
 _POINT_SEATED = np.isin(_POINT_BODY, _SEATED)
+_SEATED_GROUP = [(_POINT_BODY[_POINT_SEATED] == k) for k in _SEATED]  # the seated points by body
+
+
+#: how far (m) the support is put below the raised top, so that MuJoCo reports the contact
+_RULE_DEPTH = 0.001
+
+
+def _support(bottoms: np.ndarray) -> np.ndarray:
+    """Per frame, the seat-top height at or above which the frame meets S_inter's sit rule: the
+    pelvis's lowest point over the seat, or the higher of the two thighs' lowest points, whichever is
+    lower. ``bottoms`` (S, P_seated) are the seated points' lowest z over the seat (inf where a point is
+    not over it); returns (S,), inf where neither the pelvis nor both thighs reach over the seat."""
+    pelvis, left, right = (bottoms[:, g].min(axis=1) for g in _SEATED_GROUP)
+    return np.minimum(pelvis, np.maximum(left, right))
+
+
+def _rule_top(top: float, support: np.ndarray, params: SitParams) -> float:
+    """The seat top ``top`` raised, by at most ``max_sink``, until the support (S,) touches it in
+    ``rule_fraction`` of the sitting frames (module doc)."""
+    reach = support[np.isfinite(support)]
+    if len(reach) == 0:
+        return top
+    want = float(np.quantile(reach, params.rule_fraction)) + _RULE_DEPTH
+    return min(max(top, want), top + params.max_sink)
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -178,13 +211,15 @@ class Seat:
     """A fitted seat: chair pivot ``pos`` (3,) on the floor, ``yaw`` (rad, of the chair frame; the
     person faces the chair's +y), ``size`` = (hx, hy, hz, back_half_height) as ``make_object("chair")``
     takes it (seat top at ``2 hz``), the per-sitting-frame gap (m, (S,)) between the lowest seated
-    point over the seat and the seat top (negative: sunk into it), and how many body points (over all
-    frames) no edge could clear (each less than ``max_uncleared_depth`` into the seat)."""
+    point over the seat and the seat top (negative: sunk into it), the same for the support
+    (``_support``; inf where neither the pelvis nor both thighs are over the seat), and how many body
+    points (over all frames) no edge could clear (each less than ``max_uncleared_depth`` into the seat)."""
 
     pos: np.ndarray
     yaw: float
     size: tuple[float, float, float, float]
     gap: np.ndarray
+    support: np.ndarray
     uncleared_points: int = 0
 
     @property
@@ -317,7 +352,8 @@ def fit_seat(clip: MotionClip, span: SitSpan, backed: bool, params: SitParams = 
         raise SynthSkip(f"{clip.name}: the knees are not ahead of the pelvis while seated")
 
     def top_of(b):
-        return _contact_top(_bottom_over(seat_u, seat_v, seat_z, seat_r, b).min(axis=1), params)
+        bottoms = _bottom_over(seat_u, seat_v, seat_z, seat_r, b)
+        return _rule_top(_contact_top(bottoms.min(axis=1), params), _support(bottoms), params)
 
     frames = np.arange(clip.num_frames)[:, None]
     in_sit = (frames >= span.down) & (frames <= span.up)
@@ -342,11 +378,12 @@ def fit_seat(clip: MotionClip, span: SitSpan, backed: bool, params: SitParams = 
             raise SynthSkip(f"{clip.name}: the {MUJOCO_NAMES[_POINT_BODY[p]]} is under the seated pelvis "
                             f"(frame {t}, {depth[t, p] * 100:.0f} cm into a solid seat)")
     height = _back_height(u, v, z, r, box, top, params) if backed else 0.0
-    gap = _bottom_over(seat_u, seat_v, seat_z, seat_r, box).min(axis=1) - top
+    bottoms = _bottom_over(seat_u, seat_v, seat_z, seat_r, box)
+    gap, support = bottoms.min(axis=1) - top, _support(bottoms) - top
     centre = origin + (box[0] + box[1]) / 2.0 * right + (box[2] + box[3]) / 2.0 * forward
     size = ((box[1] - box[0]) / 2.0, (box[3] - box[2]) / 2.0, top / 2.0, height / 2.0)
     return Seat(pos=np.array([centre[0], centre[1], 0.0]), yaw=face - math.pi / 2.0,
-                size=tuple(float(x) for x in size), gap=gap, uncleared_points=int(stuck.sum()))
+                size=tuple(float(x) for x in size), gap=gap, support=support, uncleared_points=int(stuck.sum()))
 
 
 def synth_sit(clip: MotionClip, rng: np.random.Generator, mirror: bool = False, yaw: float | None = None,
@@ -362,11 +399,12 @@ def synth_sit(clip: MotionClip, rng: np.random.Generator, mirror: bool = False, 
     [start, stop) of the still seated frames and ``sit_span`` [down, up] (sequence frames),
     ``seat_size``, ``furniture_class``, ``recorded_object_distance_m`` (fitted pivot to the capture's
     furniture pivot, horizontal) and ``checks`` = ``physics_checks`` (against the cut source) plus
-    ``seat_contact_gap_mm`` {median, max, min, contact_fraction} over the sitting frames (the fraction
-    within ``[-contact_sink, contact_float]``), ``seat_uncleared_points``, and from a kinematic replay with the seat
-    ``replay_seat_touch_fraction`` (sitting frames where the pelvis or a thigh touches it) and
-    ``replay_sit_success`` (the S_inter rule: the pelvis, or both thighs at once, touch it at some frame;
-    the sitter's thighs often differ in height by 1-3 cm, so only the lower one touches).
+    ``seat_contact_gap_mm`` {median, max, min, contact_fraction} over the sitting frames (of the lowest
+    seated point; the fraction within ``[-contact_sink, contact_float]``), ``seat_rule_fraction`` (the
+    sitting frames whose support touches the top), ``seat_uncleared_points``, and
+    from a kinematic replay with the seat ``replay_seat_touch_fraction`` (sitting frames where the pelvis
+    or a thigh touches it) and ``replay_sit_success`` (the S_inter rule: the pelvis, or both thighs at
+    once, touch it at some frame).
     """
     furniture = clip.meta.get("object_class", "")
     cut, span, (a, b) = cut_to_sit(clip, params)
@@ -389,6 +427,7 @@ def synth_sit(clip: MotionClip, rng: np.random.Generator, mirror: bool = False, 
     checks["seat_contact_gap_mm"] = {
         "median": round(float(np.median(gap_mm)), 2), "max": round(float(gap_mm.max()), 2),
         "min": round(float(gap_mm.min()), 2), "contact_fraction": round(float(in_contact.mean()), 3)}
+    checks["seat_rule_fraction"] = round(float(np.mean(seat.support <= 0.0)), 3)
     touch = kinematic_replay(seq.clip(), (seq.scene_object(),)).object_contact[seq.scene_object().name]
     seated = touch[span.sit_start:span.sit_stop][:, list(_SEATED)]  # pelvis, left thigh, right thigh
     checks["seat_uncleared_points"] = seat.uncleared_points
