@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -14,14 +15,17 @@ from test_kin_context import make_sequence
 from kinpoly.baselines import BaselineConfig, BaselineTrainer
 from kinpoly.cli.main import main
 from kinpoly.errors import KinpolyError
-from kinpoly.estimate import kinematic_result
-from kinpoly.evaluation import KINEMATIC, METHODS, ROW_KEYS, evaluation_files, markdown_table
+from kinpoly.estimate import EstimateResult, kinematic_result
+from kinpoly.evaluation import (FAILURE_CAUSES, KINEMATIC, METHODS, ROW_KEYS, evaluation_files, failure_cause,
+                                markdown_table)
+from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.networks import NetworkConfig
 from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
 from kinpoly.scene.sequence import save_sequence
 
 torch.set_num_threads(1)
-ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "target", "sequences", "repeats", "per_repeat", "per_sequence"}
+ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "target", "sequences", "repeats", "per_repeat",
+              "failures", "per_sequence"}
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +66,12 @@ def test_cli_eval_json_has_every_method_in_the_schema(setup, capsys):
         assert entry["mpjpe_mm"] == pytest.approx(np.mean([r["mpjpe_mm"] for r in rows]))
         assert entry["repeats"] == 1 and {r["repeat"] for r in rows} == {0}
         assert entry["per_repeat"] == {k: [entry[k]] for k in ROW_KEYS}
+        # every failed run has its cause, and the counts add up to the failed runs
+        assert all((r["failure"] is None) == r["s_inter"] for r in rows)
+        counted = {a: sum(c.values()) for a, c in entry["failures"].items()}
+        assert counted == dict(Counter(r["action"] for r in rows if not r["s_inter"]))
+        for action, causes in entry["failures"].items():
+            assert set(causes) <= {"reset", "fell", "other", *FAILURE_CAUSES[action]}
     for name in KINEMATIC:
         assert report["methods"][name]["resets_per_seq"] == 0.0
         # a kinematic method's targets are its poses
@@ -168,7 +178,10 @@ def test_markdown_table_shows_missing_values_as_dashes():
     row = {k: None for k in ROW_KEYS} | {"per_action": {"loco": None}, "resets_per_seq": 0.0, "sequences": 0,
                                           "repeats": 1}
     table = markdown_table({"methods": {"posereg": row}})
-    assert "| PoseReg (kinematic) † | - | - |" in table
+    assert "| PoseReg (kinematic) † | - | - |" in table and "by cause" not in table
+    failed = row | {"failures": {"sit": {"one thigh": 2, "reset": 1}, "step": {"shin on the box": 1}}}
+    table = markdown_table({"methods": {"kin_poly": failed}})
+    assert "- Kin_poly (dynamics-regulated): sit: one thigh 2, reset 1; step: shin on the box 1" in table
 
 
 def test_evaluation_files_take_every_kth(tmp_path):
@@ -207,3 +220,39 @@ def test_cli_eval_bad_inputs_exit_2_naming_the_problem(setup, tmp_path, capsys):
     assert "a posereg checkpoint was given for egopose" in capsys.readouterr().err
     assert main(_args(setup, "kin_sl") + ["--data", str(tmp_path / "empty")]) == 2
     assert "no such folder" in capsys.readouterr().err
+
+
+def _failed(seq, sim_z=None, touching=(), frames=None, resets=(), box_moved=0.0):
+    """A failed run of ``seq`` with the truth's poses simulated, its pelvis at ``sim_z`` (default the
+    truth's), bodies ``touching`` (names) the object in ``frames`` (default all), the box moved along x."""
+    sim = seq.qpos.copy()
+    if sim_z is not None:
+        sim[:, 2] = sim_z
+    contact = np.zeros((seq.num_frames, len(MUJOCO_NAMES)), dtype=bool)
+    for name, rows in touching:
+        contact[rows, MUJOCO_NAMES.index(name)] = True
+    pose = np.tile([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], (seq.num_frames, 1))
+    pose[:, 0] = np.linspace(0.0, box_moved, seq.num_frames)
+    return EstimateResult(sim, seq.qpos, "chair", None, pose, contact, list(resets))
+
+
+def test_failure_causes_follow_the_interaction_rules():
+    from dataclasses import replace
+
+    seq = make_sequence(20, seed=0)
+    sit = replace(seq, meta={**seq.meta, "sit_frames": [5, 15]})
+    assert failure_cause(sit, _failed(sit, resets=[7])) == {"cause": "reset", "first_reset": 7}
+    assert failure_cause(sit, _failed(sit, sim_z=0.2))["cause"] == "fell"
+    hover = failure_cause(sit, _failed(sit, sim_z=sit.qpos[:, 2] + 0.03))
+    assert hover == {"cause": "hovers", "pelvis_above_truth_m": pytest.approx(0.03, abs=1e-3), "root_offset_m": 0.0}
+    assert failure_cause(sit, _failed(sit, touching=[("L_Hip", slice(8, 12))]))["cause"] == "one thigh"
+    step = replace(seq, action="step")
+    shin = failure_cause(step, _failed(step, touching=[("R_Knee", [4]), ("R_Toe", [9])]))
+    assert shin["cause"] == "shin on the box" and shin["rise_m"] >= 0.0
+    assert failure_cause(step, _failed(step, touching=[("R_Toe", [4]), ("R_Knee", [9])]))["cause"] == "no rise"
+    assert failure_cause(step, _failed(step))["cause"] == "shin on the box"  # no foot ever on the box
+    push = replace(seq, action="push")
+    assert failure_cause(push, _failed(push, box_moved=0.04)) == {"cause": "box still", "box_moved_m": 0.04}
+    avoid = replace(seq, action="avoid", meta={**seq.meta, "end_pos": list(seq.qpos[-1, :3] + [0.7, 0.0, 0.0])})
+    assert failure_cause(avoid, _failed(avoid, touching=[("L_Hand", [3])])) == {"cause": "hit the obstacle"}
+    assert failure_cause(avoid, _failed(avoid)) == {"cause": "far from the end", "end_error_m": pytest.approx(0.7)}

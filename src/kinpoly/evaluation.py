@@ -34,16 +34,19 @@ deterministic and run once.
 
 The report (:func:`evaluate`) is ``{"methods": {name: {"s_inter", "e_root", "mpjpe_mm", "e_acc",
 "fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "retries_per_seq", "target": {"e_root",
-"mpjpe_mm", "e_acc"}, "sequences", "repeats", "per_repeat": {key: [one value per repeat]}, "per_sequence"}}}``
-(``target``: the same errors of the kinematic targets the controller was given, means over the runs, for
-a kinematic method the row's own; ``per_sequence``: one row per
-sequence and repeat, ``{"sequence", "action", "repeat", "s_inter", ..., "resets", "retried"}``); S_inter is a
-fraction (0..1) in the summary and a bool per sequence, positions in mm, E_acc in mm/frame^2.
+"mpjpe_mm", "e_acc"}, "sequences", "repeats", "per_repeat": {key: [one value per repeat]}, "failures":
+{action: {cause: runs}}, "per_sequence"}}}`` (``target``: the same errors of the kinematic targets the
+controller was given, means over the runs, for a kinematic method the row's own; ``failures``: the runs
+that failed S_inter, by :func:`failure_cause`; ``per_sequence``: one row per sequence and repeat,
+``{"sequence", "action", "repeat", "s_inter", ..., "resets", "retried", "failure"}``, ``failure`` the
+cause or None); S_inter is a fraction (0..1) in the summary and a bool per sequence, positions in mm,
+E_acc in mm/frame^2.
 """
 
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -54,12 +57,14 @@ from kinpoly.baselines import load_baseline, run_baseline
 from kinpoly.errors import KinpolyError
 from kinpoly.estimate import (EstimateConfig, EstimateResult, estimate, estimate_sequence_inputs, kinematic_result,
                               result_metrics)
+from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.supervised import estimate_sequence, load_policies
 from kinpoly.metrics import summary
 from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
+from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT
 
-__all__ = ["KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "clean_inputs", "markdown_table", "method_runner",
-           "evaluation_files"]
+__all__ = ["FAILURE_CAUSES", "KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "clean_inputs", "failure_cause",
+           "markdown_table", "method_runner", "evaluation_files", "run_metrics"]
 
 #: method name -> its Table row label
 METHODS: dict[str, str] = {
@@ -129,6 +134,67 @@ def _kinematic(init, step, seq: EgoSequence) -> EstimateResult:
                             time.perf_counter() - start)
 
 
+#: what :func:`failure_cause` can give, by action (any action: ``reset``, ``fell``)
+FAILURE_CAUSES = {"sit": ("hovers", "one thigh"), "step": ("shin on the box", "no rise"), "push": ("box still",),
+                  "avoid": ("hit the obstacle", "far from the end"), "loco": ()}
+_BODY = {n: MUJOCO_NAMES.index(n) for n in ("Pelvis", "L_Hip", "R_Hip", "L_Knee", "R_Knee")}
+_FEET = [MUJOCO_NAMES.index(n) for n in ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")]
+
+
+def _first(mask: np.ndarray) -> int | None:
+    hits = np.flatnonzero(mask)
+    return int(hits[0]) if len(hits) else None
+
+
+def failure_cause(seq: EgoSequence, result: EstimateResult) -> dict:
+    """Why a run that failed S_inter failed (S_inter's rules, ``metrics.interaction``), as
+    ``{"cause", ...measurements}``: ``reset`` (a fail-safe reset; ``first_reset`` its frame) or ``fell``
+    (the pelvis below 0.3 m without one) for any action; then by action, sit: ``hovers`` (neither the
+    pelvis nor a thigh ever touched the seat) or ``one thigh`` (a thigh did, never both at once, the
+    pelvis never), with ``pelvis_above_truth_m`` and ``root_offset_m`` (medians over the truth's still,
+    seated frames ``meta["sit_frames"]``: height above the truth's pelvis, horizontal distance from it);
+    step: ``shin on the box`` (a shank - the ``*_Knee`` bodies - touched the box before any foot did,
+    or no foot ever did) or ``no rise`` (a foot was on it, the root rose less than 10 cm), with
+    ``rise_m``; push: ``box still`` with ``box_moved_m``; avoid: ``hit the obstacle`` or ``far from the
+    end`` with ``end_error_m``; ``other`` where the action has no rule for it (a walk fails only by a
+    reset or a fall)."""
+    sim, touch = result.sim_qpos, result.object_contact
+    if result.resets:
+        return {"cause": "reset", "first_reset": int(result.resets[0])}
+    if np.any(sim[:, 2] < FALL_PELVIS_HEIGHT):
+        return {"cause": "fell"}
+    if touch is None:
+        return {"cause": "other"}
+    if seq.action == "sit":
+        a, b = seq.meta.get("sit_frames", (0, seq.num_frames))
+        thigh = touch[:, [_BODY["L_Hip"], _BODY["R_Hip"]]].any()
+        return {"cause": "one thigh" if thigh else "hovers",
+                "pelvis_above_truth_m": round(float(np.median(sim[a:b, 2] - seq.qpos[a:b, 2])), 3),
+                "root_offset_m": round(float(np.median(np.linalg.norm(sim[a:b, :2] - seq.qpos[a:b, :2], axis=1))), 3)}
+    if seq.action == "step":
+        foot = _first(touch[:, _FEET].any(axis=1))
+        shin = _first(touch[:, [_BODY["L_Knee"], _BODY["R_Knee"]]].any(axis=1))
+        hit = foot is None or (shin is not None and shin < foot)
+        return {"cause": "shin on the box" if hit else "no rise", "rise_m": round(float((sim[:, 2] - sim[0, 2]).max()), 3)}
+    if seq.action == "push":
+        moved = np.linalg.norm(result.object_pose[:, :3] - result.object_pose[0, :3], axis=1).max()
+        return {"cause": "box still", "box_moved_m": round(float(moved), 3)}
+    if seq.action == "avoid":
+        if touch.any():
+            return {"cause": "hit the obstacle"}
+        end = np.asarray(seq.meta.get("end_pos", seq.qpos[-1, :3]), dtype=np.float64)
+        return {"cause": "far from the end", "end_error_m": round(float(np.linalg.norm(sim[-1, :2] - end[:2])), 3)}
+    return {"cause": "other"}
+
+
+def run_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
+    """``estimate.result_metrics`` of one run, with ``failure``: :func:`failure_cause`'s cause where it
+    failed S_inter (None where it succeeded)."""
+    row = result_metrics(seq, result)
+    row["failure"] = None if row["s_inter"] else failure_cause(seq, result)["cause"]
+    return row
+
+
 def evaluation_files(data: str | Path, limit: int | None = None) -> list[Path]:
     """The sequence files of ``data``; with ``limit``, every k-th so that at most ``limit`` remain
     (spread over the sorted folder, hence over the actions)."""
@@ -156,9 +222,14 @@ def _report_row(rows: list[dict]) -> dict:
     out["repeats"] = len(repeats)
     per = [summary([r for r in rows if r["repeat"] == k]) for k in repeats]
     out["per_repeat"] = {key: [p[key] for p in per] for key in ROW_KEYS}
+    failures: dict[str, Counter] = {}
+    for r in rows:
+        if r["failure"] is not None:
+            failures.setdefault(r["action"], Counter())[r["failure"]] += 1
+    out["failures"] = {action: dict(c.most_common()) for action, c in sorted(failures.items())}
     out["per_sequence"] = [{"sequence": r["sequence"], "action": r["action"], "repeat": r["repeat"],
                             **{key: r[key] for key in ROW_KEYS}, "resets": r["resets"],
-                            "retried": r["retried"]} for r in rows]
+                            "retried": r["retried"], "failure": r["failure"]} for r in rows]
     return out
 
 
@@ -190,7 +261,7 @@ def evaluate(data: str | Path, runners: Mapping[str, Runner], limit: int | None 
             seq = clean_inputs(seq)
         for name, run in runners.items():
             for repeat in range(1 if name in KINEMATIC else repeats):
-                rows[name].append({**result_metrics(seq, run(seq, repeat)), "repeat": repeat})
+                rows[name].append({**run_metrics(seq, run(seq, repeat)), "repeat": repeat})
     return {"methods": {name: _report_row(r) for name, r in rows.items()}}
 
 
@@ -223,6 +294,15 @@ def markdown_table(report: dict) -> str:
         lines.append(f"| {label} | {s_inter} | {cell(row['e_root'], 3)} | {cell(row['mpjpe_mm'], 1)} | "
                      f"{cell(row['e_acc'], 2)} | {cell(row['fs_mm'], 2)} | {cell(row['pt_mm'], 2)} | "
                      f"{resets} | {per} | {row['sequences']} | {_targets(name, row)} |")
+    failures = [(METHODS.get(name, name), row.get("failures")) for name, row in report["methods"].items()]
+    failures = [(label, f) for label, f in failures if f]  # reports from before causes were recorded have none
+    if failures:
+        lines.append("")
+        lines.append("Failed runs by cause (`evaluation.failure_cause`):")
+        for label, by_action in failures:
+            causes = "; ".join(f"{action}: " + ", ".join(f"{c} {n}" for c, n in counts.items())
+                               for action, counts in by_action.items())
+            lines.append(f"- {label}: {causes}")
     if any(name in KINEMATIC for name in report["methods"]):
         lines.append("")
         lines.append("† kinematic (no physics): S_inter judged on a kinematic replay (the object never moves; "
