@@ -4,7 +4,10 @@ For each sequence of ``--data`` (a split built by ``kinpoly data synth``), the s
 estimate``'s defaults, or ``--checkpoint``) runs once, and the simulated motion and the policy's kinematic
 targets are compared with the ground truth. Per sequence, then the means over sequences, of:
 
-* ``heading_deg``: the root's heading (yaw) error against the truth, simulated and targets (degrees);
+* ``heading_deg``: the root's heading (yaw) error against the truth, simulated and targets (degrees; the
+  yaw of the pelvis's forward axis, which a pitched pelvis distorts);
+* ``root_angle_deg``: the whole root orientation's error (the geodesic angle, degrees);
+* ``tilt_deg``: the error of the pelvis's tilt from the vertical (the angle of its up axis from world up);
 * ``lead_deg``: how far each target's heading is from the simulated root it was built from, one frame
   earlier (the turn the policy asks the controller for in one 1/30 s step);
 * ``xy_m``: the root's horizontal position error (m);
@@ -50,6 +53,18 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.abs((a - b + np.pi) % (2 * np.pi) - np.pi))
 
 
+def _root_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Geodesic angle (degrees) between the root orientations of qpos a and b (T, 76)."""
+    dot = np.abs(np.sum(a[:, 3:7] * b[:, 3:7], axis=1) / (np.linalg.norm(a[:, 3:7], axis=1) * np.linalg.norm(b[:, 3:7], axis=1)))
+    return np.degrees(2.0 * np.arccos(np.clip(dot, 0.0, 1.0)))
+
+
+def _tilt_deg(qpos: np.ndarray) -> np.ndarray:
+    """Angle (degrees) of the pelvis's up axis from world up, per frame."""
+    up = rot.quat_apply(torch.as_tensor(qpos[:, 3:7]), torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(len(qpos), 3))
+    return np.degrees(np.arccos(np.clip(up[:, 2].numpy() / np.linalg.norm(up.numpy(), axis=1), -1.0, 1.0)))
+
+
 def _local(qpos: np.ndarray, joints: np.ndarray) -> np.ndarray:
     """Joint positions (T, J, 3) relative to the root, in the root's own frame."""
     j = torch.as_tensor(joints)
@@ -66,6 +81,8 @@ def sequence_row(seq, result) -> dict:
     for name, q in (("sim", sim), ("target", kin)):
         joints = MotionClip(q, fps=seq.fps).joint_positions()
         row[f"{name}_heading_deg"] = float(_angle_deg(_yaw(q), _yaw(gt)).mean())
+        row[f"{name}_root_angle_deg"] = float(_root_angle_deg(q, gt).mean())
+        row[f"{name}_tilt_deg"] = float(np.abs(_tilt_deg(q) - _tilt_deg(gt)).mean())
         row[f"{name}_xy_m"] = float(np.linalg.norm(q[:, :2] - gt[:, :2], axis=-1).mean())
         row[f"{name}_e_root"] = root_error(q, gt)
         row[f"{name}_mpjpe_mm"] = mpjpe_mm(joints, gt_joints)
@@ -97,7 +114,7 @@ def main() -> int:
     print(f"{args.checkpoint}: {len(rows)} sequences of {args.data}, one run each (means)")
     print("| measure | simulated | targets |")
     print("|---|---|---|")
-    for k in ("heading_deg", "xy_m", "e_root", "mpjpe_mm", "local_mpjpe_mm"):
+    for k in ("heading_deg", "root_angle_deg", "tilt_deg", "xy_m", "e_root", "mpjpe_mm", "local_mpjpe_mm"):
         print(f"| {k} | {mean['sim_' + k]} | {mean['target_' + k]} |")
     print(f"lead of the targets' heading over the simulated root: {mean['lead_deg']} deg; truth's distance "
           f"from the origin: {mean['origin_m']} m; resets per sequence: {mean['resets']}")
