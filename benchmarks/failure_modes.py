@@ -6,8 +6,9 @@ starts, as ``kinpoly eval --repeats``), and every run that fails S_inter gets on
 ``kinpoly.evaluation.failure_cause`` (``reset``/``fell``; sit: ``hovers``/``one thigh``; step: ``shin on
 the box``/``no rise``; push: ``box still``; avoid: ``hit the obstacle``/``far from the end``). The same
 causes are in ``kinpoly eval --json`` (``failures``); this script adds, for the failed runs without a
-reset, the medians of the measurements behind them: how high above the truth's pelvis and how far from it
-the simulated sitter sat, how far the stepper rose.
+reset, the medians of the measurements behind them: how high above the truth's pelvis the simulated
+sitter and its targets sat and how far from it, how far the stepper rose and how high its leading ankle
+was (truth, targets, simulated) where the truth's passes over the box edge.
 
 Run: ``python benchmarks/failure_modes.py --data EGO/test [--method kin_poly] [--checkpoint CKPT]
 [--repeats 3] [--limit N] [--json]``.
@@ -35,7 +36,7 @@ DEFAULTS = {"kin_poly": ROOT / "checkpoints" / "kin" / "kin_dyna.pt",
             "sl_post": ROOT / "checkpoints" / "kin" / "kin_sl.pt",
             "egopose": ROOT / "checkpoints" / "baselines" / "egopose.pt"}
 UHC = ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"
-MEASURES = ("pelvis_above_truth_m", "root_offset_m", "rise_m", "box_moved_m", "end_error_m")
+MEASURES = ("pelvis_above_truth_m", "targets_above_truth_m", "root_offset_m", "rise_m", "box_moved_m", "end_error_m")
 
 
 def main() -> int:
@@ -76,6 +77,10 @@ def main() -> int:
             values = [r[key] for r in failed if key in r]
             if values:
                 print(f"{action}, failed runs without a reset: median {key} {np.median(values):.3f} ({len(values)} runs)")
+        edges = [r["ankle_at_edge_m"] for r in failed if "ankle_at_edge_m" in r]
+        if edges:
+            heights = ", ".join(f"{k} {np.median([e[k] for e in edges]):.3f}" for k in ("truth", "targets", "sim"))
+            print(f"{action}, failed runs without a reset: median leading-ankle height over the box edge (m): {heights} ({len(edges)} runs)")
     return 0
 
 

@@ -17,7 +17,10 @@ targets are compared with the ground truth. Per sequence, then the means over se
 * ``mpjpe_mm`` and ``local_mpjpe_mm``: the root-relative joint error, with the root's orientation kept
   (the paper's) and removed (each pose in its own root frame): the difference is the root's share.
 
-Run: ``python benchmarks/loop_errors.py --data EGO/test [--checkpoint CKPT] [--limit N] [--json]``.
+``--trace NAME`` also prints, every other frame of the sequence NAME, the pelvis's tilt (simulated, truth,
+targets) and the root orientation's error of the simulated pose and of the targets.
+
+Run: ``python benchmarks/loop_errors.py --data EGO/test [--checkpoint CKPT] [--limit N] [--trace NAME] [--json]``.
 """
 
 from __future__ import annotations
@@ -90,12 +93,24 @@ def sequence_row(seq, result) -> dict:
     return row
 
 
+def trace(seq, result) -> None:
+    """Every other frame of one run: the pelvis's tilt and the root orientation's error (degrees)."""
+    gt, sim, kin = seq.qpos, result.sim_qpos, result.kin_qpos
+    tilt = {name: _tilt_deg(q) for name, q in (("sim", sim), ("truth", gt), ("targets", kin))}
+    err = {"sim": _root_angle_deg(sim, gt), "targets": _root_angle_deg(kin, gt)}
+    print(f"{seq.name}: frame, pelvis tilt from the vertical (sim / truth / targets), root orientation error (sim / targets), degrees")
+    for t in range(0, len(gt), 2):
+        print(f"  {t:4d}  tilt {tilt['sim'][t]:5.1f} / {tilt['truth'][t]:5.1f} / {tilt['targets'][t]:5.1f}"
+              f"   error {err['sim'][t]:5.1f} / {err['targets'][t]:5.1f}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a folder of egocentric sequences (e.g. ego/test)")
     ap.add_argument("--checkpoint", default=str(KIN), help="kinematic policy (default: the shipped kin_dyna.pt)")
     ap.add_argument("--uhc", default=str(UHC), help="controller (default: the shipped uhc_scene.pt)")
     ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
+    ap.add_argument("--trace", default=None, help="a sequence name: print its per-frame tilt and root error")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -106,6 +121,8 @@ def main() -> int:
         seq = load_sequence(path)
         result = estimate(init, step, controller, **estimate_sequence_inputs(seq), config=EstimateConfig())
         rows.append({"sequence": seq.name, "action": seq.action, **sequence_row(seq, result)})
+        if seq.name == args.trace:
+            trace(seq, result)
     keys = [k for k in rows[0] if k not in ("sequence", "action")]
     mean = {k: round(float(np.mean([r[k] for r in rows])), 3) for k in keys}
     if args.json:

@@ -244,13 +244,19 @@ def test_failure_causes_follow_the_interaction_rules():
     assert failure_cause(sit, _failed(sit, resets=[7])) == {"cause": "reset", "first_reset": 7}
     assert failure_cause(sit, _failed(sit, sim_z=0.2))["cause"] == "fell"
     hover = failure_cause(sit, _failed(sit, sim_z=sit.qpos[:, 2] + 0.03))
-    assert hover == {"cause": "hovers", "pelvis_above_truth_m": pytest.approx(0.03, abs=1e-3), "root_offset_m": 0.0}
+    assert hover == {"cause": "hovers", "pelvis_above_truth_m": pytest.approx(0.03, abs=1e-3),
+                     "targets_above_truth_m": 0.0, "root_offset_m": 0.0}
     assert failure_cause(sit, _failed(sit, touching=[("L_Hip", slice(8, 12))]))["cause"] == "one thigh"
     step = replace(seq, action="step")
     shin = failure_cause(step, _failed(step, touching=[("R_Knee", [4]), ("R_Toe", [9])]))
     assert shin["cause"] == "shin on the box" and shin["rise_m"] >= 0.0
     assert failure_cause(step, _failed(step, touching=[("R_Toe", [4]), ("R_Knee", [9])]))["cause"] == "no rise"
     assert failure_cause(step, _failed(step))["cause"] == "shin on the box"  # no foot ever on the box
+    # the leading ankle's height where the truth's is highest before it lands on the box
+    stepping = replace(step, meta={**step.meta, "first_foot": "L", "step_frame": 10})
+    ankle = seq.clip().joint_positions()[:11, MUJOCO_NAMES.index("L_Ankle"), 2]
+    edge = failure_cause(stepping, _failed(stepping))["ankle_at_edge_m"]
+    assert edge == {k: pytest.approx(ankle.max(), abs=1e-3) for k in ("truth", "targets", "sim")}
     push = replace(seq, action="push")
     assert failure_cause(push, _failed(push, box_moved=0.04)) == {"cause": "box still", "box_moved_m": 0.04}
     avoid = replace(seq, action="avoid", meta={**seq.meta, "end_pos": list(seq.qpos[-1, :3] + [0.7, 0.0, 0.0])})

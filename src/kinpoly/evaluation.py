@@ -59,6 +59,7 @@ from kinpoly.estimate import (EstimateConfig, EstimateResult, estimate, estimate
                               result_metrics)
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.supervised import estimate_sequence, load_policies
+from kinpoly.motion.clip import MotionClip
 from kinpoly.metrics import summary
 from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT
@@ -151,14 +152,17 @@ def failure_cause(seq: EgoSequence, result: EstimateResult) -> dict:
     ``{"cause", ...measurements}``: ``reset`` (a fail-safe reset; ``first_reset`` its frame) or ``fell``
     (the pelvis below 0.3 m without one) for any action; then by action, sit: ``hovers`` (neither the
     pelvis nor a thigh ever touched the seat) or ``one thigh`` (a thigh did, never both at once, the
-    pelvis never), with ``pelvis_above_truth_m`` and ``root_offset_m`` (medians over the truth's still,
-    seated frames ``meta["sit_frames"]``: height above the truth's pelvis, horizontal distance from it);
-    step: ``shin on the box`` (a shank - the ``*_Knee`` bodies - touched the box before any foot did,
-    or no foot ever did) or ``no rise`` (a foot was on it, the root rose less than 10 cm), with
-    ``rise_m``; push: ``box still`` with ``box_moved_m``; avoid: ``hit the obstacle`` or ``far from the
+    pelvis never), with ``pelvis_above_truth_m``, ``targets_above_truth_m`` and ``root_offset_m``
+    (medians over the truth's still, seated frames ``meta["sit_frames"]``: the simulated and the target
+    pelvis's height above the truth's, the simulated root's horizontal distance from it); step: ``shin on
+    the box`` (a shank - the ``*_Knee`` bodies - touched the box before any foot did, or no foot ever did)
+    or ``no rise`` (a foot was on it, the root rose less than 10 cm), with ``rise_m`` and
+    ``ankle_at_edge_m`` {truth, targets, sim}: the leading foot's ankle height (``meta["first_foot"]``)
+    at the frame where the truth's is highest before it lands on the box (``meta["step_frame"]``), i.e.
+    as it passes over the edge; push: ``box still`` with ``box_moved_m``; avoid: ``hit the obstacle`` or ``far from the
     end`` with ``end_error_m``; ``other`` where the action has no rule for it (a walk fails only by a
     reset or a fall)."""
-    sim, touch = result.sim_qpos, result.object_contact
+    sim, kin, touch = result.sim_qpos, result.kin_qpos, result.object_contact
     if result.resets:
         return {"cause": "reset", "first_reset": int(result.resets[0])}
     if np.any(sim[:, 2] < FALL_PELVIS_HEIGHT):
@@ -170,12 +174,20 @@ def failure_cause(seq: EgoSequence, result: EstimateResult) -> dict:
         thigh = touch[:, [_BODY["L_Hip"], _BODY["R_Hip"]]].any()
         return {"cause": "one thigh" if thigh else "hovers",
                 "pelvis_above_truth_m": round(float(np.median(sim[a:b, 2] - seq.qpos[a:b, 2])), 3),
+                "targets_above_truth_m": round(float(np.median(kin[a:b, 2] - seq.qpos[a:b, 2])), 3),
                 "root_offset_m": round(float(np.median(np.linalg.norm(sim[a:b, :2] - seq.qpos[a:b, :2], axis=1))), 3)}
     if seq.action == "step":
         foot = _first(touch[:, _FEET].any(axis=1))
         shin = _first(touch[:, [_BODY["L_Knee"], _BODY["R_Knee"]]].any(axis=1))
         hit = foot is None or (shin is not None and shin < foot)
-        return {"cause": "shin on the box" if hit else "no rise", "rise_m": round(float((sim[:, 2] - sim[0, 2]).max()), 3)}
+        out = {"cause": "shin on the box" if hit else "no rise", "rise_m": round(float((sim[:, 2] - sim[0, 2]).max()), 3)}
+        if "first_foot" in seq.meta and "step_frame" in seq.meta:
+            ankle = MUJOCO_NAMES.index(f"{seq.meta['first_foot']}_Ankle")
+            heights = {name: MotionClip(q, fps=seq.fps).joint_positions()[:, ankle, 2]
+                       for name, q in (("truth", seq.qpos), ("targets", kin), ("sim", sim))}
+            edge = int(np.argmax(heights["truth"][:int(seq.meta["step_frame"]) + 1]))
+            out["ankle_at_edge_m"] = {name: round(float(h[edge]), 3) for name, h in heights.items()}
+        return out
     if seq.action == "push":
         moved = np.linalg.norm(result.object_pose[:, :3] - result.object_pose[0, :3], axis=1).max()
         return {"cause": "box still", "box_moved_m": round(float(moved), 3)}
