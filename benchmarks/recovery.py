@@ -56,8 +56,7 @@ class TruthTargets(StreamingEstimator):
 
 def root_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Geodesic angle (degrees) between the root orientations of qpos a and b (T, 76)."""
-    dot = np.abs(np.sum(a[:, 3:7] * b[:, 3:7], axis=1))
-    return np.degrees(2.0 * np.arccos(np.clip(dot, 0.0, 1.0)))
+    return np.degrees(rot.quat_angle_between(torch.as_tensor(a[:, 3:7]), torch.as_tensor(b[:, 3:7])).numpy())
 
 
 def settle_frame(err: np.ndarray, limit: float, hold: int = 10) -> int | None:
