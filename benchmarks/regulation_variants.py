@@ -1,0 +1,100 @@
+"""What pi_step reads in the closed loop: the simulated pose (the paper), or it with a corrected pelvis.
+
+The simulated pelvis tips far from the policy's targets (``loop_errors.py``), and each target is built
+from it. This runs the shipped loop (``kinpoly estimate``'s defaults) on every sequence of ``--data``,
+once each, with pi_step (and T_finite) reading
+
+* ``sim``: the simulated pose, as the paper (and ``estimate``) does;
+* ``kin``: the simulated pose with the previous target's root orientation;
+* ``tilt``: the simulated pose with the previous target's root tilt, turned to the simulated heading,
+
+and prints S_inter, E_root, MPJPE, resets per sequence and S_inter per action.
+
+Run: ``python benchmarks/regulation_variants.py --data EGO/train --mode sim|kin|tilt [--limit N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinpoly.estimate import EstimateConfig, StreamingEstimator, estimate_sequence_inputs, result_metrics, stream
+from kinpoly.evaluation import evaluation_files
+from kinpoly.geometry import rotations as rot
+from kinpoly.kin.supervised import load_policies
+from kinpoly.scene.sequence import load_sequence
+from kinpoly.uhc.evaluate import load_controller
+
+ROOT = Path(__file__).resolve().parents[1]
+KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
+UHC = ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"
+
+
+class CorrectedPelvis(StreamingEstimator):
+    """The loop with pi_step reading the simulated pose whose root orientation is corrected (``mode``)."""
+
+    mode = "sim"
+
+    def _next_target(self, t: int) -> np.ndarray:
+        if self.mode == "sim":
+            return super()._next_target(t)
+        sim, prev = self.sim.qpos, self.kin_qpos[-1]
+        q = sim.copy()
+        root = torch.as_tensor(prev[3:7])
+        if self.mode == "tilt":  # turned about the vertical from the target's heading to the simulated one
+            turn = rot.quat_yaw(torch.as_tensor(sim[3:7])) - rot.quat_yaw(root)
+            root = rot.quat_mul(rot.quat_from_yaw(turn[None])[0], root)
+        q[3:7] = root.numpy()
+        return _with_qpos(self, q, t)
+
+
+def _with_qpos(est: StreamingEstimator, q: np.ndarray, t: int) -> np.ndarray:
+    """``StreamingEstimator._next_target`` on pose ``q`` in place of the simulated one."""
+    sim = est.sim
+    est.sim = _Pose(q)
+    try:
+        return StreamingEstimator._next_target(est, t)
+    finally:
+        est.sim = sim
+
+
+class _Pose:
+    """Stands in for the simulation where ``_next_target`` reads only its ``qpos``."""
+
+    def __init__(self, qpos: np.ndarray):
+        self.qpos = qpos
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True, help="a folder of egocentric sequences (e.g. ego/train)")
+    ap.add_argument("--mode", default="sim", choices=("sim", "kin", "tilt"))
+    ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    init, step, _ = load_policies(KIN)
+    controller = load_controller(UHC)
+    rows = []
+    for path in evaluation_files(args.data, args.limit):
+        seq = load_sequence(path)
+        inputs = estimate_sequence_inputs(seq)
+        est = CorrectedPelvis(init, step, controller, inputs["object_class"], inputs["object_size"], EstimateConfig())
+        est.mode = args.mode
+        m = result_metrics(seq, stream(est, inputs["camera"], inputs["object_pose"]))
+        rows.append({"action": seq.action, "s_inter": bool(m["s_inter"]), "e_root": m["e_root"],
+                     "mpjpe_mm": m["mpjpe_mm"], "resets": m["resets"]})
+    per_action = {a: round(100 * np.mean([r["s_inter"] for r in rows if r["action"] == a]))
+                  for a in sorted({r["action"] for r in rows})}
+    print(f"{args.mode}: {len(rows)} sequences of {args.data}, one run each: S_inter "
+          f"{100 * np.mean([r['s_inter'] for r in rows]):.1f}%, E_root {np.mean([r['e_root'] for r in rows]):.3f}, "
+          f"MPJPE {np.mean([r['mpjpe_mm'] for r in rows]):.1f} mm, resets per sequence "
+          f"{np.mean([r['resets'] for r in rows]):.2f}; per action {per_action}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
