@@ -49,24 +49,7 @@ class CorrectedPelvis(StreamingEstimator):
             turn = rot.quat_yaw(torch.as_tensor(sim[3:7])) - rot.quat_yaw(root)
             root = rot.quat_mul(rot.quat_from_yaw(turn[None])[0], root)
         q[3:7] = root.numpy()
-        return _with_qpos(self, q, t)
-
-
-def _with_qpos(est: StreamingEstimator, q: np.ndarray, t: int) -> np.ndarray:
-    """``StreamingEstimator._next_target`` on pose ``q`` in place of the simulated one."""
-    sim = est.sim
-    est.sim = _Pose(q)
-    try:
-        return StreamingEstimator._next_target(est, t)
-    finally:
-        est.sim = sim
-
-
-class _Pose:
-    """Stands in for the simulation where ``_next_target`` reads only its ``qpos``."""
-
-    def __init__(self, qpos: np.ndarray):
-        self.qpos = qpos
+        return self._target_from(q, t)
 
 
 def main() -> int:

@@ -312,7 +312,10 @@ class StreamingEstimator:
         ``T_AC`` of the simulated pose (``regulated``) or of its own kinematic pose of frame ``t``.
         (A subclass with another policy overrides this; the control and the fail-safe stay. Its
         ``self._hidden`` starts as ``step_policy.initial_hidden(1)``.)"""
-        q_in = self.sim.qpos if self.config.regulated else self.kin_qpos[-1]
+        return self._target_from(self.sim.qpos if self.config.regulated else self.kin_qpos[-1], t)
+
+    def _target_from(self, q_in: np.ndarray, t: int) -> np.ndarray:
+        """``T_finite`` of ``pi_step``'s mean action on ``T_AC`` of the pose ``q_in`` (76,) at frame ``t``."""
         if self._step_mean is not None:
             q = q_in.astype(np.float32).astype(np.float64)  # the pose pi_step reads, as on the torch path
             c = kin_fast.context(q, self._camera[t], self._camera[t + 1], self._object[t + 1], self._object_static, DT)

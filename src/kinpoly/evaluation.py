@@ -63,6 +63,7 @@ from kinpoly.motion.clip import MotionClip
 from kinpoly.metrics import summary
 from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT
+from kinpoly.uhc.validate import FOOT_BODIES, RULE_BODIES
 
 __all__ = ["FAILURE_CAUSES", "KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "clean_inputs", "failure_cause",
            "markdown_table", "method_runner", "evaluation_files", "run_metrics"]
@@ -138,8 +139,8 @@ def _kinematic(init, step, seq: EgoSequence) -> EstimateResult:
 #: what :func:`failure_cause` can give, by action (any action: ``reset``, ``fell``)
 FAILURE_CAUSES = {"sit": ("hovers", "one thigh"), "step": ("shin on the box", "no rise"), "push": ("box still",),
                   "avoid": ("hit the obstacle", "far from the end"), "loco": ()}
-_BODY = {n: MUJOCO_NAMES.index(n) for n in ("Pelvis", "L_Hip", "R_Hip", "L_Knee", "R_Knee")}
-_FEET = [MUJOCO_NAMES.index(n) for n in ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")]
+_THIGHS = [RULE_BODIES["L_Hip"], RULE_BODIES["R_Hip"]]
+_SHANKS = [MUJOCO_NAMES.index("L_Knee"), MUJOCO_NAMES.index("R_Knee")]
 
 
 def _first(mask: np.ndarray) -> int | None:
@@ -171,14 +172,14 @@ def failure_cause(seq: EgoSequence, result: EstimateResult) -> dict:
         return {"cause": "other"}
     if seq.action == "sit":
         a, b = seq.meta.get("sit_frames", (0, seq.num_frames))
-        thigh = touch[:, [_BODY["L_Hip"], _BODY["R_Hip"]]].any()
+        thigh = touch[:, _THIGHS].any()
         return {"cause": "one thigh" if thigh else "hovers",
                 "pelvis_above_truth_m": round(float(np.median(sim[a:b, 2] - seq.qpos[a:b, 2])), 3),
                 "targets_above_truth_m": round(float(np.median(kin[a:b, 2] - seq.qpos[a:b, 2])), 3),
                 "root_offset_m": round(float(np.median(np.linalg.norm(sim[a:b, :2] - seq.qpos[a:b, :2], axis=1))), 3)}
     if seq.action == "step":
-        foot = _first(touch[:, _FEET].any(axis=1))
-        shin = _first(touch[:, [_BODY["L_Knee"], _BODY["R_Knee"]]].any(axis=1))
+        foot = _first(touch[:, FOOT_BODIES].any(axis=1))
+        shin = _first(touch[:, _SHANKS].any(axis=1))
         hit = foot is None or (shin is not None and shin < foot)
         out = {"cause": "shin on the box" if hit else "no rise", "rise_m": round(float((sim[:, 2] - sim[0, 2]).max()), 3)}
         if "first_foot" in seq.meta and "step_frame" in seq.meta:

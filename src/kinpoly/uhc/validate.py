@@ -20,8 +20,9 @@ from kinpoly.metrics.interaction import interaction_success
 from kinpoly.scene.sequence import EgoSequence, load_sequence, save_sequence, sequence_files
 from kinpoly.uhc.evaluate import evaluate_clip, load_controller
 
-_BODY = {n: MUJOCO_NAMES.index(n) for n in ("Pelvis", "L_Hip", "R_Hip")}
-_FEET = [MUJOCO_NAMES.index(n) for n in ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")]
+#: the bodies S_inter's sit rule reads (the pelvis and the thighs) and its step rule's feet
+RULE_BODIES = {n: MUJOCO_NAMES.index(n) for n in ("Pelvis", "L_Hip", "R_Hip")}
+FOOT_BODIES = [MUJOCO_NAMES.index(n) for n in ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")]
 
 
 def interaction_outcome(seq: EgoSequence, sim_qpos: np.ndarray, object_pos: np.ndarray | None,
@@ -34,9 +35,9 @@ def interaction_outcome(seq: EgoSequence, sim_qpos: np.ndarray, object_pos: np.n
     if object_pos is not None:
         touch = object_contact
         measured.update(
-            pelvis_contact=touch[:, _BODY["Pelvis"]], left_hip_contact=touch[:, _BODY["L_Hip"]],
-            right_hip_contact=touch[:, _BODY["R_Hip"]], object_pos=object_pos,
-            root_z=sim_qpos[:, 2], foot_on_box=touch[:, _FEET].any(axis=1),
+            pelvis_contact=touch[:, RULE_BODIES["Pelvis"]], left_hip_contact=touch[:, RULE_BODIES["L_Hip"]],
+            right_hip_contact=touch[:, RULE_BODIES["R_Hip"]], object_pos=object_pos,
+            root_z=sim_qpos[:, 2], foot_on_box=touch[:, FOOT_BODIES].any(axis=1),
             obstacle_contact=touch.any(axis=1), end_pos=sim_qpos[-1, :3],
             gt_end_pos=np.asarray(seq.meta.get("end_pos", seq.qpos[-1, :3]), dtype=np.float64))
         displacement = float(np.linalg.norm(object_pos - object_pos[0], axis=1).max())
