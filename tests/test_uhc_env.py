@@ -118,3 +118,42 @@ def test_cached_reference_fk_gives_the_observation_and_reward_computed_from_scra
         ref_obs = observation(t(env._qpos), t(env._qvel), t(env.refs.qpos[env.frame + 1])).numpy()
         np.testing.assert_allclose(obs, ref_obs, atol=1e-9)
     env.close()
+
+
+def test_tip_pelvis_turns_the_pelvis_alone_and_keeps_the_feet_height():
+    import torch
+
+    from kinpoly.geometry import rotations as rot
+    from kinpoly.humanoid.fk import forward_kinematics_np, lowest_point
+    from kinpoly.humanoid.perturb import random_tilts, tip_pelvis
+
+    rng = np.random.default_rng(3)
+    q = np.repeat(rest_qpos()[None], 5, axis=0)
+    q[:, 7:] = rng.normal(0.0, 0.3, (5, 69))
+    aa = random_tilts(rng, 5, 40.0)
+    assert np.allclose(aa[:, 2], 0.0) and np.all(np.degrees(np.linalg.norm(aa, axis=1)) <= 40.0)
+    tipped = tip_pelvis(q, aa)
+    _, before = forward_kinematics_np(q)
+    _, after = forward_kinematics_np(tipped)
+    np.testing.assert_allclose(after[:, 1:], before[:, 1:], atol=1e-9)  # every other body's orientation
+    angle = rot.quat_angle_between(torch.as_tensor(q[:, 3:7]), torch.as_tensor(tipped[:, 3:7])).numpy()
+    np.testing.assert_allclose(angle, np.linalg.norm(aa, axis=1), atol=1e-9)
+    np.testing.assert_allclose(lowest_point(tipped), lowest_point(q), atol=1e-9)
+    with pytest.raises(ValueError, match="axis_angle"):
+        tip_pelvis(q, aa[:3])
+
+
+def test_tipped_starts_begin_off_the_reference_with_consistent_fk():
+    import torch
+
+    from kinpoly.geometry import rotations as rot
+    from kinpoly.humanoid.fk import forward_kinematics
+
+    env = VecImitationEnv([_swaying_clip(60)], 8, EnvConfig(nthread=1, tip_fraction=0.5, tip_max_deg=30.0))
+    env.reset(seed=4)
+    ref = env.refs.qpos[env.frame]
+    angle = np.degrees(rot.quat_angle_between(torch.as_tensor(ref[:, 3:7]), torch.as_tensor(env._qpos[:, 3:7])).numpy())
+    assert np.all(angle <= 30.0 + 1e-6) and 0 < np.sum(angle > 1e-6) < 8  # some tipped, some not
+    np.testing.assert_allclose(env._fk[0].numpy(), forward_kinematics(torch.as_tensor(env._qpos))[0].numpy(), atol=1e-9)
+    np.testing.assert_allclose(env.sim.qpos, env._qpos, atol=1e-12)  # the simulators start there
+    env.close()

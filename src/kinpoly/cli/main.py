@@ -171,7 +171,8 @@ def cmd_uhc_distill(args) -> None:
             config = replace(config, weight_average=args.weight_average)
         if args.hard_fraction is not None:
             config = replace(config, hard_fraction=args.hard_fraction)
-        config = replace(config, env=replace(config.env, nthread=args.threads))
+        config = replace(config, env=replace(config.env, nthread=args.threads, tip_fraction=args.tip_fraction,
+                                             tip_max_deg=args.tip_deg))
     distiller = Distiller(clips, args.run, config, resume=args.resume, progress=_progress(args), scenes=scenes,
                           init=args.init)
     if args.resume and args.iterations:
@@ -769,6 +770,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--hard-fraction", type=float, default=None, metavar="H",
                     help="draw this share of the start frames from the 2 s before where the student recently "
                          "fell (default 0: all by the speed weights)")
+    sp.add_argument("--tip-fraction", type=float, default=0.0, metavar="F",
+                    help="start this share of the episodes with the pelvis tipped about a random horizontal axis, "
+                         "the rest of the body's orientation kept (humanoid.perturb.tip_pelvis; default 0): the "
+                         "student learns the teacher's way back from the tipped pelvis of the closed loop")
+    sp.add_argument("--tip-deg", type=float, default=40.0, help="largest tip angle, degrees (default 40)")
     _add_split_args(sp)
 
     sp = add(uhc, "export", cmd_uhc_export, "write a run's networks as a small fp16 weights file")

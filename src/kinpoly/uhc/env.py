@@ -24,6 +24,7 @@ import torch
 
 from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.fk import forward_kinematics
+from kinpoly.humanoid.perturb import random_tilts, tip_pelvis
 from kinpoly.humanoid.skeleton import NQ, NUM_JOINTS
 from kinpoly.motion.clip import MotionClip
 from kinpoly.sim.batched import BatchedHumanoidSim
@@ -99,6 +100,8 @@ class EnvConfig:
     episode_len: int = 300  # frames, the paper's
     termination_m: float = 0.5  # mean joint position deviation that ends an episode
     nthread: int | None = None  # physics threads (None: one per core)
+    tip_fraction: float = 0.0  # share of episodes whose start pose has its pelvis tipped (humanoid.perturb)
+    tip_max_deg: float = 40.0  # the tip's angle, uniform in [0, this], about a random horizontal pelvis axis
 
 
 class VecImitationEnv:
@@ -130,6 +133,12 @@ class VecImitationEnv:
         self.frame[idx], self.steps[idx] = starts, 0
         self._qpos[idx], self._qvel[idx] = self.refs.qpos[starts], self.refs.qvel[starts]
         start_fk = self.refs.fk(starts)
+        if self.config.tip_fraction > 0:
+            tipped = idx[self.rng.random(len(idx)) < self.config.tip_fraction]
+            if len(tipped):
+                self._qpos[tipped] = tip_pelvis(self._qpos[tipped],
+                                                random_tilts(self.rng, len(tipped), self.config.tip_max_deg))
+                start_fk = forward_kinematics(torch.as_tensor(self._qpos[idx]))
         self._fk[0][idx], self._fk[1][idx] = start_fk
         self._place(idx, starts)
 
