@@ -15,10 +15,13 @@ targets are compared with the ground truth. Per sequence, then the means over se
   E_root multiplies a heading error by roughly this distance (``metrics.pose.root_error``);
 * ``e_root``: E_root itself, simulated and targets;
 * ``mpjpe_mm`` and ``local_mpjpe_mm``: the root-relative joint error, with the root's orientation kept
-  (the paper's) and removed (each pose in its own root frame): the difference is the root's share.
+  (the paper's) and removed (each pose in its own root frame): the difference is the root's share;
+* ``tracking_mpjpe_mm`` and ``tracking_hinge_deg``: the simulated pose against the target it was given
+  (MPJPE, and the mean error of the 69 joint angles): how closely the controller follows the policy.
 
 ``--trace NAME`` also prints, every other frame of the sequence NAME, the pelvis's tilt (simulated, truth,
-targets) and the root orientation's error of the simulated pose and of the targets.
+targets), the root orientation's error of the simulated pose and of the targets, and both hips' flexion
+angles (simulated, truth, targets).
 
 Run: ``python benchmarks/loop_errors.py --data EGO/test [--checkpoint CKPT] [--limit N] [--trace NAME] [--json]``.
 """
@@ -36,6 +39,7 @@ import torch
 from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs
 from kinpoly.evaluation import evaluation_files
 from kinpoly.geometry import rotations as rot
+from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.supervised import load_policies
 from kinpoly.metrics import mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
@@ -78,8 +82,12 @@ def sequence_row(seq, result) -> dict:
     gt, sim, kin = seq.qpos, result.sim_qpos, result.kin_qpos
     gt_joints = seq.clip().joint_positions()
     gt_local = _local(gt, gt_joints)
+    sim_joints, kin_joints = MotionClip(sim, fps=seq.fps).joint_positions(), MotionClip(kin, fps=seq.fps).joint_positions()
     row = {"resets": len(result.resets), "origin_m": float(np.linalg.norm(gt[:, :2], axis=-1).mean()),
-           "lead_deg": float(_angle_deg(_yaw(kin[1:]), _yaw(sim[:-1])).mean())}
+           "lead_deg": float(_angle_deg(_yaw(kin[1:]), _yaw(sim[:-1])).mean()),
+           # how far the controller is from what it was asked: the simulated pose against its own target
+           "tracking_mpjpe_mm": mpjpe_mm(sim_joints, kin_joints),
+           "tracking_hinge_deg": float(_angle_deg(sim[:, 7:], kin[:, 7:]).mean())}
     for name, q in (("sim", sim), ("target", kin)):
         joints = MotionClip(q, fps=seq.fps).joint_positions()
         row[f"{name}_heading_deg"] = float(_angle_deg(_yaw(q), _yaw(gt)).mean())
@@ -93,14 +101,19 @@ def sequence_row(seq, result) -> dict:
 
 
 def trace(seq, result) -> None:
-    """Every other frame of one run: the pelvis's tilt and the root orientation's error (degrees)."""
+    """Every other frame of one run: the pelvis's tilt, the root orientation's error and the hips' flexion
+    angles (degrees)."""
     gt, sim, kin = seq.qpos, result.sim_qpos, result.kin_qpos
     tilt = {name: _tilt_deg(q) for name, q in (("sim", sim), ("truth", gt), ("targets", kin))}
     err = {"sim": _root_angle_deg(sim, gt), "targets": _root_angle_deg(kin, gt)}
-    print(f"{seq.name}: frame, pelvis tilt from the vertical (sim / truth / targets), root orientation error (sim / targets), degrees")
+    hips = [7 + 3 * (MUJOCO_NAMES.index(n) - 1) for n in ("L_Hip", "R_Hip")]  # each hip's first hinge: flexion
+    flex = {name: np.degrees(q[:, hips]) for name, q in (("sim", sim), ("truth", gt), ("targets", kin))}
+    print(f"{seq.name}: frame, pelvis tilt from the vertical (sim / truth / targets), root orientation error "
+          "(sim / targets), left and right hip flexion (sim / truth / targets), degrees")
     for t in range(0, len(gt), 2):
+        hip = "   ".join(" / ".join(f"{flex[k][t, side]:6.1f}" for k in ("sim", "truth", "targets")) for side in (0, 1))
         print(f"  {t:4d}  tilt {tilt['sim'][t]:5.1f} / {tilt['truth'][t]:5.1f} / {tilt['targets'][t]:5.1f}"
-              f"   error {err['sim'][t]:5.1f} / {err['targets'][t]:5.1f}")
+              f"   error {err['sim'][t]:5.1f} / {err['targets'][t]:5.1f}   hips {hip}")
 
 
 def main() -> int:
@@ -133,7 +146,8 @@ def main() -> int:
     for k in ("heading_deg", "root_angle_deg", "tilt_deg", "xy_m", "e_root", "mpjpe_mm", "local_mpjpe_mm"):
         print(f"| {k} | {mean['sim_' + k]} | {mean['target_' + k]} |")
     print(f"lead of the targets' heading over the simulated root: {mean['lead_deg']} deg; truth's distance "
-          f"from the origin: {mean['origin_m']} m; resets per sequence: {mean['resets']}")
+          f"from the origin: {mean['origin_m']} m; resets per sequence: {mean['resets']}; the simulated pose "
+          f"against its own targets: MPJPE {mean['tracking_mpjpe_mm']} mm, joint angles {mean['tracking_hinge_deg']} deg")
     return 0
 
 

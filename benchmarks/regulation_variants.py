@@ -6,11 +6,14 @@ once each, with pi_step (and T_finite) reading
 
 * ``sim``: the simulated pose, as the paper (and ``estimate``) does;
 * ``kin``: the simulated pose with the previous target's root orientation;
-* ``tilt``: the simulated pose with the previous target's root tilt, turned to the simulated heading,
+* ``tilt``: the simulated pose with the previous target's root tilt, turned to the simulated heading;
+* ``smooth``: the simulated pose (as ``sim``), but the controller is given joint-angle targets smoothed
+  causally, ``alpha`` times the previous target's plus ``1 - alpha`` times pi_step's (``--alpha``);
 
 and prints S_inter, E_root, MPJPE, resets per sequence and S_inter per action.
 
-Run: ``python benchmarks/regulation_variants.py --data EGO/train --mode sim|kin|tilt [--limit N]``.
+Run: ``python benchmarks/regulation_variants.py --data EGO/train --mode sim|kin|tilt|smooth [--alpha A]
+[--limit N]``.
 """
 
 from __future__ import annotations
@@ -38,8 +41,13 @@ class CorrectedPelvis(StreamingEstimator):
     """The loop with pi_step reading the simulated pose whose root orientation is corrected (``mode``)."""
 
     mode = "sim"
+    alpha = 0.0
 
     def _next_target(self, t: int) -> np.ndarray:
+        if self.mode == "smooth":
+            q = super()._next_target(t)
+            q[7:] = self.alpha * self.kin_qpos[-1][7:] + (1.0 - self.alpha) * q[7:]
+            return q
         if self.mode == "sim":
             return super()._next_target(t)
         sim, prev = self.sim.qpos, self.kin_qpos[-1]
@@ -55,7 +63,8 @@ class CorrectedPelvis(StreamingEstimator):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a folder of egocentric sequences (e.g. ego/train)")
-    ap.add_argument("--mode", default="sim", choices=("sim", "kin", "tilt"))
+    ap.add_argument("--mode", default="sim", choices=("sim", "kin", "tilt", "smooth"))
+    ap.add_argument("--alpha", type=float, default=0.5, help="smooth: the previous target's weight")
     ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -66,13 +75,13 @@ def main() -> int:
         seq = load_sequence(path)
         inputs = estimate_sequence_inputs(seq)
         est = CorrectedPelvis(init, step, controller, inputs["object_class"], inputs["object_size"], EstimateConfig())
-        est.mode = args.mode
+        est.mode, est.alpha = args.mode, args.alpha
         m = result_metrics(seq, stream(est, inputs["camera"], inputs["object_pose"]))
         rows.append({"action": seq.action, "s_inter": bool(m["s_inter"]), "e_root": m["e_root"],
                      "mpjpe_mm": m["mpjpe_mm"], "resets": m["resets"]})
     per_action = {a: round(100 * np.mean([r["s_inter"] for r in rows if r["action"] == a]))
                   for a in sorted({r["action"] for r in rows})}
-    print(f"{args.mode}: {len(rows)} sequences of {args.data}, one run each: S_inter "
+    print(f"{args.mode}{f' (alpha {args.alpha})' if args.mode == 'smooth' else ''}: {len(rows)} sequences of {args.data}, one run each: S_inter "
           f"{100 * np.mean([r['s_inter'] for r in rows]):.1f}%, E_root {np.mean([r['e_root'] for r in rows]):.3f}, "
           f"MPJPE {np.mean([r['mpjpe_mm'] for r in rows]):.1f} mm, resets per sequence "
           f"{np.mean([r['resets'] for r in rows]):.2f}; per action {per_action}")
