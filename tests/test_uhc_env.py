@@ -157,3 +157,5 @@ def test_tipped_starts_begin_off_the_reference_with_consistent_fk():
     np.testing.assert_allclose(env._fk[0].numpy(), forward_kinematics(torch.as_tensor(env._qpos))[0].numpy(), atol=1e-9)
     np.testing.assert_allclose(env.sim.qpos, env._qpos, atol=1e-12)  # the simulators start there
     env.close()
+    with pytest.raises(KinpolyError, match="tip_fraction"):
+        EnvConfig(tip_fraction=1.5)

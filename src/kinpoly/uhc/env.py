@@ -7,7 +7,8 @@ force/torque ``eta = a[69:]`` applied as ``eta * RESIDUAL_SCALE`` (N, N m). The 
 of the state reached against that frame. An episode starts at a sampled frame of a sampled clip with the
 reference pose and velocity, lasts at most ``episode_len`` frames or until the clip ends (truncation),
 and terminates early when the mean joint position deviation exceeds ``termination_m`` (0.5 m) or the
-simulation diverges.
+simulation diverges. With ``tip_fraction`` > 0 that share of the episodes starts with the pelvis alone
+tipped (``kinpoly.humanoid.perturb``).
 
 ``VecImitationEnv`` is the batched form (arrays (N, ...) in and out, finished environments reset in the
 same call, their last observation in ``info["final_obs"]``); ``ImitationEnv`` is one environment
@@ -102,6 +103,12 @@ class EnvConfig:
     nthread: int | None = None  # physics threads (None: one per core)
     tip_fraction: float = 0.0  # share of episodes whose start pose has its pelvis tipped (humanoid.perturb)
     tip_max_deg: float = 40.0  # the tip's angle, uniform in [0, this], about a random horizontal pelvis axis
+
+    def __post_init__(self):
+        if not 0.0 <= self.tip_fraction <= 1.0:
+            raise KinpolyError(f"tip_fraction must be in [0, 1], got {self.tip_fraction}")
+        if not 0.0 <= self.tip_max_deg <= 180.0:
+            raise KinpolyError(f"tip_max_deg must be in [0, 180] degrees, got {self.tip_max_deg}")
 
 
 class VecImitationEnv:
