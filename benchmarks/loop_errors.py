@@ -19,9 +19,9 @@ targets are compared with the ground truth. Per sequence, then the means over se
 * ``tracking_mpjpe_mm`` and ``tracking_hinge_deg``: the simulated pose against the target it was given
   (MPJPE, and the mean error of the 69 joint angles): how closely the controller follows the policy.
 
-``--trace NAME`` also prints, every other frame of the sequence NAME, the pelvis's tilt (simulated, truth,
-targets), the root orientation's error of the simulated pose and of the targets, and both hips' flexion
-angles (simulated, truth, targets).
+``--trace NAME`` also prints, every other frame of the sequence NAME, the pelvis's and the chest's tilt
+(simulated, truth, targets), the root orientation's error of the simulated pose and of the targets, and
+both hips' flexion angles (simulated, truth, targets).
 
 Run: ``python benchmarks/loop_errors.py --data EGO/test [--checkpoint CKPT] [--limit N] [--trace NAME] [--json]``.
 """
@@ -39,6 +39,7 @@ import torch
 from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs
 from kinpoly.evaluation import evaluation_files
 from kinpoly.geometry import rotations as rot
+from kinpoly.humanoid.fk import forward_kinematics_np
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.supervised import load_policies
 from kinpoly.metrics import mpjpe_mm, root_error
@@ -107,12 +108,19 @@ def trace(seq, result) -> None:
     tilt = {name: _tilt_deg(q) for name, q in (("sim", sim), ("truth", gt), ("targets", kin))}
     err = {"sim": _root_angle_deg(sim, gt), "targets": _root_angle_deg(kin, gt)}
     hips = [7 + 3 * (MUJOCO_NAMES.index(n) - 1) for n in ("L_Hip", "R_Hip")]  # each hip's first hinge: flexion
-    flex = {name: np.degrees(q[:, hips]) for name, q in (("sim", sim), ("truth", gt), ("targets", kin))}
-    print(f"{seq.name}: frame, pelvis tilt from the vertical (sim / truth / targets), root orientation error "
-          "(sim / targets), left and right hip flexion (sim / truth / targets), degrees")
+    chest = MUJOCO_NAMES.index("Chest")
+    flex, chest_tilt = {}, {}
+    for name, q in (("sim", sim), ("truth", gt), ("targets", kin)):
+        flex[name] = np.degrees(q[:, hips])
+        up = forward_kinematics_np(q)[1][:, chest, 2, 2]  # world z of the chest's up axis
+        chest_tilt[name] = np.degrees(np.arccos(np.clip(up, -1.0, 1.0)))
+    names = ("sim", "truth", "targets")
+    print(f"{seq.name}: frame, pelvis and chest tilt from the vertical, root orientation error (sim / targets), "
+          "left and right hip flexion, degrees (sim / truth / targets unless marked)")
     for t in range(0, len(gt), 2):
-        hip = "   ".join(" / ".join(f"{flex[k][t, side]:6.1f}" for k in ("sim", "truth", "targets")) for side in (0, 1))
-        print(f"  {t:4d}  tilt {tilt['sim'][t]:5.1f} / {tilt['truth'][t]:5.1f} / {tilt['targets'][t]:5.1f}"
+        hip = "   ".join(" / ".join(f"{flex[k][t, side]:6.1f}" for k in names) for side in (0, 1))
+        print(f"  {t:4d}  pelvis {' / '.join(f'{tilt[k][t]:5.1f}' for k in names)}"
+              f"   chest {' / '.join(f'{chest_tilt[k][t]:5.1f}' for k in names)}"
               f"   error {err['sim'][t]:5.1f} / {err['targets'][t]:5.1f}   hips {hip}")
 
 

@@ -1,8 +1,9 @@
 """Pose perturbations that training starts from: a tipped pelvis under an unchanged upper and lower body.
 
-In the closed loop the simulated pelvis can tip 30-60 degrees from its target while the chest and the head
-stay near theirs (the lumbar and hip joints bend to make up for it; ``benchmarks/loop_errors.py --trace``). ``tip_pelvis`` makes such a state from a reference pose, so that a
-controller can be taught how to come back from it (``EnvConfig.tip_fraction``).
+In the closed loop the simulated pelvis can tip 30-60 degrees from its target while the chest stays near
+its own (the lumbar and hip joints bend to make up for it; ``benchmarks/loop_errors.py --trace``).
+``tip_pelvis`` makes such a state from a reference pose, so that a controller can be taught how to come
+back from it (``EnvConfig.tip_fraction``).
 """
 
 from __future__ import annotations
