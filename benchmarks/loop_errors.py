@@ -66,10 +66,10 @@ def _root_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(rot.quat_angle_between(torch.as_tensor(a[:, 3:7]), torch.as_tensor(b[:, 3:7])).numpy())
 
 
-def _tilt_deg(qpos: np.ndarray) -> np.ndarray:
-    """Angle (degrees) of the pelvis's up axis from world up, per frame."""
-    up = rot.quat_apply(torch.as_tensor(qpos[:, 3:7]), torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(len(qpos), 3))
-    return np.degrees(np.arccos(np.clip(up[:, 2].numpy() / np.linalg.norm(up.numpy(), axis=1), -1.0, 1.0)))
+def _tilt_deg(qpos: np.ndarray, body: int = 0) -> np.ndarray:
+    """Angle (degrees) of a body's up axis (default the pelvis's) from world up, per frame."""
+    up_z = forward_kinematics_np(qpos)[1][:, body, 2, 2]  # world z of the body's z axis
+    return np.degrees(np.arccos(np.clip(up_z, -1.0, 1.0)))
 
 
 def _local(qpos: np.ndarray, joints: np.ndarray) -> np.ndarray:
@@ -83,21 +83,20 @@ def sequence_row(seq, result) -> dict:
     gt, sim, kin = seq.qpos, result.sim_qpos, result.kin_qpos
     gt_joints = seq.clip().joint_positions()
     gt_local = _local(gt, gt_joints)
-    sim_joints, kin_joints = MotionClip(sim, fps=seq.fps).joint_positions(), MotionClip(kin, fps=seq.fps).joint_positions()
+    joints = {name: MotionClip(q, fps=seq.fps).joint_positions() for name, q in (("sim", sim), ("target", kin))}
     row = {"resets": len(result.resets), "origin_m": float(np.linalg.norm(gt[:, :2], axis=-1).mean()),
            "lead_deg": float(_angle_deg(_yaw(kin[1:]), _yaw(sim[:-1])).mean()),
            # how far the controller is from what it was asked: the simulated pose against its own target
-           "tracking_mpjpe_mm": mpjpe_mm(sim_joints, kin_joints),
+           "tracking_mpjpe_mm": mpjpe_mm(joints["sim"], joints["target"]),
            "tracking_hinge_deg": float(_angle_deg(sim[:, 7:], kin[:, 7:]).mean())}
     for name, q in (("sim", sim), ("target", kin)):
-        joints = MotionClip(q, fps=seq.fps).joint_positions()
         row[f"{name}_heading_deg"] = float(_angle_deg(_yaw(q), _yaw(gt)).mean())
         row[f"{name}_root_angle_deg"] = float(_root_angle_deg(q, gt).mean())
         row[f"{name}_tilt_deg"] = float(np.abs(_tilt_deg(q) - _tilt_deg(gt)).mean())
         row[f"{name}_xy_m"] = float(np.linalg.norm(q[:, :2] - gt[:, :2], axis=-1).mean())
         row[f"{name}_e_root"] = root_error(q, gt)
-        row[f"{name}_mpjpe_mm"] = mpjpe_mm(joints, gt_joints)
-        row[f"{name}_local_mpjpe_mm"] = float(np.linalg.norm(_local(q, joints) - gt_local, axis=-1).mean() * 1000.0)
+        row[f"{name}_mpjpe_mm"] = mpjpe_mm(joints[name], gt_joints)
+        row[f"{name}_local_mpjpe_mm"] = float(np.linalg.norm(_local(q, joints[name]) - gt_local, axis=-1).mean() * 1000.0)
     return row
 
 
@@ -109,11 +108,8 @@ def trace(seq, result) -> None:
     err = {"sim": _root_angle_deg(sim, gt), "targets": _root_angle_deg(kin, gt)}
     hips = [7 + 3 * (MUJOCO_NAMES.index(n) - 1) for n in ("L_Hip", "R_Hip")]  # each hip's first hinge: flexion
     chest = MUJOCO_NAMES.index("Chest")
-    flex, chest_tilt = {}, {}
-    for name, q in (("sim", sim), ("truth", gt), ("targets", kin)):
-        flex[name] = np.degrees(q[:, hips])
-        up = forward_kinematics_np(q)[1][:, chest, 2, 2]  # world z of the chest's up axis
-        chest_tilt[name] = np.degrees(np.arccos(np.clip(up, -1.0, 1.0)))
+    flex = {name: np.degrees(q[:, hips]) for name, q in (("sim", sim), ("truth", gt), ("targets", kin))}
+    chest_tilt = {name: _tilt_deg(q, chest) for name, q in (("sim", sim), ("truth", gt), ("targets", kin))}
     names = ("sim", "truth", "targets")
     print(f"{seq.name}: frame, pelvis and chest tilt from the vertical, root orientation error (sim / targets), "
           "left and right hip flexion, degrees (sim / truth / targets unless marked)")
