@@ -17,7 +17,7 @@ from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.geometry.fast import quat_yaw
 from kinpoly.humanoid.fk import forward_kinematics
-from kinpoly.kin.dyna import (REWARD_TERMS, DynaConfig, DynaEnvs, DynaTrainer, _Track, dyna_config_from_dict,
+from kinpoly.kin.dyna import (REWARD_TERMS, DynaConfig, DynaEnvs, DynaRewardWeights, DynaTrainer, _Track, dyna_config_from_dict,
                               dyna_reward)
 from kinpoly.kin.networks import build_policies
 from kinpoly.kin.supervised import load_policies
@@ -50,8 +50,8 @@ def test_every_reward_term_is_one_at_the_truth_and_drops_when_its_quantity_is_of
     seq = make_sequence(10, seed=2, with_object=False)
     q, v, fk, cam = _reward_inputs(seq, np.arange(2, 6))
     total, terms = dyna_reward(q, v, fk, cam, q, v, fk, q, fk)
-    assert tuple(terms) == REWARD_TERMS == ("hp", "hq", "jv_gt", "jr_gt", "jr_dyna", "jp_dyna")
-    torch.testing.assert_close(total, torch.ones(4, dtype=total.dtype))
+    assert tuple(terms) == REWARD_TERMS == ("hp", "hq", "jv_gt", "jr_gt", "jr_dyna", "jp_dyna", "jp_gt")
+    torch.testing.assert_close(total, torch.ones(4, dtype=total.dtype))  # the paper's weights; jp_gt's is 0
     for value in terms.values():
         torch.testing.assert_close(value, torch.ones(4, dtype=value.dtype))
 
@@ -68,8 +68,15 @@ def test_every_reward_term_is_one_at_the_truth_and_drops_when_its_quantity_is_of
     _, t = dyna_reward(q, v, fk, cam, q, v, fk, bent, forward_kinematics(bent))
     assert (t["jr_dyna"] < 1).all() and (t["jp_dyna"] < 1).all()
     assert t["jr_gt"].numpy() == pytest.approx(1.0) and t["hp"].numpy() == pytest.approx(1.0)
-    _, t = dyna_reward(q, v, fk, cam, bent, v, forward_kinematics(bent), q, fk)  # ... or in the ground truth
-    assert (t["jr_gt"] < 1).all() and t["jr_dyna"].numpy() == pytest.approx(1.0)
+    assert t["jp_gt"].numpy() == pytest.approx(1.0)
+    total, t = dyna_reward(q, v, fk, cam, bent, v, forward_kinematics(bent), q, fk,  # ... or in the ground truth
+                           DynaRewardWeights(jp_gt=0.5))
+    assert (t["jr_gt"] < 1).all() and (t["jp_gt"] < 1).all() and t["jr_dyna"].numpy() == pytest.approx(1.0)
+    # the world joint distance: the leg below the hip moved, the rest did not
+    d2 = (forward_kinematics(bent)[0] - fk[0]).square().sum(-1).mean(-1)
+    torch.testing.assert_close(t["jp_gt"], torch.exp(-50.0 * d2))
+    expected = sum(w * t[k] for k, w in asdict(DynaRewardWeights(jp_gt=0.5)).items())
+    torch.testing.assert_close(total, expected)
     faster = v + 1.0
     _, t = dyna_reward(q, v, fk, cam, q, faster, fk, q, fk)
     assert t["jv_gt"].numpy() == pytest.approx(np.exp(-0.005 * 75))
@@ -210,13 +217,25 @@ def test_cli_trains_dyna_and_refuses_to_resume_the_wrong_kind(tmp_path, capsys):
     assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(run), "--resume", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["iteration"] == 1 and result["samples"] == 8
-    fresh = tmp_path / "fresh"
+    fresh, val = tmp_path / "fresh", tmp_path / "val"
+    held_out = make_sequence(22, seed=5)
+    held_out.name = "held-out"
+    save_sequence(held_out, val / "held-out.npz")
     assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(fresh), "--init",
                  str(sl_run / "checkpoint.pt"), "--uhc", "expert", "--iterations", "1", "--envs", "2",
-                 "--check-sequences", "3", "--sl-correction", "0.5", "--threads", "1", "--json"]) == 0
+                 "--check-sequences", "3", "--sl-correction", "0.5", "--threads", "1", "--check-data", str(val),
+                 "--reward", "jp_gt=0.3", "--reward", "hp=0.1", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["iteration"] == 1
-    resumed = DynaTrainer(_sequences(), fresh, resume=True, progress=False).config
+    again = DynaTrainer(_sequences(), fresh, resume=True, progress=False)
+    resumed = again.config
     assert resumed.validate_sequences == 3 and resumed.sl_correction == 0.5
+    assert resumed.reward_weights.jp_gt == 0.3 and resumed.reward_weights.hp == 0.1
+    assert resumed.reward_weights.hq == 0.15  # the others stay the paper's
+    assert resumed.check_data == str(val) and [s.name for s in again.validation] == ["held-out"]
+    assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(tmp_path / "z"),
+                 "--reward", "jp=1"]) == 2
+    assert not (tmp_path / "z").exists()
+    assert "--reward 'jp=1': expected NAME=WEIGHT with NAME one of hp, hq" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:
         main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(tmp_path / "y"),
               "--sl-correction", "1.5"])

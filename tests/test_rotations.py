@@ -503,6 +503,30 @@ unit_quats = st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(
 ).map(lambda v: np.asarray(v) / np.linalg.norm(v))
 
 
+def test_euler_angles_near_gimbal_lock_give_back_the_matrix():
+    """Within 1e-6 rad of the lock the first angle comes from the third (a Hypothesis draw, order yxz
+    with the middle angle 4e-8 from 90 degrees, was 6e-8 off before); at the lock the third is 0; the
+    numpy mirror agrees."""
+    from kinpoly.geometry.fast import EulerOrders
+
+    rng = np.random.default_rng(4)
+    for order in ORDERS:
+        for gap in (1e-3, 1e-6 * 1.01, 1e-6 * 0.99, 4e-8, 1e-10, 1e-13, 0.0):
+            for sign in (1.0, -1.0):
+                e = np.array([rng.uniform(-3, 3), sign * (math.pi / 2 - gap), rng.uniform(-3, 3)])
+                R = rot.euler_to_matrix(e, order)
+                back = rot.matrix_to_euler(R, order)
+                assert np.abs(rot.euler_to_matrix(back, order) - R).max() < 1e-12, (order, gap, sign)
+                assert -math.pi <= back[0] <= math.pi and -math.pi <= back[2] <= math.pi
+                np.testing.assert_allclose(EulerOrders((order,)).from_matrix(R[None])[0], back, rtol=0, atol=1e-12)
+                if gap < rot.GIMBAL_LOCK:
+                    assert back[2] == 0.0
+    q = np.array([0.7071067811865476, 0.7071067811865476, 0.0, 4.2e-8])
+    q /= np.linalg.norm(q)
+    R = rot.quat_to_matrix(q)
+    assert np.abs(rot.euler_to_matrix(rot.quat_to_euler(q, "yxz"), "yxz") - R).max() < 1e-12
+
+
 @settings(max_examples=60, deadline=None)
 @given(unit_quats, unit_quats, st.sampled_from(ORDERS))
 def test_properties(a, b, order):

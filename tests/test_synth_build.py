@@ -94,3 +94,23 @@ def test_existing_output_and_failures_leave_no_partial_dataset(source, built, tm
                       progress=False, cache_dir=cache)
     assert not any(tmp_path.iterdir()) or not (tmp_path / "partial").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".partial")]
+
+
+def test_a_validation_split_comes_out_of_the_training_side_only(source, built, tmp_path):
+    out, index, cache = built
+    cfg = SynthConfig(per_action=2, seed=3, val_fraction=0.5)
+    again = build_dataset(source, tmp_path / "val", cfg, progress=False, cache_dir=cache)
+    before = {r["name"]: r for r in index["rows"]}
+    assert sorted(before) == sorted(r["name"] for r in again["rows"])  # the same sequences ...
+    for r in again["rows"]:
+        old = before[r["name"]]
+        if old["split"] == "test":  # ... the same test split, file for file
+            assert r["split"] == "test" and r["file"] == old["file"]
+            assert (tmp_path / "val" / r["file"]).read_bytes() == (out / old["file"]).read_bytes()
+        else:  # the training side divided by the source clip's name
+            name = Path(r["source"]).stem
+            assert r["split"] == ("val" if build._hash_unit(f"val:{name}") < 0.5 else "train")
+    assert {"train", "val"} <= {r["split"] for r in again["rows"]}
+    assert (tmp_path / "val" / "val").is_dir()
+    with pytest.raises(KinpolyError, match="val_fraction"):
+        build_dataset(source, tmp_path / "bad", SynthConfig(val_fraction=1.0), progress=False, cache_dir=cache)

@@ -222,25 +222,30 @@ def cmd_kin_train(args) -> None:
             "frames_per_s": last.get("frames_per_s"), "best": trainer.best}, args.json)
 
 
-def _loss_weights(items: list[str] | None):
-    """``--loss NAME=W`` options as ``LossWeights`` (the others at their defaults)."""
-    from kinpoly.kin.supervised import LOSS_TERMS, LossWeights
-
+def _named_weights(items: list[str] | None, option: str, names, cls):
+    """``--OPTION NAME=W`` items as ``cls(**{NAME: W})`` (the others at their defaults)."""
     weights = {}
     for item in items or []:
         name, _, value = item.partition("=")
         try:
-            if name not in LOSS_TERMS:
+            if name not in names:
                 raise ValueError(name)
             weights[name] = float(value)
         except ValueError:
-            raise KinpolyError(f"--loss {item!r}: expected NAME=WEIGHT with NAME one of "
-                               f"{', '.join(LOSS_TERMS)}") from None
-    return LossWeights(**weights)
+            raise KinpolyError(f"--{option} {item!r}: expected NAME=WEIGHT with NAME one of "
+                               f"{', '.join(names)}") from None
+    return cls(**weights)
+
+
+def _loss_weights(items: list[str] | None):
+    """``--loss NAME=W`` options as ``LossWeights``."""
+    from kinpoly.kin.supervised import LOSS_TERMS, LossWeights
+
+    return _named_weights(items, "loss", LOSS_TERMS, LossWeights)
 
 
 def _kin_train_dyna(args) -> None:
-    from kinpoly.kin.dyna import DynaConfig, DynaTrainer
+    from kinpoly.kin.dyna import REWARD_TERMS, DynaConfig, DynaRewardWeights, DynaTrainer
 
     config = None
     if not args.resume:
@@ -253,7 +258,8 @@ def _kin_train_dyna(args) -> None:
                             terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
                             sl_correction=args.sl_correction, weight_average=args.weight_average,
                             validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
-                            start=_start(args),
+                            start=_start(args), check_data=args.check_data,
+                            reward_weights=_named_weights(args.reward, "reward", REWARD_TERMS, DynaRewardWeights),
                             validate_every=DynaConfig().validate_every if args.check_every is None else args.check_every)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=_progress(args),
                           workers=args.workers, ray_address=args.ray_address)
@@ -404,7 +410,7 @@ def cmd_data_synth(args) -> None:
 
     actions = tuple(args.actions.split(",")) if args.actions else ACTIONS
     cfg = SynthConfig(per_action=args.per_action, seed=args.seed, actions=actions, clean=args.clean,
-                      test_styles=tuple(args.test_styles.split(",")))
+                      test_styles=tuple(args.test_styles.split(",")), val_fraction=args.val_fraction)
     index = build_dataset(args.source, args.out, cfg, overwrite=args.overwrite, progress=_progress(args))
     counts = {}
     for row in index["rows"]:
@@ -850,6 +856,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="updates between closed-loop checks on training sequences that pick best.pt (the "
                     "controller tracks the policy's estimate; default: 20 dyna, never sl; 0: never)")
     sp.add_argument("--check-sequences", type=int, default=16, help="training sequences of that check")
+    sp.add_argument("--check-data", default=None, metavar="DIR",
+                    help="dyna (ours): take the check's sequences from DIR, e.g. the val split of `kinpoly data "
+                         "synth --val-fraction`, instead of the training sequences")
+    sp.add_argument("--reward", action="append", metavar="NAME=W",
+                    help="dyna: a reward weight (repeatable; kin/dyna.py: DynaRewardWeights, the paper's by default; "
+                         "ours: jp_gt, world joint positions vs the ground truth's)")
     sp.add_argument("--start", default=None, metavar="PLACEMENT",
                     help="dyna: where episodes from pi_init's pose start, as estimate --start (default: "
                          "scene.camera.DEFAULT_START)")
@@ -931,6 +943,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--actions", help="comma-separated subset of sit,push,step,avoid,loco")
     sp.add_argument("--test-styles", default="happy,youthful", help="Bandai styles held out for test")
+    sp.add_argument("--val-fraction", type=float, default=0.0, metavar="F",
+                    help="(ours) a share F of the source clips not held out for test (by a hash of their "
+                         "name) goes to a third split, OUT/val, for choosing checkpoints (default 0: none; "
+                         "the test split is the same either way)")
     sp.add_argument("--clean", action="store_true", help="no VIO / detection noise on the inputs")
     sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     sp = add(dat, "stats", cmd_data_stats, "per-action counts and walking speeds; camera-path plot")

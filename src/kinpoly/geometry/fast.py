@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from kinpoly.geometry.rotations import euler_row_tables
+from kinpoly.geometry.rotations import GIMBAL_LOCK, NEAR_GIMBAL_LOCK, euler_row_tables
 
 __all__ = [
     "EulerOrders",
@@ -40,7 +40,6 @@ __all__ = [
 # the torch module's thresholds
 _SMALL_ANGLE_SQ = 1e-6
 _EPS = 1e-12
-_GIMBAL_LOCK = 1e-6
 
 
 # ---------------------------------------------------------------------------
@@ -204,10 +203,12 @@ class EulerOrders:
         out[:, 0] = np.arctan2(-s * rjk, rkk)
         out[:, 1] = np.arctan2(s * rik, cos_b)
         out[:, 2] = np.arctan2(-s * rij, rii)
-        locked = cos_b < _GIMBAL_LOCK
-        if locked.any():  # take c = 0: column j is then cos a e_j + s sin a e_k
-            out[locked, 0] = np.arctan2(s * rkj, rjj)[locked]
-            out[locked, 2] = 0.0
+        near = cos_b < NEAR_GIMBAL_LOCK
+        if near.any():  # as rotations._euler_from_entries: a from column j and c, c = 0 at the lock
+            c = np.where(cos_b < GIMBAL_LOCK, 0.0, out[:, 2])
+            a = np.arctan2(s * rkj, rjj) - np.sign(rik) * c
+            out[near, 0] = np.arctan2(np.sin(a), np.cos(a))[near]
+            out[near, 2] = c[near]
         return out
 
 

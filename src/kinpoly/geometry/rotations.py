@@ -86,6 +86,10 @@ F = TypeVar("F", bound=Callable[..., Any])
 # the first dropped term is then ~angle^6 ~ 1e-18, below float64 epsilon.
 _SMALL_ANGLE_SQ = 1e-6
 _EPS = 1e-12
+# matrix_to_euler: cos(middle angle) below which the third angle is 0, and below which the first is
+# found from the third (see _euler_from_entries)
+GIMBAL_LOCK = 1e-12
+NEAR_GIMBAL_LOCK = 1e-6
 
 
 # ---------------------------------------------------------------------------
@@ -508,7 +512,9 @@ def euler_to_matrix(angles: torch.Tensor, order: str) -> torch.Tensor:
 def matrix_to_euler(R: torch.Tensor, order: str) -> torch.Tensor:
     """Intrinsic Euler angles (a0, a2 in ``(-pi, pi]``, a1 in ``[-pi/2, pi/2]``) of a matrix: ``(..., 3, 3) -> (..., 3)``.
 
-    At gimbal lock (``|a1| = pi/2``) the third angle is set to 0.
+    At gimbal lock (``cos a1 < GIMBAL_LOCK``) the third angle is set to 0. Within ``NEAR_GIMBAL_LOCK``
+    of it the first angle is found from the third, so that the angles give back the matrix to float
+    precision there too.
     """
     _check_mat(R)
     i, j, k = _parse_order(order)
@@ -524,13 +530,16 @@ def _euler_from_entries(rii, rij, rik, rjk, rkk, rkj, rjj, s) -> torch.Tensor:
     #   R[k,k] = cos a cos b,  R[j,k] = -s sin a cos b.
     cos_b = _safe_sqrt(rii ** 2 + rij ** 2)
     b = torch.atan2(s * rik, cos_b)
-    locked = cos_b < 1e-6
+    near = cos_b < NEAR_GIMBAL_LOCK
     a_free = _safe_atan2(-s * rjk, rkk)
     c_free = _safe_atan2(-s * rij, rii)
-    # Locked: take c = 0, so R = R_i(a) R_j(b) and column j is R_i(a) e_j = cos a e_j + s sin a e_k.
-    a_lock = _safe_atan2(s * rkj, rjj)
-    a = torch.where(locked, a_lock, a_free)
-    c = torch.where(locked, torch.zeros_like(c_free), c_free)
+    # Near the lock a_free (from entries of size cos b) loses precision, but column j,
+    # (R[j,j], s R[k,j]) = (cos, sin)(a + sign(R[i,k]) c) + O(cos^2 b), fixes a from c; c is 0 at the lock.
+    c_near = torch.where(cos_b < GIMBAL_LOCK, torch.zeros_like(c_free), c_free)
+    a_sum = _safe_atan2(s * rkj, rjj) - torch.sign(rik) * c_near
+    a_near = torch.atan2(torch.sin(a_sum), torch.cos(a_sum))
+    a = torch.where(near, a_near, a_free)
+    c = torch.where(near, c_near, c_free)
     return torch.stack([a, b, c], dim=-1)
 
 

@@ -93,7 +93,7 @@ NUM_BODIES = 24
 
 @dataclass
 class DynaRewardWeights:
-    """The paper's weights (they sum to 1)."""
+    """The paper's weights (they sum to 1) and ``jp_gt`` (ours, 0 by default)."""
 
     hp: float = 0.15  # camera position vs the input camera
     hq: float = 0.15  # camera orientation
@@ -101,11 +101,12 @@ class DynaRewardWeights:
     jr_gt: float = 0.2  # body rotations vs the ground truth's
     jr_dyna: float = 0.2  # body rotations vs the kinematic target's (dynamics self-supervision)
     jp_dyna: float = 0.2  # joint positions vs the kinematic target's
+    jp_gt: float = 0.0  # ours: world joint positions vs the ground truth's (feet on the box, pelvis on the seat)
 
 
 @dataclass
 class DynaRewardScales:
-    """The paper's exponent scales."""
+    """The paper's exponent scales (``jp_gt``: as ``jp_dyna``)."""
 
     hp: float = 45.0
     hq: float = 45.0
@@ -113,6 +114,7 @@ class DynaRewardScales:
     jr_gt: float = 50.0
     jr_dyna: float = 50.0
     jp_dyna: float = 50.0
+    jp_gt: float = 50.0
 
 
 REWARD_TERMS = tuple(f.name for f in fields(DynaRewardWeights))
@@ -139,6 +141,7 @@ def dyna_reward(sim_qpos: torch.Tensor, sim_qvel: torch.Tensor, sim_fk, camera_i
         "jr_gt": joint_rotation_error(gt) / NUM_BODIES,
         "jr_dyna": joint_rotation_error(kin) / NUM_BODIES,
         "jp_dyna": joint_position_error(kin) / NUM_BODIES,
+        "jp_gt": joint_position_error(gt) / NUM_BODIES,
     }
     terms = {k: torch.exp(-getattr(scales, k) * e) for k, e in errors.items()}
     return sum(getattr(weights, k) * r for k, r in terms.items()), terms
@@ -176,6 +179,7 @@ class DynaConfig:
     weight_average: float = 0.0  # ours: decay per iteration of pi_step's weight average in average.pt (0: none)
     validate_every: int = 20  # iterations between closed-loop checks (0: never)
     validate_sequences: int = 16  # training sequences of the check (spread over actions; 8 was too noisy)
+    check_data: str | None = None  # ours: the check's sequences from this folder (a validation split) instead
     sim_heading: float | None = None  # ours: each sequence turned so its first input camera heads this (degrees)
     start: str = DEFAULT_START  # where episodes from pi_init's pose start (scene.camera.place_start), as EstimateConfig.start
     seed: int = 0
@@ -205,6 +209,17 @@ def dyna_config_from_dict(d: dict) -> DynaConfig:
                           rollout_window=tuple(d.pop("rollout_window", (60, 120))), **d)
     except TypeError as exc:
         raise KinpolyError(f"not a dynamics-regulated training config ({exc})") from None
+
+
+def _load(data, sim_heading: float | None, empty: str) -> list[EgoSequence]:
+    """The sequences of ``data`` (a folder or sequences), turned into ``sim_heading``'s frame if it is set
+    (the simulation frame test time uses, ``EstimateConfig.sim_heading``)."""
+    seqs = load_sequences(data)
+    if not seqs:
+        raise KinpolyError(empty, data if isinstance(data, (str, Path)) else None)
+    if sim_heading is not None:
+        seqs = [s.turned(YawFrame.heading(s.head_pose_input[0], sim_heading)) for s in seqs]
+    return seqs
 
 
 class _Track:
@@ -553,11 +568,7 @@ class DynaTrainer:
         check_start(cfg.start)
         if not 0.0 <= cfg.weight_average < 1.0:
             raise KinpolyError(f"weight_average must be in [0, 1), got {cfg.weight_average}", self.run_dir)
-        seqs = load_sequences(data)
-        if not seqs:
-            raise KinpolyError("no training sequences", data if isinstance(data, (str, Path)) else None)
-        if cfg.sim_heading is not None:  # the simulation frame test time uses (EstimateConfig.sim_heading)
-            seqs = [s.turned(YawFrame.heading(s.head_pose_input[0], cfg.sim_heading)) for s in seqs]
+        seqs = _load(data, cfg.sim_heading, "no training sequences")
         warm = None
         if saved is None and cfg.init:
             warm = load_checkpoint(checkpoint_file(cfg.init))
@@ -592,7 +603,8 @@ class DynaTrainer:
             self.average = copy.deepcopy(self.step_policy)
             if saved is not None and "step_policy_average" in saved:
                 self.average.load_state_dict(saved["step_policy_average"])
-        self.validation = check_sequences(seqs, cfg.validate_sequences)
+        check = seqs if cfg.check_data is None else _load(cfg.check_data, cfg.sim_heading, "no sequences to check on")
+        self.validation = check_sequences(check, cfg.validate_sequences)
         self.sequences, self.envs, self.collector = seqs, None, None  # built at the first collection
         self._bank = None  # the sequences as windows for rollout_update, built at its first call
         self.run_dir.mkdir(parents=True, exist_ok=True)

@@ -11,11 +11,13 @@ Each source clip is used in several variants (original and left-right mirrored, 
 re-placement / object placement) until every action has ``per_action`` sequences or its sources are
 exhausted. A sequence goes to the split of its source clip: Bandai clips by style (``test_styles``, as
 the controller's split), other clips by a stable hash of their name (``test_fraction``), so no source
-clip is on both sides. The camera the estimator sees gets the VIO noise model and the object the
+clip is on both sides. With ``val_fraction`` > 0 a share of the source clips that are not held out for
+testing (by another stable hash of their name, whatever their style) makes a third split, ``val``, for
+choosing between checkpoints; the test split is the same with or without it. The camera the estimator sees gets the VIO noise model and the object the
 detection noise model (``scene.noise``) unless ``clean``.
 
 The whole dataset is written into a temporary folder beside ``out`` and renamed at the end, so an
-interrupted build leaves no half dataset behind: ``out/{train,test}/<action>/<name>.npz`` and
+interrupted build leaves no half dataset behind: ``out/{train,test[,val]}/<action>/<name>.npz`` and
 ``out/index.json`` (config, per-sequence rows with their checks, skipped sources and why).
 """
 
@@ -67,6 +69,7 @@ class SynthConfig:
     actions: tuple[str, ...] = ACTIONS  #: which actions to build
     test_styles: tuple[str, ...] = ("happy", "youthful")  #: Bandai styles held out (the controller's split)
     test_fraction: float = 0.2  #: share of other source clips (by name hash) held out
+    val_fraction: float = 0.0  #: share of the remaining source clips (another name hash) in ``val`` (ours)
     max_variants: int = 4  #: uses of one source clip per action (alternately mirrored)
     clean: bool = False  #: no VIO / detection noise on the inputs
     vio: VioNoise = field(default_factory=VioNoise)
@@ -79,9 +82,10 @@ def _hash_unit(text: str) -> float:
 
 def _split_of(entry: LibraryEntry, cfg: SynthConfig) -> str:
     style = entry.get("style")
-    if style:
-        return "test" if style in cfg.test_styles else "train"
-    return "test" if _hash_unit(entry.name) < cfg.test_fraction else "train"
+    test = style in cfg.test_styles if style else _hash_unit(entry.name) < cfg.test_fraction
+    if test:
+        return "test"
+    return "val" if _hash_unit(f"val:{entry.name}") < cfg.val_fraction else "train"
 
 
 def _mean_speed(clip: MotionClip) -> float:
@@ -142,6 +146,8 @@ def build_dataset(source: str | Path, out: str | Path, config: SynthConfig | Non
     unknown = set(cfg.actions) - set(ACTIONS)
     if unknown:
         raise KinpolyError(f"unknown action(s) {sorted(unknown)}; expected some of {', '.join(ACTIONS)}")
+    if not 0.0 <= cfg.val_fraction < 1.0:
+        raise KinpolyError(f"val_fraction must be in [0, 1), got {cfg.val_fraction}")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise KinpolyError("output folder exists and is not empty (pass --overwrite to replace it)", out)
     library = MotionLibrary(source, cache_dir=cache_dir).index(progress=progress)
