@@ -40,6 +40,10 @@ Choices where the paper leaves room (ours):
   and joint-position errors are per-body *means* of squared angles (rad^2) / distances (m^2) over the
   24 bodies (world frame, FK), the camera errors squared distance (m^2) / angle (rad^2) between the
   simulated head camera and the input camera, the velocity error the UHC's ``|qvel - qvel^|^2``.
+  ``jp_gt`` (ours, weight 0 by default) adds the simulated world joint positions against the ground
+  truth's; the paper's terms compare them with the truth only by rotation and velocity.
+* The closed-loop check that picks ``best.pt`` runs on ``check_data``'s sequences when it is set (a
+  validation split, ``kinpoly data synth --val-fraction``), else on training sequences.
 
 The environments are stepped in this process (per-environment MuJoCo models, since each sequence has its
 own object, and the controller batched over all of them), or on Ray actors (``workers``, ``ray_address``),
