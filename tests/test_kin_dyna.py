@@ -159,6 +159,20 @@ def test_the_weight_average_follows_pi_step_and_survives_a_resume(tmp_path):
     assert not (tmp_path / "plain" / "average.pt").exists()
 
 
+def test_no_sl_passes_trains_by_ppo_alone_and_nothing_to_train_is_refused(tmp_path):
+    trainer = DynaTrainer(_sequences(), tmp_path / "run", _config(iterations=1, validate_every=0, sl_epochs=0),
+                          progress=False)
+    before = {k: v.clone() for k, v in trainer.step_policy.state_dict().items()}
+    row = trainer.train()[0]
+    assert "sl_loss" not in row and np.isfinite(row["reward"])
+    moved = [k for k, v in trainer.step_policy.state_dict().items() if not torch.equal(v, before[k])]
+    assert moved  # PPO moved pi_step
+    with pytest.raises(KinpolyError, match="sl_epochs"):
+        DynaTrainer(_sequences(), tmp_path / "none", _config(rl=False, sl_epochs=0), progress=False)
+    with pytest.raises(KinpolyError, match="sl_epochs"):
+        DynaTrainer(_sequences(), tmp_path / "neg", _config(sl_epochs=-1), progress=False)
+
+
 def test_rollout_updates_add_alg1_steps_on_pi_step_only(tmp_path):
     trainer = DynaTrainer(_sequences(), tmp_path / "run", _config(iterations=1, validate_every=0, rollout_updates=2,
                                                                   rollout_batch=2, rollout_window=(10, 12)),

@@ -163,7 +163,7 @@ class DynaConfig:
     steps: int = 64  # steps per environment per iteration
     iterations: int = 1000
     rl: bool = True  # False: SL on the simulated states only (the paper's "without RL" ablation)
-    sl_epochs: int = 10  # SL passes over each batch (Alg. 2)
+    sl_epochs: int = 10  # SL passes over each batch (Alg. 2; 0: PPO alone)
     sl_weight: float = 1.0  # scale of L_SL in its update
     sl_minibatch: int = 512
     sl_correction: float = 1.0  # SL target: the ground truth's own motion plus this fraction of the gap (1: the paper's)
@@ -572,6 +572,9 @@ class DynaTrainer:
         check_start(cfg.start)
         if not 0.0 <= cfg.weight_average < 1.0:
             raise KinpolyError(f"weight_average must be in [0, 1), got {cfg.weight_average}", self.run_dir)
+        if cfg.sl_epochs < 0 or (cfg.sl_epochs == 0 and not cfg.rl):
+            raise KinpolyError(f"sl_epochs must be >= 0, and > 0 without RL (got {cfg.sl_epochs}, rl={cfg.rl})",
+                               self.run_dir)
         seqs = _load(data, cfg.sim_heading, "no training sequences")
         warm = None
         if saved is None and cfg.init:
@@ -760,7 +763,8 @@ class DynaTrainer:
             try:
                 while loop.running():
                     row = self.update()
-                    loop.record(self.iteration, row, reward=f"{row['reward']:.3f}", sl=f"{row['sl_loss']:.3f}",
+                    sl = f"{row['sl_loss']:.3f}" if "sl_loss" in row else "-"  # none with sl_epochs = 0
+                    loop.record(self.iteration, row, reward=f"{row['reward']:.3f}", sl=sl,
                                 sps=f"{row['samples_per_s']:.0f}")
             finally:
                 if self.collector is not None:
