@@ -842,7 +842,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--envs", type=int, default=32, help="dyna: environments stepped together (per Ray actor)")
     sp.add_argument("--rollout-updates", type=int, default=0,
                     help="dyna: Alg. 1 updates on ground-truth windows per iteration (holds the kinematic estimate)")
-    sp.add_argument("--sl-epochs", type=int, default=10, help="dyna: SL passes over each collected batch (0: PPO alone)")
+    sp.add_argument("--sl-epochs", type=int, default=10,
+                    help="dyna: SL passes over each collected batch (0: PPO alone)")
     sp.add_argument("--sl-correction", type=_fraction, default=1.0, metavar="C",
                     help="dyna: L_SL's target from a simulated pose is the ground truth's own motion of that frame "
                          "plus C times the rest of the gap to the next ground-truth pose (1: the whole gap, the "
