@@ -17,8 +17,8 @@ from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.geometry.fast import quat_yaw
 from kinpoly.humanoid.fk import forward_kinematics
-from kinpoly.kin.dyna import (REWARD_TERMS, DynaConfig, DynaEnvs, DynaRewardWeights, DynaTrainer, _Track, dyna_config_from_dict,
-                              dyna_reward)
+from kinpoly.kin.dyna import (REWARD_TERMS, DynaConfig, DynaEnvs, DynaRewardWeights, DynaTrainer, _Track,
+                              dyna_config_from_dict, dyna_reward)
 from kinpoly.kin.networks import build_policies
 from kinpoly.kin.supervised import load_policies
 from kinpoly.scene.camera import head_camera_pose

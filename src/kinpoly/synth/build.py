@@ -13,8 +13,8 @@ exhausted. A sequence goes to the split of its source clip: Bandai clips by styl
 the controller's split), other clips by a stable hash of their name (``test_fraction``), so no source
 clip is on both sides. With ``val_fraction`` > 0 a share of the source clips that are not held out for
 testing (by another stable hash of their name, whatever their style) makes a third split, ``val``, for
-choosing between checkpoints; the test split is the same with or without it. The camera the estimator sees gets the VIO noise model and the object the
-detection noise model (``scene.noise``) unless ``clean``.
+choosing between checkpoints; the test split is the same with or without it. The camera the estimator
+sees gets the VIO noise model and the object the detection noise model (``scene.noise``) unless ``clean``.
 
 The whole dataset is written into a temporary folder beside ``out`` and renamed at the end, so an
 interrupted build leaves no half dataset behind: ``out/{train,test[,val]}/<action>/<name>.npz`` and
