@@ -81,10 +81,13 @@ def test_cli_train_then_resume_with_a_new_total(capsys, tmp_path, data_dir):
 
 
 def test_smoke_training_raises_the_mean_reward(tmp_path):
-    # About 45 s on 2 cores: 50 PPO updates of 512 samples on a standing clip with a slow arm sway.
+    # About 70 s on 2 cores: 80 PPO updates of 512 samples on a standing clip with a slow arm sway.
     # With zero residual force the humanoid tips over within ~1.3 s; the policy learns to hold it longer.
+    # The run is chaotic, and not the same in every process: seed 0's gain at 50 updates was 0.066 alone
+    # and 0.015 inside the full suite (2026-12-22); seeds 1-5 gave 0.06-0.12. At 80 updates seeds 0-3
+    # gain 0.15-0.19. Update 1 is left out of the baseline: its episodes all start fresh, before any fall.
     torch.set_num_threads(1)
-    config = TrainConfig(n_envs=16, iterations=50, value_refresh_iterations=0, seed=0,
+    config = TrainConfig(n_envs=16, iterations=80, value_refresh_iterations=0, seed=0,
                          env=EnvConfig(episode_len=60, nthread=1),
                          policy=PolicyConfig(kind="mlp", std=0.1, mlp_hidden=(128, 128), value_hidden=(128, 128)),
                          ppo=PPOConfig(batch_size=16 * 32, minibatch_size=256, num_epochs=10, policy_lr=3e-4,
@@ -93,8 +96,8 @@ def test_smoke_training_raises_the_mean_reward(tmp_path):
     history = trainer.train()
     trainer.env.close()
     rewards = np.array([h["mean_reward"] for h in history])
-    first, last = rewards[:10].mean(), rewards[-10:].mean()
-    assert last > first + 0.04, (first, last)
+    first, last = rewards[1:11].mean(), rewards[-10:].mean()
+    assert last > first + 0.06, (first, last)
 
 
 def test_eval_cli_reports_per_clip_and_summary(capsys, tmp_path):
