@@ -5,7 +5,8 @@ from its first frame by each controller (``uhc.evaluate.evaluate_clip``, as ``ki
 runs it), once in its scene with the push box and once with the box taken out. Per run it prints
 whether the humanoid tracked the motion to the end, the first frame where it deviated by more than the
 0.5 m failure threshold, the mean residual root force, and the median of its vertical and forward
-(along the walker's direction of travel) components after ``--after`` frames (the stooped walk). A
+(along the walker's direction of travel) components after ``--after`` frames (the stooped walk), and how
+far the simulated box got from where the sequence's ground truth has it (mean and largest, m). A
 motion the humanoid can perform with its joints needs little residual force; a large steady one means
 the reference itself is not dynamically feasible for this body. ``--source`` also imitates each push's
 real source walk (mirrored and slowed down as the push was, the same frames, no box): the residual force
@@ -55,11 +56,13 @@ def run(controller, seq, with_box: bool, after: int) -> dict:
     travel /= np.linalg.norm(travel, axis=1, keepdims=True) + 1e-9
     force = result.residual_force
     late = slice(min(after, len(force) - 1), None)
+    box_error = np.linalg.norm(result.object_pos[obj.name] - seq.object_pose[:, :3], axis=-1) if with_box else np.zeros(1)
     return {"box": with_box, "tracked": result.success, "first_fail_frame": int(over[0]) if over.size else None,
             "residual_force_mean": round(result.residual_force_mean, 1),
             "late_vertical_median": round(float(np.median(force[late, 2])), 1),
             "late_forward_median": round(float(np.median(np.sum(force[late, :2] * travel[late], axis=1))), 1),
-            "mpjpe_mm": round(result.mpjpe_mm, 1)}
+            "mpjpe_mm": round(result.mpjpe_mm, 1),
+            "box_error_mean_m": round(float(box_error.mean()), 3), "box_error_max_m": round(float(box_error.max()), 3)}
 
 
 def main() -> None:
@@ -87,7 +90,8 @@ def main() -> None:
                     print(f"{row['controller']:14s} {row['sequence'][:40]:40s} {motion:6s} box={'yes' if with_box else 'no ':3s} "
                           f"tracked={row['tracked']!s:5s} fail@{row['first_fail_frame']} "
                           f"F={row['residual_force_mean']:6.1f} N  late vertical {row['late_vertical_median']:7.1f} "
-                          f"forward {row['late_forward_median']:7.1f} N  {row['mpjpe_mm']:.0f} mm")
+                          f"forward {row['late_forward_median']:7.1f} N  {row['mpjpe_mm']:.0f} mm  "
+                          f"box off by {row['box_error_mean_m']:.2f} (max {row['box_error_max_m']:.2f}) m")
     if args.json:
         print(json.dumps({"synthetic": True, "rows": rows}))
 

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 
+import mujoco
 import numpy as np
 import pytest
 import torch
 
 from kinpoly.errors import KinpolyError
-from kinpoly.humanoid.mjcf import default_model
+from kinpoly.humanoid.mjcf import GeomSpec, SceneObject, default_model
 from kinpoly.motion.io import load_motion
 from kinpoly.uhc.distill import DistillConfig, Distiller, ReplayBuffer, distill_config_from_dict, failure_weights
 from kinpoly.uhc.env import EnvConfig
@@ -28,6 +29,33 @@ def test_standing_weight_is_carried_by_the_feet_not_the_residual():
     weight = float(np.sum(default_model().body_mass[1:25])) * 9.81
     assert action.shape == (1, 75)
     assert np.linalg.norm(action[0, 69:72]) < 0.1 * weight  # the planned foot contacts take the rest
+
+
+def _planned_supports(box_mass: float | None) -> int:
+    """Support contacts the teacher plans for a standing humanoid whose right hand is inside a free box
+    of ``box_mass`` kg held off the floor (None: no box)."""
+    q = _swaying_clip(2, amplitude=0.0).qpos[0]
+    probe = ComputedTorqueExpert()
+    probe.data.qpos[:76] = q
+    mujoco.mj_kinematics(probe.model, probe.data)
+    hand = probe.data.xpos[probe.model.body("R_Hand").id].copy()
+    boxes = () if box_mass is None else (SceneObject("box", (GeomSpec("box", (0.1, 0.1, 0.1)),), pos=tuple(hand),
+                                                     mass=box_mass, free=True),)
+    expert = ComputedTorqueExpert(objects=boxes)
+    expert.data.qpos[:76] = q
+    if boxes:
+        expert.data.qpos[76:83] = [*hand, 1.0, 0.0, 0.0, 0.0]
+    mujoco.mj_forward(expert.model, expert.data)
+    columns = expert._contact_columns()
+    return 0 if columns is None else columns.shape[1] // 4
+
+
+def test_a_light_free_object_is_pushed_not_leaned_on():
+    # the 1 kg push box is no support of the force planning (expert.py's docstring); a 40 kg box is
+    feet = _planned_supports(None)
+    assert feet > 0
+    assert _planned_supports(1.0) == feet
+    assert _planned_supports(40.0) > feet
 
 
 def test_expert_tracks_a_swaying_stand():

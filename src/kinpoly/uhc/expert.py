@@ -9,15 +9,22 @@ the imitation environment's format (PD-target residuals to ``q_ref`` and a resid
    reference velocity, ``a = alpha * 2 (dq - v dt) / dt^2 + (1 - alpha) (v_ref - v) / dt``, where ``dq``
    is ``mj_differentiatePos(q, q_ref)`` (so the free root is handled on the quaternion manifold).
 2. Generalized force needed for it, ``tau = M(q) a + c(q, v)`` (``mj_mulM`` + ``qfrc_bias``).
-3. Contact forces: every contact between a humanoid geom and the floor or a scene object (detected with
-   a small extra ``margin``, so a foot hovering a few mm above the floor counts) gets a 4-edge friction
-   pyramid; non-negative edge magnitudes are fitted by NNLS so that the contact forces provide the
+3. Contact forces: every contact between a humanoid geom and the floor or a supporting scene object
+   (detected with a small extra ``margin``, so a foot hovering a few mm above the floor counts) gets a
+   4-edge friction pyramid; non-negative edge magnitudes are fitted by NNLS so that the contact forces provide the
    root's 6 rows of ``tau`` (force rows weight 1, torque rows ``torque_weight``). What they cannot
    provide is the residual root wrench; the hinge torques are ``tau[6:]`` minus the contacts' share.
 4. Hinge torques become PD targets for MuJoCo's position actuators (``kp (target - q) - kv qdot``),
    evaluated at the predicted mid-step state: ``target = q_mid + (tau_j + kv v_mid) / kp``, at most
    1 rad from ``q_mid`` and inside the joint range; the residual is clipped per component to
    ``max_force`` / ``max_torque`` (so that the labels a policy learns from stay bounded).
+
+A free object lighter than ``min_support_mass`` (the 1 kg push box) is not a support: it is moved by the
+body, not leaned on. Planned as one, the NNLS asked the box's rear face for the force that brakes the
+stooped walker, the hinge torques pressed the hands into it with that force, and the box flew off (in
+``push-dataset-1_walk_feminine_001``, 5.7 m ahead of its reference within 2 s of first contact; the
+residual spiked to 640 N): labels that taught the learned controller to fall at first contact. The chair
+(10 kg) and the step box (40 kg) carry a sitter's or a stepper's weight down to the floor, so they stay.
 
 It is a teacher, not the product: it needs the full simulator state and the reference's next velocity,
 does a Python loop over environments (about 1 ms each) and solves a small NNLS per step. The learned
@@ -51,6 +58,7 @@ class ExpertConfig:
     torque_weight: float = 0.3  # weight of the root torque rows against the force rows in the NNLS
     max_force: float = 1500.0  # N per component of the residual root force (clipped)
     max_torque: float = 600.0  # N m per component of the residual root torque (clipped)
+    min_support_mass: float = 5.0  # kg: lighter free objects are not planned as supports (module docstring)
 
 
 class ComputedTorqueExpert:
@@ -63,6 +71,8 @@ class ComputedTorqueExpert:
         self.data = mujoco.MjData(self.model)
         layout = make_layout(self.model, objects)
         self._geom_humanoid = layout.geom_humanoid >= 0
+        supports = np.array([not o.free or o.mass >= config.min_support_mass for o in objects] + [False])
+        self._geom_support = layout.geom_floor | supports[layout.geom_object]  # geom_object -1: not an object
         self._geom_body = np.asarray(self.model.geom_bodyid)
         self.kp = np.array(self.model.actuator_gainprm[:, 0])
         self.kv = -np.array(self.model.actuator_biasprm[:, 2])
@@ -131,7 +141,7 @@ class ComputedTorqueExpert:
 
     def _contact_columns(self) -> np.ndarray | None:
         """(75, 4k) generalized forces on the humanoid of each friction-pyramid edge of its k support
-        contacts (humanoid geom against floor or object), or None without contacts."""
+        contacts (humanoid geom against the floor or a supporting object), or None without contacts."""
         m, d = self.model, self.data
         cols = []
         jac = np.zeros((3, m.nv))
@@ -140,6 +150,8 @@ class ComputedTorqueExpert:
             h1, h2 = self._geom_humanoid[c.geom1], self._geom_humanoid[c.geom2]
             if h1 == h2:
                 continue  # self-contact (excluded by the model) or object against floor
+            if not self._geom_support[c.geom1 if h2 else c.geom2]:
+                continue  # a light free object: pushed, not leaned on
             frame = c.frame.reshape(3, 3)
             normal = frame[0] if h2 else -frame[0]  # frame[0] points from geom1 to geom2
             body = self._geom_body[c.geom2 if h2 else c.geom1]
