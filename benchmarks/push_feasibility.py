@@ -13,7 +13,9 @@ real source walk (mirrored and slowed down as the push was, the same frames, no 
 the walk needed before it was edited into a push.
 
 Run: ``python benchmarks/push_feasibility.py --data ego/train [--sequences 6]
-[--controllers checkpoints/uhc/uhc_scene.pt,expert] [--after 90] [--source] [--json]``.
+[--controllers checkpoints/uhc/uhc_scene.pt,expert] [--after 90] [--source] [--teacher-min-support-mass KG]
+[--json]``; ``--teacher-min-support-mass 0`` gives the teacher's planning before 2026-12-22 (every object a
+support: it leaned on the push box and flung it).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from kinpoly.motion.io import load_motion
 from kinpoly.scene.sequence import EgoSequence, load_sequence
 from kinpoly.synth.mirror import mirror_clip
 from kinpoly.uhc.evaluate import FAIL_DEVIATION_M, evaluate_clip, load_controller
+from kinpoly.uhc.expert import ComputedTorqueExpert, ExpertConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -72,6 +75,8 @@ def main() -> None:
     p.add_argument("--controllers", default=str(ROOT / "checkpoints" / "uhc" / "uhc_scene.pt") + ",expert")
     p.add_argument("--after", type=int, default=90, help="frames before the late-force medians start")
     p.add_argument("--source", action="store_true", help="also imitate each push's source walk (no box)")
+    p.add_argument("--teacher-min-support-mass", type=float, default=ExpertConfig.min_support_mass,
+                   help="kg: the teacher's ExpertConfig.min_support_mass (0: every object a support)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     files = sorted((Path(args.data) / "push").glob("*.npz"))[:args.sequences]
@@ -80,6 +85,8 @@ def main() -> None:
     rows = []
     for name in args.controllers.split(","):
         controller = load_controller(name)
+        if isinstance(controller, ComputedTorqueExpert):
+            controller = ComputedTorqueExpert(ExpertConfig(min_support_mass=args.teacher_min_support_mass))
         for f in files:
             seq = load_sequence(f)
             runs = [("push", seq, True), ("push", seq, False)] + ([("source", source_walk(seq), False)] if args.source else [])
