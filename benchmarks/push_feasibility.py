@@ -59,7 +59,9 @@ def run(controller, seq, with_box: bool, after: int) -> dict:
     travel /= np.linalg.norm(travel, axis=1, keepdims=True) + 1e-9
     force = result.residual_force
     late = slice(min(after, len(force) - 1), None)
-    box_error = np.linalg.norm(result.object_pos[obj.name] - seq.object_pose[:, :3], axis=-1) if with_box else np.zeros(1)
+    box_error = np.zeros(1)
+    if with_box:
+        box_error = np.linalg.norm(result.object_pos[obj.name] - seq.object_pose[:, :3], axis=-1)
     return {"box": with_box, "tracked": result.success, "first_fail_frame": int(over[0]) if over.size else None,
             "residual_force_mean": round(result.residual_force_mean, 1),
             "late_vertical_median": round(float(np.median(force[late, 2])), 1),

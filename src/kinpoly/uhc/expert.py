@@ -11,8 +11,8 @@ the imitation environment's format (PD-target residuals to ``q_ref`` and a resid
 2. Generalized force needed for it, ``tau = M(q) a + c(q, v)`` (``mj_mulM`` + ``qfrc_bias``).
 3. Contact forces: every contact between a humanoid geom and the floor or a supporting scene object
    (detected with a small extra ``margin``, so a foot hovering a few mm above the floor counts) gets a
-   4-edge friction pyramid; non-negative edge magnitudes are fitted by NNLS so that the contact forces provide the
-   root's 6 rows of ``tau`` (force rows weight 1, torque rows ``torque_weight``). What they cannot
+   4-edge friction pyramid; non-negative edge magnitudes are fitted by NNLS so that the contact forces
+   provide the root's 6 rows of ``tau`` (force rows weight 1, torque rows ``torque_weight``). What they cannot
    provide is the residual root wrench; the hinge torques are ``tau[6:]`` minus the contacts' share.
 4. Hinge torques become PD targets for MuJoCo's position actuators (``kp (target - q) - kv qdot``),
    evaluated at the predicted mid-step state: ``target = q_mid + (tau_j + kv v_mid) / kp``, at most
@@ -23,9 +23,9 @@ A free object lighter than ``min_support_mass`` (the 1 kg push box) is not a sup
 body, not leaned on. Planned as one, the NNLS asked the box's rear face for the force that brakes the
 stooped walker, the hinge torques pressed the hands into it with that force, and the box flew off (in
 ``push-dataset-1_walk_feminine_001``, 3.9 m ahead of its ground truth 2 s after first contact; the
-residual root force -640, -629, -511 N that frame): labels that taught the learned controller to fall there
-(``benchmarks/push_feasibility.py``). The chair
-(10 kg) and the step box (40 kg) carry a sitter's or a stepper's weight down to the floor, so they stay.
+residual root force -640, -629, -511 N that frame): labels that taught the learned controller to fall
+there (``benchmarks/push_feasibility.py``). The chair (10 kg) and the step box (40 kg) carry a sitter's or
+a stepper's weight down to the floor, so they stay.
 
 It is a teacher, not the product: it needs the full simulator state and the reference's next velocity,
 does a Python loop over environments (about 1 ms each) and solves a small NNLS per step. The learned
