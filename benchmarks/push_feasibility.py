@@ -30,7 +30,7 @@ import numpy as np
 from kinpoly.motion.io import load_motion
 from kinpoly.scene.sequence import EgoSequence, load_sequence
 from kinpoly.synth.mirror import mirror_clip
-from kinpoly.uhc.evaluate import FAIL_DEVIATION_M, evaluate_clip, load_controller
+from kinpoly.uhc.evaluate import EXPERT, FAIL_DEVIATION_M, evaluate_clip, load_controller
 from kinpoly.uhc.expert import ComputedTorqueExpert, ExpertConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,9 +86,8 @@ def main() -> None:
         raise SystemExit(f"{args.data}: no push/*.npz sequences (make them with `kinpoly data synth`)")
     rows = []
     for name in args.controllers.split(","):
-        controller = load_controller(name)
-        if isinstance(controller, ComputedTorqueExpert):
-            controller = ComputedTorqueExpert(ExpertConfig(min_support_mass=args.teacher_min_support_mass))
+        controller = (ComputedTorqueExpert(ExpertConfig(min_support_mass=args.teacher_min_support_mass))
+                      if name == EXPERT else load_controller(name))
         for f in files:
             seq = load_sequence(f)
             runs = [("push", seq, True), ("push", seq, False)] + ([("source", source_walk(seq), False)] if args.source else [])
