@@ -76,6 +76,33 @@ def test_result_saves_amass_style_and_metrics(policies, tmp_path):
     assert row["action"] == seq.action and row["mpjpe_mm"] > 0 and isinstance(row["s_inter"], bool)
 
 
+def test_the_residual_root_force_applied_each_frame_is_recorded_and_reported(policies, tmp_path, monkeypatch):
+    import kinpoly.estimate as est
+
+    applied = []
+
+    def spy(*args):
+        pd, residual = real(*args)
+        applied.append(residual.copy())
+        return pd, residual
+
+    real = est.uhc_fast.control
+    monkeypatch.setattr(est.uhc_fast, "control", spy)
+    seq = make_sequence(15, seed=3)
+    result = estimate(*policies, ComputedTorqueExpert(), **estimate_sequence_inputs(seq))
+    applied = np.array(applied)
+    assert result.resets == [] and len(applied) == 14  # one control step per frame after the first
+    np.testing.assert_allclose(result.residual_force, np.r_[0.0, np.linalg.norm(applied[:, :3], axis=1)])
+    np.testing.assert_allclose(result.residual_torque, np.r_[0.0, np.linalg.norm(applied[:, 3:], axis=1)])
+    row = result_metrics(seq, result)
+    assert row["residual_force_n"] == pytest.approx(np.linalg.norm(applied[:, :3], axis=1).mean())
+    assert row["residual_force_n"] > 0 and row["residual_torque_nm"] > 0
+    result.save(tmp_path / "out.npz")
+    np.testing.assert_allclose(load_npz(tmp_path / "out.npz")["residual_force"], result.residual_force)
+    # no physics: nothing to report
+    assert est.residual_metrics(est.kinematic_result(seq.qpos)) == {"residual_force_n": None, "residual_torque_nm": None}
+
+
 def test_bad_inputs_are_clear_errors(policies):
     with pytest.raises(KinpolyError, match=r"\(T >= 2, 7\)"):
         estimate(*policies, ComputedTorqueExpert(), np.zeros((5, 6)))

@@ -24,7 +24,7 @@ from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
 from kinpoly.scene.sequence import save_sequence
 
 torch.set_num_threads(1)
-ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "target", "sequences", "repeats", "per_repeat",
+ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "residual_force_n", "residual_torque_nm", "target", "sequences", "repeats", "per_repeat",
               "failures", "per_sequence"}
 
 
@@ -72,8 +72,12 @@ def test_cli_eval_json_has_every_method_in_the_schema(setup, capsys):
         assert counted == dict(Counter(r["action"] for r in rows if not r["s_inter"]))
         for action, causes in entry["failures"].items():
             assert set(causes) <= {"reset", "fell", "other", *FAILURE_CAUSES[action]}
+        if name not in KINEMATIC:  # the mean size of the residual root force and torque per frame
+            assert entry["residual_force_n"] > 0 and entry["residual_torque_nm"] > 0
+            assert entry["residual_force_n"] == pytest.approx(np.mean([r["residual_force_n"] for r in rows]))
     for name in KINEMATIC:
         assert report["methods"][name]["resets_per_seq"] == 0.0
+        assert report["methods"][name]["residual_force_n"] is None  # no physics
         # a kinematic method's targets are its poses
         target, entry = report["methods"][name]["target"], report["methods"][name]
         assert target == pytest.approx({k: entry[k] for k in ("e_root", "mpjpe_mm", "e_acc")})
@@ -90,7 +94,8 @@ def test_cli_eval_prints_a_markdown_table_with_a_limit(setup, capsys):
     assert "| method | S_inter |" in out and "Kin_poly supervised (kinematic) †" in out and "EgoPose" in out
     assert "kinematic replay" in out and "| 1 |" in out
     egopose = next(line for line in out.splitlines() if line.startswith("| EgoPose"))
-    assert re.search(r"\| 1 \| \d+\.\d{3} / \d+\.\d \|$", egopose)  # its targets' E_root / E_mpjpe
+    # its targets' E_root / E_mpjpe and its mean residual root force (N)
+    assert re.search(r"\| 1 \| \d+\.\d{3} / \d+\.\d \| \d+ \|$", egopose)
 
 
 def test_json_output_drops_the_progress_bar_unless_asked(setup, capsys):

@@ -111,7 +111,9 @@ class EstimateConfig:
 @dataclass
 class EstimateResult:
     """Per frame: simulated qpos (T, 76), kinematic qpos (T, 76), the object's simulated pose (T, 7) and
-    which humanoid bodies touch it (T, 24) (None without an object); the fail-safe resets' frames."""
+    which humanoid bodies touch it (T, 24) (None without an object); the fail-safe resets' frames; and
+    the size of the residual root force (N) and torque (N m) the controller applied in the step that made
+    each frame (T,), 0 at the first frame (ours; None for a kinematic result: no physics)."""
 
     sim_qpos: np.ndarray
     kin_qpos: np.ndarray
@@ -122,6 +124,8 @@ class EstimateResult:
     resets: list[int] = field(default_factory=list)
     seconds: float = 0.0  # wall time of the loop
     retried: list[int] = field(default_factory=list)  # frames where a would-be reset sent the loop back (retries)
+    residual_force: np.ndarray | None = None  # (T,) N
+    residual_torque: np.ndarray | None = None  # (T,) N m
 
     @property
     def num_frames(self) -> int:
@@ -149,6 +153,8 @@ class EstimateResult:
                   "sim_qpos": self.sim_qpos, "kin_qpos": self.kin_qpos}
         if self.object_pose is not None:
             arrays.update(object_pose=self.object_pose, object_contact=self.object_contact)
+        if self.residual_force is not None:
+            arrays.update(residual_force=self.residual_force, residual_torque=self.residual_torque)
         meta = {"format": "kinpoly-estimate", "frames": self.num_frames, "resets": self.resets,
                 "retried": self.retried, "object_class": self.object_class}
         atomic_save_npz(path, **arrays, meta=np.str_(json.dumps(meta)))
@@ -213,13 +219,14 @@ class StreamingEstimator:
     :meth:`to_world` turns them back); :meth:`finish` returns the result in the input's world."""
 
     def __init__(self, init_policy: InitPolicy, step_policy: StepPolicy, controller, object_class: str | None = None,
-                 object_size=None, config: EstimateConfig = EstimateConfig()):
+                 object_size=None, config: EstimateConfig = EstimateConfig(), path=None):
         self.init_policy, self.step_policy, self.controller = init_policy.eval(), step_policy.eval(), controller
         self.config = config
         self.object_class, self.object_size = object_class, object_size
         self._object_static = np.asarray(object_static(object_class, object_size if object_class else None))
         self._static = torch.as_tensor(self._object_static[None], dtype=torch.float32)
-        self._path = _FastPath() if config.fast else _TorchPath()
+        # the per-frame calls (``path``: ours, for training, e.g. ``loop_labels``' labelling ones)
+        self._path = path or (_FastPath() if config.fast else _TorchPath())
         self._controller = self._path.controller(controller)  # what the path's control step takes
         # pi_step's numpy mirror (a StepPolicy's only: a subclass's own policy runs as it is)
         fast_step = config.fast and isinstance(self.step_policy, StepPolicy)
@@ -232,6 +239,7 @@ class StreamingEstimator:
         self.kin_qpos: list[np.ndarray] = []
         self.object_pose: list[np.ndarray] = []
         self.object_contact: list[np.ndarray] = []
+        self.residual: list[np.ndarray] = []  # (|force| N, |torque| N m) of each frame's step
         self.resets: list[int] = []
         self.retried: list[int] = []
         self._snapshots: deque = deque(maxlen=config.retry_window)
@@ -293,7 +301,8 @@ class StreamingEstimator:
                               self.object_size if has_obj else None,
                               self.to_world(self.object_pose) if has_obj else None,
                               np.array(self.object_contact) if has_obj else None, list(self.resets), self.seconds,
-                              list(self.retried))
+                              list(self.retried), np.array([r[0] for r in self.residual]),
+                              np.array([r[1] for r in self.residual]))
 
     def to_world(self, poses) -> np.ndarray:
         """Poses (..., 7) or qpos (..., 76) of the simulation's frame (e.g. ``est.sim_qpos[:n]`` while
@@ -369,7 +378,7 @@ class StreamingEstimator:
             sim.reset(q_kin, target_vel, object_states=_object_states(sim))
             self._snapshots.clear()  # a retry never goes back across a reset
             q_next = sim.qpos
-        self._record(q_next, q_kin)
+        self._record(q_next, q_kin, residual)
 
     # -- retries (ours) -----------------------------------------------------------------------------
     def _go_back(self, frame: int) -> bool:
@@ -392,7 +401,7 @@ class StreamingEstimator:
         self._snapshots.clear()
         self.sim.set_state(state)
         self._hidden = hidden
-        for frames in (self.sim_qpos, self.kin_qpos, self.object_pose, self.object_contact):
+        for frames in (self.sim_qpos, self.kin_qpos, self.object_pose, self.object_contact, self.residual):
             del frames[done:]  # (no reset among them: a reset clears the snapshots)
         return True
 
@@ -408,9 +417,13 @@ class StreamingEstimator:
         out[7:] += rng.normal(0.0, self.config.retry_noise, len(out) - 7)
         return out
 
-    def _record(self, q_sim: np.ndarray, q_kin: np.ndarray) -> None:
+    def _record(self, q_sim: np.ndarray, q_kin: np.ndarray, residual: np.ndarray | None = None) -> None:
+        """One finished frame; ``residual`` (6,): the root force/torque of the step that made it (none
+        for the start frame)."""
         self.sim_qpos.append(np.array(q_sim))
         self.kin_qpos.append(np.array(q_kin))
+        r = np.zeros(6) if residual is None else np.asarray(residual, dtype=np.float64)
+        self.residual.append((float(np.linalg.norm(r[:3])), float(np.linalg.norm(r[3:]))))
         if self.object_class:
             name = self.sim.layout.object_names[0]
             self.object_pose.append(np.concatenate([self.sim.object_positions()[0], self.sim.object_quaternions()[0]]))
@@ -498,6 +511,15 @@ def estimate_sequence_inputs(seq: EgoSequence) -> dict:
             "object_pose": seq.object_pose_input if seq.object_class else None}
 
 
+def residual_metrics(result: EstimateResult) -> dict:
+    """``residual_force_n`` / ``residual_torque_nm``: the mean size of the residual root force (N) and
+    torque (N m) over the simulated steps (frames 1..T-1); None for a kinematic result or one frame."""
+    if result.residual_force is None or len(result.residual_force) < 2:
+        return {"residual_force_n": None, "residual_torque_nm": None}
+    return {"residual_force_n": float(np.mean(result.residual_force[1:])),
+            "residual_torque_nm": float(np.mean(result.residual_torque[1:]))}
+
+
 def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     """The paper's per-sequence metrics of an estimate against the sequence's ground truth: S_inter (a
     sequence that needed a fail-safe reset, or whose simulated pelvis ever dropped below 0.3 m, counts
@@ -522,6 +544,7 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     target = MotionClip(result.kin_qpos, fps=seq.fps).joint_positions()
     targets = {"target_e_root": root_error(result.kin_qpos, seq.qpos), "target_mpjpe_mm": mpjpe_mm(target, gt_joints),
                "target_e_acc": accel_error_mm(target, gt_joints) if len(target) >= 3 else None}
+    targets.update(residual_metrics(result))
     return {"sequence": seq.name, "frames": result.num_frames, **row, **targets, "resets": len(result.resets),
             "retried": len(result.retried),
             "fps": round(result.fps, 1)}

@@ -33,10 +33,13 @@ own value, whose spread says how far one run of the row can be trusted. Kinemati
 deterministic and run once.
 
 The report (:func:`evaluate`) is ``{"methods": {name: {"s_inter", "e_root", "mpjpe_mm", "e_acc",
-"fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "retries_per_seq", "target": {"e_root",
+"fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "retries_per_seq", "residual_force_n",
+"residual_torque_nm", "target": {"e_root",
 "mpjpe_mm", "e_acc"}, "sequences", "repeats", "per_repeat": {key: [one value per repeat]}, "failures":
 {action: {cause: runs}}, "per_sequence"}}}`` (``target``: the same errors of the kinematic targets the
-controller was given, means over the runs, for a kinematic method the row's own; ``failures``: the runs
+controller was given, means over the runs, for a kinematic method the row's own; ``residual_*``: the
+mean size of the residual root force (N) and torque (N m) the controller applied per simulated frame,
+means over the runs, None for a kinematic method (ours: the paper reports neither); ``failures``: the runs
 that failed S_inter, by :func:`failure_cause`; ``per_sequence``: one row per sequence and repeat,
 ``{"sequence", "action", "repeat", "s_inter", ..., "resets", "retried", "failure"}``, ``failure`` the
 cause or None); S_inter is a fraction (0..1) in the summary and a bool per sequence, positions in mm,
@@ -227,6 +230,9 @@ def _report_row(rows: list[dict]) -> dict:
     out["per_action"] = {action: entry["s_inter"] for action, entry in sorted(s["per_action"].items())}
     out["resets_per_seq"] = float(np.mean([r["resets"] for r in rows]))
     out["retries_per_seq"] = float(np.mean([r["retried"] for r in rows]))
+    for key in ("residual_force_n", "residual_torque_nm"):  # None for a kinematic method
+        values = [r[key] for r in rows if r.get(key) is not None]
+        out[key] = float(np.mean(values)) if values else None
     target_keys = ("e_root", "mpjpe_mm", "e_acc")
     targets = summary([{key: r["target_" + key] for key in target_keys} for r in rows])
     out["target"] = {key: targets[key] for key in target_keys}
@@ -242,7 +248,8 @@ def _report_row(rows: list[dict]) -> dict:
     out["failures"] = {action: dict(c.most_common()) for action, c in sorted(failures.items())}
     out["per_sequence"] = [{"sequence": r["sequence"], "action": r["action"], "repeat": r["repeat"],
                             **{key: r[key] for key in ROW_KEYS}, "resets": r["resets"],
-                            "retried": r["retried"], "failure": r["failure"]} for r in rows]
+                            "retried": r["retried"], "residual_force_n": r.get("residual_force_n"),
+                            "failure": r["failure"]} for r in rows]
     return out
 
 
@@ -293,7 +300,8 @@ def markdown_table(report: dict) -> str:
         return "-" if value is None else f"{value:.{digits}f}"
 
     lines = ["| method | S_inter | E_root | E_mpjpe (mm) | E_acc | FS (mm) | PT (mm) | resets/seq | "
-             "S_inter per action | sequences | targets' E_root / E_mpjpe |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "S_inter per action | sequences | targets' E_root / E_mpjpe | residual force (N) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, row in report["methods"].items():
         label = METHODS.get(name, name) + (" †" if name in KINEMATIC else "")
         s_inter = "-" if row["s_inter"] is None else f"{100 * row['s_inter']:.1f}%"
@@ -306,7 +314,8 @@ def markdown_table(report: dict) -> str:
             resets += f" ({row['retries_per_seq']:.2f} retries)"
         lines.append(f"| {label} | {s_inter} | {cell(row['e_root'], 3)} | {cell(row['mpjpe_mm'], 1)} | "
                      f"{cell(row['e_acc'], 2)} | {cell(row['fs_mm'], 2)} | {cell(row['pt_mm'], 2)} | "
-                     f"{resets} | {per} | {row['sequences']} | {_targets(name, row)} |")
+                     f"{resets} | {per} | {row['sequences']} | {_targets(name, row)} | "
+                     f"{cell(row.get('residual_force_n'), 0)} |")
     failures = [(METHODS.get(name, name), row.get("failures")) for name, row in report["methods"].items()]
     failures = [(label, f) for label, f in failures if f]  # reports from before causes were recorded have none
     if failures:

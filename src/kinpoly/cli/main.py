@@ -173,8 +173,12 @@ def cmd_uhc_distill(args) -> None:
             config = replace(config, hard_fraction=args.hard_fraction)
         config = replace(config, env=replace(config.env, nthread=args.threads, tip_fraction=args.tip_fraction,
                                              tip_max_deg=args.tip_deg))
+        if args.loop_scenes:
+            config = replace(config, loop_frames=args.loop_frames, loop_scenes=args.loop_scenes,
+                             loop_kin=_shipped(args.loop_kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
+    loop = _loop_labeller(config if config is not None else _saved_distill_config(args.run))
     distiller = Distiller(clips, args.run, config, resume=args.resume, progress=_progress(args), scenes=scenes,
-                          init=args.init)
+                          init=args.init, loop=loop)
     if args.resume and args.iterations:
         distiller.config.iterations = args.iterations
     try:
@@ -185,6 +189,32 @@ def cmd_uhc_distill(args) -> None:
     _print({"run": str(args.run), "train_clips": len(clips), "test_clips": len(test),
             "scene_sequences": len(scenes), "iteration": distiller.iteration, "bc_loss": last.get("bc_loss"),
             "mean_reward": last.get("mean_reward"), "samples_per_s": last.get("samples_per_s")}, args.json)
+
+
+def _saved_distill_config(run):
+    """The distillation config saved in a run folder's checkpoint (a KinpolyError without one)."""
+    import torch
+
+    from kinpoly.uhc.distill import distill_config_from_dict
+
+    ckpt = Path(run) / "checkpoint.pt"
+    if not ckpt.is_file():
+        raise KinpolyError("no checkpoint.pt to resume from", run)
+    saved = torch.load(ckpt, weights_only=False, map_location="cpu")
+    if "distill" not in saved:
+        raise KinpolyError("not a distillation run (no 'distill' config in its checkpoint)", ckpt)
+    return distill_config_from_dict(saved["distill"])
+
+
+def _loop_labeller(config):
+    """The closed loop's labeller of a distillation config (``loop_frames`` > 0), else None."""
+    if not config.loop_frames:
+        return None
+    from kinpoly.loop_labels import LoopLabeller
+    from kinpoly.scene.sequence import load_sequences
+
+    return LoopLabeller(load_sequences(config.loop_scenes), config.loop_kin, config.expert, config.action_noise,
+                        config.seed + 7)
 
 
 def cmd_kin_train(args) -> None:
@@ -759,6 +789,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "--scene-envs more environments imitate them with their objects simulated (sit, push, "
                          "step, avoid); give it again with --resume")
     sp.add_argument("--scene-envs", type=int, default=32, help="environments in the sequences' scenes")
+    sp.add_argument("--loop-scenes", default=None,
+                    help="ours: a folder of egocentric sequences (e.g. ego/train/step) whose closed loop of "
+                         "`kinpoly estimate` (--loop-kin's policy, the student acting) the teacher labels too")
+    sp.add_argument("--loop-kin", default=None,
+                    help="the kinematic policy of that loop (default: the shipped checkpoints/kin/kin_dyna.pt)")
+    sp.add_argument("--loop-frames", type=int, default=1024, help="closed-loop frames labelled per iteration")
     sp.add_argument("--init", default=None,
                     help="start from this controller's weights (checkpoint.pt, run folder or exported .pt)")
     sp.add_argument("--lr", type=float, default=None, help="initial learning rate (default 3e-4)")

@@ -36,6 +36,10 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
   fails every push and step-up (0/10, 0/8 test sequences in ``kinpoly data validate``) that the teacher
   performs (10/10, 8/8).
 - ``init``: start from a trained controller's weights (fine-tuning), e.g. the shipped one.
+- ``loop_frames`` n > 0 (ours): each iteration also labels n frames of the closed loop of ``kinpoly
+  estimate`` (``loop_labels.LoopLabeller``: the kinematic policy ``loop_kin`` on the sequences under
+  ``loop_scenes``, the student acting with ``action_noise``): states where the target is the kinematic
+  policy's next pose from the simulated one, not a clip's next frame.
 - Labels go to a ring buffer of ``buffer_size`` samples; ``updates_per_iteration`` Adam steps on
   minibatches minimise the Huber loss (squared below 1 action unit, linear above: rare large residual
   forces do not swamp the hinge targets) of the policy mean (normalised observations; the normaliser is
@@ -167,6 +171,9 @@ class DistillConfig:
     validation_moving: float = 0.5  # the fraction of them drawn from the fastest quarter (mean root speed)
     scene_envs: int = 32  # environments in the egocentric sequences' scenes (when sequences are given)
     validation_scenes: int = 10  # training sequences (as many of each action as fit) in the check
+    loop_frames: int = 0  # closed-loop frames labelled per iteration (ours; needs a LoopLabeller)
+    loop_scenes: str | None = None  # the folder of egocentric sequences the LoopLabeller runs (a record)
+    loop_kin: str | None = None  # its kinematic-policy checkpoint (a record)
     checkpoint_minutes: float = 5.0
     seed: int = 0
     expert: ExpertConfig = field(default_factory=ExpertConfig)
@@ -217,7 +224,7 @@ class Distiller:
 
     def __init__(self, clips: list[MotionClip], run_dir: str | Path, config: DistillConfig | None = None,
                  resume: bool = False, progress: bool = True, scenes: Sequence[EgoSequence] = (),
-                 init: str | Path | None = None):
+                 init: str | Path | None = None, loop=None):
         self.run_dir = Path(run_dir)
         self.progress = progress
         ckpt = self.run_dir / "checkpoint.pt"
@@ -237,6 +244,9 @@ class Distiller:
             raise KinpolyError(f"weight_average must be in [0, 1), got {cfg.weight_average}", self.run_dir)
         if not 0.0 <= cfg.hard_fraction <= 1.0:
             raise KinpolyError(f"hard_fraction must be in [0, 1], got {cfg.hard_fraction}", self.run_dir)
+        if cfg.loop_frames > 0 and loop is None:
+            raise KinpolyError("loop_frames needs the closed loop's labeller (loop_labels.LoopLabeller)", self.run_dir)
+        self.loop = loop if cfg.loop_frames > 0 else None
         torch.manual_seed(cfg.seed)
         self.policy, self.value, self.norm = build_networks(cfg.policy)
         self.optimizer = torch.optim.Adam(self.policy.mean_net.parameters(), lr=cfg.lr)
@@ -394,6 +404,11 @@ class Distiller:
         if cfg.hard_fraction > 0:
             self.update_start_probabilities()
             stats["hard_failures"] = float(sum(f.sum() for f in self.failures))
+        if self.loop is not None:
+            loop_obs, loop_labels, loop_stats = self.loop.collect(self.policy, cfg.loop_frames)
+            obs_list.append(loop_obs)
+            act_list.append(loop_labels)
+            stats.update(loop_stats, loop_samples=len(loop_obs))
         obs_batch = np.concatenate(obs_list)
         self.buffer.add(obs_batch, np.concatenate(act_list))
         self.norm.update(torch.as_tensor(obs_batch))
@@ -432,7 +447,7 @@ class Distiller:
                     update_weight_average(self.average, self.policy, self.config.weight_average)
                 t2 = time.perf_counter()
                 self.iteration += 1
-                samples = sum(env.n for env in self.envs()) * cfg.steps_per_iteration
+                samples = sum(env.n for env in self.envs()) * cfg.steps_per_iteration + stats.get("loop_samples", 0)
                 row = {"iteration": self.iteration, "beta": beta, "bc_loss": loss, **stats, "samples": samples,
                        "lr": self.optimizer.param_groups[0]["lr"],
                        "collect_samples_per_s": samples / (t1 - t0), "samples_per_s": samples / (t2 - t0)}
