@@ -103,6 +103,28 @@ def test_the_residual_root_force_applied_each_frame_is_recorded_and_reported(pol
     assert est.residual_metrics(est.kinematic_result(seq.qpos)) == {"residual_force_n": None, "residual_torque_nm": None}
 
 
+def test_a_residual_cap_scales_the_force_and_torque_down_and_the_loop_applies_it(policies):
+    from kinpoly.estimate import cap_residual
+
+    r = np.array([300.0, 0.0, 400.0, 0.0, 30.0, 40.0])  # 500 N, 50 N m
+    np.testing.assert_allclose(cap_residual(r, 100.0), [60.0, 0.0, 80.0, 0.0, 30.0, 40.0])
+    np.testing.assert_array_equal(cap_residual(r, 1000.0), r)
+    seq = make_sequence(12, seed=4, with_object=False)
+    inputs = estimate_sequence_inputs(seq)
+    from kinpoly.uhc.train import PolicyConfig, build_networks
+
+    torch.manual_seed(2)  # an untrained controller (a small residual)
+    controller = build_networks(PolicyConfig(kind="mlp", mlp_hidden=(32, 32), value_hidden=(32, 32)))[0]
+    free = estimate(*policies, controller, **inputs, config=EstimateConfig(failsafe_m=np.inf))
+    cap = 0.5 * min(free.residual_force[1:].min(), free.residual_torque[1:].min())
+    capped = estimate(*policies, controller, **inputs, config=EstimateConfig(failsafe_m=np.inf, residual_cap=cap))
+    np.testing.assert_allclose(capped.residual_force[1:], cap)  # every step's force scaled down to the cap
+    np.testing.assert_allclose(capped.residual_torque[1:], cap)
+    assert not np.array_equal(capped.sim_qpos[2:], free.sim_qpos[2:])
+    with pytest.raises(KinpolyError, match="residual_cap"):
+        EstimateConfig(residual_cap=-1.0)
+
+
 def test_bad_inputs_are_clear_errors(policies):
     with pytest.raises(KinpolyError, match=r"\(T >= 2, 7\)"):
         estimate(*policies, ComputedTorqueExpert(), np.zeros((5, 6)))
@@ -142,6 +164,9 @@ def test_cli_estimate_on_a_sequence(policies, tmp_path, capsys):
     assert main(bad + ["--retries", "-1"]) == 2 and "retries must be >= 0" in capsys.readouterr().err
     assert not (tmp_path / "r3.npz").exists()
     assert main(args + ["--sim-heading", "-5"]) == 0 and json.loads(capsys.readouterr().out)["frames"] == 14
+    assert main(args + ["--residual-cap", "10"]) == 0 and json.loads(capsys.readouterr().out)["residual_force_n"] <= 10
+    assert main(bad + ["--residual-cap", "-1"]) == 2 and "residual_cap must be" in capsys.readouterr().err
+    assert not (tmp_path / "r3.npz").exists()
     with pytest.raises(SystemExit) as exit_info:
         main(bad + ["--sim-heading", "north"])
     assert exit_info.value.code == 2 and "expected degrees or 'none'" in capsys.readouterr().err

@@ -98,11 +98,14 @@ class EstimateConfig:
     retry_noise: float = 0.01  # rad: N(0, s) on the kinematic targets' joint angles in a retry's frames
     sim_heading: float | None = None  # ours: degrees the first camera frame heads in the simulation's frame
     start: str = DEFAULT_START  # ours: where the first pose is placed (scene.camera.place_start; "pi_init": the paper)
+    residual_cap: float | None = None  # ours: the residual root force's size capped at this (N), its torque's (N m)
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
             raise KinpolyError(f"retries must be >= 0, retry_window >= 1 and retry_noise >= 0, got "
                                f"{self.retries}, {self.retry_window} and {self.retry_noise}")
+        if self.residual_cap is not None and not (np.isfinite(self.residual_cap) and self.residual_cap >= 0):
+            raise KinpolyError(f"residual_cap must be a finite number >= 0 or None, got {self.residual_cap}")
         if self.sim_heading is not None and not np.isfinite(self.sim_heading):
             raise KinpolyError(f"sim_heading must be a finite number of degrees or None, got {self.sim_heading}")
         check_start(self.start)
@@ -367,6 +370,8 @@ class StreamingEstimator:
         sim_fk = (sim.body_positions(), sim.body_quaternions())  # MuJoCo's own, of the current state
         pd, residual = path.control(self._controller, q_sim, sim.qvel, q_kin, target_vel, sim_fk, kin_fk,
                                     sim.scene_qpos)
+        if self.config.residual_cap is not None:
+            residual = cap_residual(residual, self.config.residual_cap)
         sim.step(pd, residual)
         q_next = sim.qpos
         distance = np.linalg.norm(sim.body_positions() - kin_fk[0], axis=-1).mean()
@@ -428,6 +433,17 @@ class StreamingEstimator:
             name = self.sim.layout.object_names[0]
             self.object_pose.append(np.concatenate([self.sim.object_positions()[0], self.sim.object_quaternions()[0]]))
             self.object_contact.append(self.sim.contacts().objects[name])
+
+
+def cap_residual(residual: np.ndarray, cap: float) -> np.ndarray:
+    """The residual (6,) with its force (first 3, N) and its torque (last 3, N m) each scaled down to a
+    size of at most ``cap`` (their directions kept)."""
+    out = np.array(residual, dtype=np.float64)
+    for part in (slice(0, 3), slice(3, 6)):
+        size = np.linalg.norm(out[part])
+        if size > cap:
+            out[part] *= cap / size
+    return out
 
 
 def start_perturbed(qpos: np.ndarray, sigma: float, seed: int) -> np.ndarray:

@@ -418,7 +418,7 @@ def cmd_eval(args) -> None:
     if args.retries < 0:
         raise KinpolyError(f"--retries must be >= 0, got {args.retries}")
     runners = {m: method_runner(m, checkpoints.get(m), controller, jitter, args.retries, args.sim_heading,
-                                _start(args))
+                                _start(args), args.residual_cap)
                for m in methods}
     report = evaluate(args.data, runners, limit=args.limit, progress=_progress(args), clean=args.clean_inputs,
                       repeats=args.repeats)
@@ -615,7 +615,8 @@ def cmd_estimate(args) -> None:
     init, step, controller = _estimator(args)
     result = estimate(init, step, controller, **inputs,
                       config=EstimateConfig(regulated=not args.post, retries=args.retries,
-                                            sim_heading=args.sim_heading, start=_start(args)))
+                                            sim_heading=args.sim_heading, start=_start(args),
+                                            residual_cap=args.residual_cap))
     result.save(args.out)
     report = {"output": args.out, "frames": result.num_frames, "resets": len(result.resets),
               "retried": len(result.retried), "fps": round(result.fps, 1)}
@@ -661,6 +662,8 @@ def _add_split_args(sp) -> None:
     sp.add_argument("--test-fraction", type=float, default=0.2)
 
 
+RESIDUAL_CAP_HELP = ("ours: cap the size of the controller's residual root force at N newtons and of its torque at "
+                     "N newton-metres, to see how much of the motion the joints carry (default: no cap, the paper's)")
 RETRIES_HELP = ("ours: before a fail-safe reset, simulate the last 30 frames again with 0.01 rad of noise on "
                 "the targets, up to N times per failure (default 0: the paper's loop)")
 START_HELP = ("ours: where the simulation starts: 'camera' moves pi_init's first pose so that its head camera "
@@ -856,6 +859,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--retries", type=int, default=0, help=RETRIES_HELP)
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG", help=SIM_HEADING_HELP)
     sp.add_argument("--start", default=None, metavar="PLACEMENT", help=START_HELP)
+    sp.add_argument("--residual-cap", type=float, default=None, metavar="N", help=RESIDUAL_CAP_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -965,6 +969,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--retries", type=int, default=0, help=RETRIES_HELP)
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG", help=SIM_HEADING_HELP)
     sp.add_argument("--start", default=None, metavar="PLACEMENT", help=START_HELP)
+    sp.add_argument("--residual-cap", type=float, default=None, metavar="N", help=RESIDUAL_CAP_HELP)
 
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
                          ).add_subparsers(dest="sub", required=True)
