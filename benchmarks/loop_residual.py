@@ -1,0 +1,98 @@
+"""How much of the closed loop's motion the residual root force carries, and what the targets ask for.
+
+For each sequence of ``--data`` (a split built by ``kinpoly data synth``), the shipped loop (``kinpoly
+estimate``'s defaults; ``--kin``/``--uhc`` for others; ``--residual-cap N`` to cap the residual) runs
+once. Per action, the means over sequences of:
+
+* ``force_n`` / ``torque_nm``: the size of the residual root force and torque the controller applied per
+  frame (``EstimateResult.residual_force`` / ``residual_torque``); ``weights``: the force over the
+  humanoid's weight;
+* ``ask_mps``: how much the target asks the root's velocity to change in one frame, ``|(target_{t+1} -
+  sim_t) / dt - (sim_t - sim_{t-1}) / dt|`` (m/s): the target's root is placed from the simulated one, so
+  this is the jump the policy asks of the body each 1/30 s step;
+* ``sim_dv_mps``: the simulated root's own velocity change per frame (m/s), and ``truth_dv_mps`` the
+  ground truth's: a walker's root changes its velocity by a few cm/s per frame;
+* ``s_inter``: the share of sequences that met their interaction.
+
+Run: ``python benchmarks/loop_residual.py --data EGO/val [--kin CKPT] [--uhc CKPT] [--residual-cap N]
+[--limit N] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
+from kinpoly.evaluation import evaluation_files
+from kinpoly.kin.context import DT
+from kinpoly.kin.supervised import load_policies
+from kinpoly.scene.sequence import load_sequence
+from kinpoly.sim.simulator import HumanoidSim
+from kinpoly.uhc.evaluate import load_controller
+
+ROOT = Path(__file__).resolve().parents[1]
+KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
+UHC = ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"
+
+
+def velocity_changes(root: np.ndarray) -> np.ndarray:
+    """|v_t - v_{t-1}| (m/s) of root positions (T, 3) at 30 Hz, (T - 2,)."""
+    v = np.diff(root, axis=0) / DT
+    return np.linalg.norm(np.diff(v, axis=0), axis=1)
+
+
+def sequence_row(seq, result) -> dict:
+    sim, kin = result.sim_qpos[:, :3], result.kin_qpos[:, :3]
+    ask = (kin[2:] - sim[1:-1]) / DT - (sim[1:-1] - sim[:-2]) / DT  # kin[t + 1]: the target of the step from sim[t]
+    metrics = result_metrics(seq, result)
+    return {"action": seq.action, "force_n": metrics["residual_force_n"], "torque_nm": metrics["residual_torque_nm"],
+            "ask_mps": float(np.linalg.norm(ask, axis=1).mean()), "sim_dv_mps": float(velocity_changes(sim).mean()),
+            "truth_dv_mps": float(velocity_changes(seq.qpos[:, :3]).mean()), "s_inter": float(metrics["s_inter"])}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--kin", default=str(KIN))
+    ap.add_argument("--uhc", default=str(UHC))
+    ap.add_argument("--residual-cap", type=float, default=None)
+    ap.add_argument("--limit", type=int, default=None)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    init, step, _ = load_policies(args.kin)
+    controller = load_controller(args.uhc)
+    weight = float(np.sum(HumanoidSim().model.body_mass[1:])) * 9.81  # the humanoid alone (no objects)
+    config = EstimateConfig(residual_cap=args.residual_cap)
+    rows = []
+    for path in evaluation_files(args.data, args.limit):
+        seq = load_sequence(path)
+        rows.append(sequence_row(seq, estimate(init, step, controller, **estimate_sequence_inputs(seq), config=config)))
+    groups = defaultdict(list)
+    for row in rows:
+        groups[row["action"]].append(row)
+    groups["all"] = rows
+    keys = ("force_n", "torque_nm", "ask_mps", "sim_dv_mps", "truth_dv_mps", "s_inter")
+    table = {a: {"sequences": len(g), **{k: float(np.mean([r[k] for r in g])) for k in keys}} for a, g in groups.items()}
+    for entry in table.values():
+        entry["weights"] = entry["force_n"] / weight
+    if args.json:
+        print(json.dumps({"weight_n": weight, "per_action": table}))
+        return
+    print(f"humanoid weight {weight:.0f} N; {args.kin} + {args.uhc}, residual cap {args.residual_cap}")
+    print("| action | sequences | force N (weights) | torque N m | target asks dv m/s | sim dv m/s | truth dv m/s | S_inter |")
+    print("|---|---|---|---|---|---|---|---|")
+    for action in sorted(table, key=lambda a: (a == "all", a)):
+        e = table[action]
+        print(f"| {action} | {e['sequences']} | {e['force_n']:.0f} ({e['weights']:.2f}) | {e['torque_nm']:.0f} | "
+              f"{e['ask_mps']:.2f} | {e['sim_dv_mps']:.2f} | {e['truth_dv_mps']:.3f} | {100 * e['s_inter']:.0f}% |")
+
+
+if __name__ == "__main__":
+    main()
