@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import re
 from collections import Counter
+from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.networks import NetworkConfig
 from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
 from kinpoly.scene.sequence import save_sequence
+from kinpoly.uhc.train import PolicyConfig, TrainConfig, build_networks
 
 torch.set_num_threads(1)
 ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "residual_force_n", "residual_torque_nm", "target", "sequences", "repeats", "per_repeat",
@@ -165,6 +167,35 @@ def test_retries_reach_every_simulated_method(setup, capsys, monkeypatch):
     assert {"retried", "resets"} <= set(report["egopose"]["per_sequence"][0])
     assert main(_args(setup, "sl_post") + ["--retries", "-1"]) == 2
     assert "--retries must be >= 0" in capsys.readouterr().err
+
+
+def test_a_controller_per_object_class_simulates_its_scenes(setup, capsys, monkeypatch):
+    import kinpoly.evaluation as evaluation
+    from kinpoly.estimate import controller_for
+
+    assert controller_for("one", "chair") == "one"
+    pick = {None: "default", "chair": "seated"}
+    assert [controller_for(pick, c) for c in ("chair", None, "step_box")] == ["seated", "default", "default"]
+    seen = []
+
+    def spy(real):
+        def run(init, step, controller, *args, **kw):
+            seen.append((kw["object_class"], controller))
+            return real(init, step, controller, *args, **kw)
+        return run
+
+    monkeypatch.setattr(evaluation, "estimate", spy(evaluation.estimate))
+    tiny = setup / "tiny_uhc.pt"
+    torch.manual_seed(0)
+    torch.save({"config": asdict(TrainConfig(policy=PolicyConfig(kind="mlp", mlp_hidden=(8,), value_hidden=(8,)))),
+                "policy": build_networks(PolicyConfig(kind="mlp", mlp_hidden=(8,), value_hidden=(8,)))[0].state_dict()},
+               tiny)
+    assert main(_args(setup, "sl_post") + ["--json", "--uhc-for", f"chair={tiny}"]) == 0
+    kinds = {cls: type(c).__name__ for cls, c in seen}
+    assert kinds == {"chair": "GaussianPolicy", None: "ComputedTorqueExpert"}  # the sit's chair, the walk's default
+    capsys.readouterr()
+    assert main(_args(setup, "sl_post") + ["--uhc-for", "table=x.pt"]) == 2
+    assert "--uhc-for takes CLASS=CKPT" in capsys.readouterr().err
 
 
 def test_start_perturbed_moves_the_root_position_and_joints_only():

@@ -58,8 +58,8 @@ import numpy as np
 
 from kinpoly.baselines import load_baseline, run_baseline
 from kinpoly.errors import KinpolyError
-from kinpoly.estimate import (EstimateConfig, EstimateResult, estimate, estimate_sequence_inputs, kinematic_result,
-                              result_metrics)
+from kinpoly.estimate import (EstimateConfig, EstimateResult, controller_for, estimate, estimate_sequence_inputs,
+                              kinematic_result, result_metrics)
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.supervised import estimate_sequence, load_policies
 from kinpoly.motion.clip import MotionClip
@@ -100,7 +100,8 @@ def method_runner(method: str, checkpoint: str | Path | None, controller=None,
     """One method as ``(sequence, repeat) -> EstimateResult``, its weights loaded now (a missing or wrong
     file is an error naming it). ``checkpoint``: a kinematic-policy checkpoint for ``kin_poly``,
     ``dyna_no_rl``, ``sl_post`` and ``kin_sl``, a baseline file for ``posereg``/``egopose``; ``controller``:
-    the loaded controller (``uhc.evaluate.load_controller``) for the methods that simulate; repeat r > 0
+    the loaded controller (``uhc.evaluate.load_controller``) for the methods that simulate, or a dict of
+    object class -> controller (``estimate.controller_for``: ours, one per kind of scene); repeat r > 0
     starts the simulation perturbed by ``start_jitter`` with seed r (kinematic methods ignore it);
     ``retries``, ``sim_heading``, ``start`` and ``residual_cap``: the simulated methods' ``EstimateConfig``
     fields of those names (ours; 0, None, "pi_init" and None are the paper's loop; ``kin_sl`` never simulates and keeps pi_init's
@@ -116,14 +117,16 @@ def method_runner(method: str, checkpoint: str | Path | None, controller=None,
         if cfg.method != method:
             raise KinpolyError(f"a {cfg.method} checkpoint was given for {method}", checkpoint)
         config = EstimateConfig(retries=retries, sim_heading=sim_heading, start=start, residual_cap=residual_cap)
-        return lambda seq, repeat=0: run_baseline(model, cfg, controller, **estimate_sequence_inputs(seq),
+        return lambda seq, repeat=0: run_baseline(model, cfg, controller_for(controller, seq.object_class),
+                                                  **estimate_sequence_inputs(seq),
                                                   config=_repeat_config(config, start_jitter, repeat))
     init, step, _ = load_policies(checkpoint)
     if method == "kin_sl":
         return lambda seq, repeat=0: _kinematic(init, step, seq)
     config = EstimateConfig(regulated=method != "sl_post", retries=retries, sim_heading=sim_heading, start=start,
                             residual_cap=residual_cap)
-    return lambda seq, repeat=0: estimate(init, step, controller, **estimate_sequence_inputs(seq),
+    return lambda seq, repeat=0: estimate(init, step, controller_for(controller, seq.object_class),
+                                          **estimate_sequence_inputs(seq),
                                           config=_repeat_config(config, start_jitter, repeat))
 
 

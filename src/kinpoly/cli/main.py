@@ -400,7 +400,6 @@ def cmd_eval(args) -> None:
     import torch
 
     from kinpoly.evaluation import KINEMATIC, START_JITTER, evaluate, markdown_table, method_runner
-    from kinpoly.uhc.evaluate import load_controller
 
     torch.set_num_threads(1)  # the loops run one frame at a time, where one core is fastest
     methods = [m for m in args.methods.split(",") if m]
@@ -409,9 +408,7 @@ def cmd_eval(args) -> None:
                    "kin_sl": sl, "sl_post": sl,
                    "posereg": args.posereg or str(SHIPPED_BASELINES / "posereg.pt"),
                    "egopose": args.egopose or str(SHIPPED_BASELINES / "egopose.pt")}
-    controller = None
-    if any(m not in KINEMATIC for m in methods):
-        controller = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
+    controller = _controllers(args) if any(m not in KINEMATIC for m in methods) else None
     jitter = START_JITTER if args.start_jitter is None else args.start_jitter
     if not (np.isfinite(jitter) and jitter >= 0):
         raise KinpolyError(f"--start-jitter must be a finite number >= 0, got {jitter}")
@@ -570,17 +567,46 @@ def _shipped(path: str | None, shipped: Path, what: str, train_hint: str) -> str
     return str(shipped)
 
 
-def _estimator(args):
-    """pi_init, pi_step and the controller of ``--kin``/``--uhc`` (default: the shipped ones), on one
-    torch thread: the loop runs one frame at a time, where one core is fastest (and what the FPS claims)."""
+#: ours: the shipped controllers of particular scenes (object class -> file), used where --uhc is not given
+SHIPPED_UHC_FOR: dict[str, Path] = {}
+
+
+def _controllers(args):
+    """The controller of ``--uhc`` (default: the shipped one), or, with ``--uhc-for CLASS=CKPT`` entries
+    (and, without ``--uhc``, the shipped :data:`SHIPPED_UHC_FOR`), a dict of object class -> controller
+    whose ``None`` entry simulates every other scene (``estimate.controller_for``); ``--uhc-for none``
+    drops the shipped entries."""
+    from kinpoly.scene.objects import OBJECT_CLASSES
+    from kinpoly.uhc.evaluate import load_controller
+
+    default = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
+    entries = {} if args.uhc else {c: str(p) for c, p in SHIPPED_UHC_FOR.items() if p.is_file()}
+    for item in args.uhc_for or []:
+        if item == "none":
+            entries = {}
+            continue
+        cls, sep, path = item.partition("=")
+        if not sep or cls not in OBJECT_CLASSES or not path:
+            raise KinpolyError(f"--uhc-for takes CLASS=CKPT with CLASS one of {', '.join(OBJECT_CLASSES)}, or "
+                               f"'none'; got {item!r}")
+        entries[cls] = path
+    if not entries:
+        return default
+    return {None: default, **{cls: load_controller(path) for cls, path in entries.items()}}
+
+
+def _estimator(args, object_class: str | None = None):
+    """pi_init, pi_step and the controller of ``--kin``/``--uhc``/``--uhc-for`` (default: the shipped
+    ones) for a scene with ``object_class``, on one torch thread: the loop runs one frame at a time, where
+    one core is fastest (and what the FPS claims)."""
     import torch
 
+    from kinpoly.estimate import controller_for
     from kinpoly.kin.supervised import load_policies
-    from kinpoly.uhc.evaluate import load_controller
 
     torch.set_num_threads(1)
     init, step, _ = load_policies(_shipped(args.kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
-    return init, step, load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
+    return init, step, controller_for(_controllers(args), object_class)
 
 
 def _render_estimate(clips: list, result, out, args) -> None:
@@ -612,7 +638,7 @@ def cmd_estimate(args) -> None:
         if args.object:
             obj = _parse_object(args.object)
             inputs.update(object_class=args.object.partition(":")[0], object_pose=np.r_[obj.pos, obj.quat])
-    init, step, controller = _estimator(args)
+    init, step, controller = _estimator(args, inputs.get("object_class"))
     result = estimate(init, step, controller, **inputs,
                       config=EstimateConfig(regulated=not args.post, retries=args.retries,
                                             sim_heading=args.sim_heading, start=_start(args),
@@ -643,7 +669,7 @@ def cmd_demo(args) -> None:
     from kinpoly.scene.sequence import load_sequence
 
     seq = load_sequence(args.sequence or DEMO_SEQUENCE)
-    init, step, controller = _estimator(args)
+    init, step, controller = _estimator(args, seq.object_class)
     result = estimate(init, step, controller, **estimate_sequence_inputs(seq))
     out = Path(args.out)
     result.save(out / "demo_estimate.npz")
@@ -662,6 +688,9 @@ def _add_split_args(sp) -> None:
     sp.add_argument("--test-fraction", type=float, default=0.2)
 
 
+UHC_FOR_HELP = ("ours, repeatable: simulate the scenes with that object class (chair, push_box, step_box, "
+                "obstacle) with this controller, --uhc the others; 'none' drops the shipped per-scene controllers "
+                "(default: the shipped ones, where --uhc is not given)")
 RESIDUAL_CAP_HELP = ("ours: cap the size of the controller's residual root force at N newtons and of its torque at "
                      "N newton-metres, to see how much of the motion the joints carry (default: no cap, the paper's)")
 RETRIES_HELP = ("ours: before a fail-safe reset, simulate the last 30 frames again with 0.01 rad of noise on "
@@ -854,6 +883,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", required=True, help="result .npz (AMASS-style + kinematic motion, object, resets)")
     sp.add_argument("--kin", help="kinematic policy checkpoint (default: the shipped checkpoints/kin/kin_dyna.pt)")
     sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_scene.pt)")
+    sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help=UHC_FOR_HELP)
     sp.add_argument("--post", action="store_true", help="the kinematic policy reads its own poses, the controller "
                     "only follows (the paper's 'SL + controller as post-processing' ablation)")
     sp.add_argument("--retries", type=int, default=0, help=RETRIES_HELP)
@@ -957,6 +987,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--posereg", help="posereg weights (default: the shipped checkpoints/baselines/posereg.pt)")
     sp.add_argument("--egopose", help="egopose weights (default: the shipped checkpoints/baselines/egopose.pt)")
     sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_scene.pt)")
+    sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help=UHC_FOR_HELP)
     sp.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most N run")
     sp.add_argument("--repeats", type=int, default=1,
                     help="runs of each simulated method per sequence, the later ones from a perturbed start; "
@@ -1014,6 +1045,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--sequence", help="another egocentric sequence instead of the built-in one")
     sp.add_argument("--kin", help="kinematic policy checkpoint (default: the shipped one)")
     sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped one)")
+    sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help=UHC_FOR_HELP)
     sp.add_argument("--out", default="out", help="output folder")
     sp.add_argument("--width", type=int, default=640)
     sp.add_argument("--height", type=int, default=480)
