@@ -298,3 +298,13 @@ def test_failure_causes_follow_the_interaction_rules():
     avoid = replace(seq, action="avoid", meta={**seq.meta, "end_pos": list(seq.qpos[-1, :3] + [0.7, 0.0, 0.0])})
     assert failure_cause(avoid, _failed(avoid, touching=[("L_Hand", [3])])) == {"cause": "hit the obstacle"}
     assert failure_cause(avoid, _failed(avoid)) == {"cause": "far from the end", "end_error_m": pytest.approx(0.7)}
+
+
+def test_the_shipped_per_scene_controllers_are_there_and_load():
+    from kinpoly.cli.main import SHIPPED_UHC_FOR
+    from kinpoly.scene.objects import OBJECT_CLASSES
+    from kinpoly.uhc.evaluate import load_controller
+
+    for cls, path in SHIPPED_UHC_FOR.items():
+        assert cls in OBJECT_CLASSES and path.is_file(), (cls, path)
+        assert type(load_controller(str(path))).__name__ == "GaussianPolicy"

@@ -568,7 +568,7 @@ def _shipped(path: str | None, shipped: Path, what: str, train_hint: str) -> str
 
 
 #: ours: the shipped controllers of particular scenes (object class -> file), used where --uhc is not given
-SHIPPED_UHC_FOR: dict[str, Path] = {}
+SHIPPED_UHC_FOR: dict[str, Path] = {"step_box": SHIPPED_UHC.with_name("uhc_step.pt")}
 
 
 def _controllers(args):
@@ -580,7 +580,7 @@ def _controllers(args):
     from kinpoly.uhc.evaluate import load_controller
 
     default = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
-    entries = {} if args.uhc else {c: str(p) for c, p in SHIPPED_UHC_FOR.items() if p.is_file()}
+    entries = {} if args.uhc else {c: str(p) for c, p in SHIPPED_UHC_FOR.items()}
     for item in args.uhc_for or []:
         if item == "none":
             entries = {}
