@@ -1,8 +1,8 @@
 """How much of the closed loop's motion the residual root force carries, and what the targets ask for.
 
-For each sequence of ``--data`` (a split built by ``kinpoly data synth``), the shipped loop (``kinpoly
-estimate``'s defaults; ``--kin``/``--uhc`` for others; ``--residual-cap N`` to cap the residual) runs
-once. Per action, the means over sequences of:
+For each sequence of ``--data`` (a split built by ``kinpoly data synth``), the shipped loop with one
+controller for every scene (``kinpoly estimate --uhc-for none``'s defaults: ``kin_dyna.pt`` and
+``uhc_scene.pt``; ``--kin``/``--uhc`` for others; ``--residual-cap N`` to cap the residual) runs once. Per action, the means over sequences of:
 
 * ``force_n`` / ``torque_nm``: the size of the residual root force and torque the controller applied per
   frame (``EstimateResult.residual_force`` / ``residual_torque``); ``weights``: the force over the
