@@ -33,7 +33,7 @@ from kinpoly.evaluation import evaluation_files
 from kinpoly.kin.context import DT
 from kinpoly.kin.supervised import load_policies
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.sim.simulator import HumanoidSim
+from kinpoly.sim.simulator import humanoid_weight_n
 from kinpoly.uhc.evaluate import load_controller
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,7 +68,7 @@ def main() -> None:
     torch.set_num_threads(1)
     init, step, _ = load_policies(args.kin)
     controller = load_controller(args.uhc)
-    weight = float(np.sum(HumanoidSim().model.body_mass[1:])) * 9.81  # the humanoid alone (no objects)
+    weight = humanoid_weight_n()
     config = EstimateConfig(residual_cap=args.residual_cap)
     rows = []
     for path in evaluation_files(args.data, args.limit):

@@ -23,6 +23,7 @@ from kinpoly.kin.networks import build_policies
 from kinpoly.kin.supervised import load_policies
 from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.sequence import save_sequence
+from kinpoly.sim.simulator import humanoid_weight_n
 from kinpoly.uhc.expert import ComputedTorqueExpert
 
 torch.set_num_threads(1)
@@ -50,8 +51,8 @@ def test_every_reward_term_is_one_at_the_truth_and_drops_when_its_quantity_is_of
     seq = make_sequence(10, seed=2, with_object=False)
     q, v, fk, cam = _reward_inputs(seq, np.arange(2, 6))
     total, terms = dyna_reward(q, v, fk, cam, q, v, fk, q, fk)
-    assert tuple(terms) == REWARD_TERMS == ("hp", "hq", "jv_gt", "jr_gt", "jr_dyna", "jp_dyna", "jp_gt")
-    torch.testing.assert_close(total, torch.ones(4, dtype=total.dtype))  # the paper's weights; jp_gt's is 0
+    assert tuple(terms) == REWARD_TERMS == ("hp", "hq", "jv_gt", "jr_gt", "jr_dyna", "jp_dyna", "jp_gt", "res")
+    torch.testing.assert_close(total, torch.ones(4, dtype=total.dtype))  # the paper's weights; jp_gt's, res's are 0
     for value in terms.values():
         torch.testing.assert_close(value, torch.ones(4, dtype=value.dtype))
 
@@ -80,6 +81,18 @@ def test_every_reward_term_is_one_at_the_truth_and_drops_when_its_quantity_is_of
     faster = v + 1.0
     _, t = dyna_reward(q, v, fk, cam, q, faster, fk, q, fk)
     assert t["jv_gt"].numpy() == pytest.approx(np.exp(-0.005 * 75))
+
+    # the residual root force: none costs nothing; the body's weight, or a torque of weight x 1 m, exp(-2)
+    w = humanoid_weight_n()
+    assert 600 < w < 900  # a person of 60-90 kg
+    residual = torch.zeros(4, 6, dtype=q.dtype)
+    residual[1, 2] = w
+    residual[2, 4] = -w
+    residual[3, :3] = w / np.sqrt(3.0) / 2  # half the weight, along a diagonal
+    weights = DynaRewardWeights(res=0.3)
+    total, t = dyna_reward(q, v, fk, cam, q, v, fk, q, fk, weights, residual=residual)
+    np.testing.assert_allclose(t["res"].numpy(), [1.0, np.exp(-2), np.exp(-2), np.exp(-0.5)], rtol=1e-9)
+    torch.testing.assert_close(total, 1.0 + 0.3 * t["res"])  # the paper's terms (all 1) plus res's share
 
 
 def test_environments_start_in_the_ground_truth_and_end_episodes_on_drift():

@@ -82,7 +82,7 @@ from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
 from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_from_bodies, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
-from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim
+from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim, humanoid_weight_n
 from kinpoly.training import TrainingLoop, float_state, open_run, update_weight_average
 from kinpoly.uhc.env import reference_fk
 from kinpoly.uhc.evaluate import control, load_controller, policy_control
@@ -97,7 +97,7 @@ NUM_BODIES = 24
 
 @dataclass
 class DynaRewardWeights:
-    """The paper's weights (they sum to 1) and ``jp_gt`` (ours, 0 by default)."""
+    """The paper's weights (they sum to 1), ``jp_gt`` and ``res`` (ours, 0 by default)."""
 
     hp: float = 0.15  # camera position vs the input camera
     hq: float = 0.15  # camera orientation
@@ -106,11 +106,13 @@ class DynaRewardWeights:
     jr_dyna: float = 0.2  # body rotations vs the kinematic target's (dynamics self-supervision)
     jp_dyna: float = 0.2  # joint positions vs the kinematic target's
     jp_gt: float = 0.0  # ours: world joint positions vs the ground truth's (feet on the box, pelvis on the seat)
+    res: float = 0.0  # ours: the controller's residual root force and torque (small: the joints carry the motion)
 
 
 @dataclass
 class DynaRewardScales:
-    """The paper's exponent scales (``jp_gt``: as ``jp_dyna``)."""
+    """The paper's exponent scales (``jp_gt``: as ``jp_dyna``; ``res``: a residual force of the body's
+    weight, or a torque of weight x 1 m, gives exp(-2))."""
 
     hp: float = 45.0
     hq: float = 45.0
@@ -119,6 +121,7 @@ class DynaRewardScales:
     jr_dyna: float = 50.0
     jp_dyna: float = 50.0
     jp_gt: float = 50.0
+    res: float = 2.0
 
 
 REWARD_TERMS = tuple(f.name for f in fields(DynaRewardWeights))
@@ -128,11 +131,14 @@ assert REWARD_TERMS == tuple(f.name for f in fields(DynaRewardScales))
 def dyna_reward(sim_qpos: torch.Tensor, sim_qvel: torch.Tensor, sim_fk, camera_input: torch.Tensor,
                 gt_qpos: torch.Tensor, gt_qvel: torch.Tensor, gt_fk, kin_qpos: torch.Tensor, kin_fk,
                 weights: DynaRewardWeights = DynaRewardWeights(),
-                scales: DynaRewardScales = DynaRewardScales()) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+                scales: DynaRewardScales = DynaRewardScales(),
+                residual: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Eq. ``ft_reward`` for N environments after a step: the simulated state ``sim_qpos`` (N, 76),
     ``sim_qvel`` (N, 75) with its FK ``sim_fk`` (positions (N, 24, 3), quaternions (N, 24, 4)); the input
     camera of that frame (N, 7); the ground truth's pose, velocity and FK; the kinematic target
-    ``kin_qpos`` (N, 76) and its FK. Returns ``(total (N,), {term: r_term (N,) in (0, 1]})``."""
+    ``kin_qpos`` (N, 76) and its FK; the residual root force and torque the controller applied in the
+    step, ``residual`` (N, 6) in N and N m (None: the ``res`` term is 1). Returns
+    ``(total (N,), {term: r_term (N,) in (0, 1]})``."""
     cam = head_camera_from_bodies(sim_fk[0], sim_fk[1]).to(sim_qpos.dtype)
     camera_input = camera_input.to(sim_qpos.dtype)
     zeros = torch.zeros(sim_qpos.shape[0], 6, dtype=sim_qpos.dtype)
@@ -146,9 +152,20 @@ def dyna_reward(sim_qpos: torch.Tensor, sim_qvel: torch.Tensor, sim_fk, camera_i
         "jr_dyna": joint_rotation_error(kin) / NUM_BODIES,
         "jp_dyna": joint_position_error(kin) / NUM_BODIES,
         "jp_gt": joint_position_error(gt) / NUM_BODIES,
+        "res": residual_error(residual, sim_qpos.shape[0], sim_qpos.dtype),
     }
     terms = {k: torch.exp(-getattr(scales, k) * e) for k, e in errors.items()}
     return sum(getattr(weights, k) * r for k, r in terms.items()), terms
+
+
+def residual_error(residual: torch.Tensor | None, n: int, dtype) -> torch.Tensor:
+    """(N,) the squared size of the residual force over the humanoid's weight plus that of the torque over
+    weight x 1 m, from ``residual`` (N, 6) in N and N m; zeros when it is None."""
+    if residual is None:
+        return torch.zeros(n, dtype=dtype)
+    w = humanoid_weight_n()
+    residual = torch.as_tensor(residual, dtype=dtype)
+    return (residual[:, :3].square().sum(-1) + residual[:, 3:].square().sum(-1)) / w ** 2
 
 
 @dataclass
@@ -361,7 +378,7 @@ class DynaEnvs:
         gt_fk = (torch.stack([tr.fk[0][t] for tr, t in zip(trs, nxt)]), torch.stack([tr.fk[1][t] for tr, t in zip(trs, nxt)]))
         cam = torch.as_tensor(np.array([tr.camera[t] for tr, t in zip(trs, nxt)]))
         reward, terms = dyna_reward(q_next, v_next, sim_fk, cam, gt_q, gt_v, gt_fk, q_kin, kin_fk,
-                                    cfg.reward_weights, cfg.reward_scales)
+                                    cfg.reward_weights, cfg.reward_scales, np.asarray(residual))
         d_gt = torch.linalg.norm(sim_fk[0] - gt_fk[0], dim=-1).mean(-1).numpy()
         d_kin = torch.linalg.norm(sim_fk[0] - kin_fk[0], dim=-1).mean(-1).numpy()
         diverged = np.array([s.diverged for s in self.sims])

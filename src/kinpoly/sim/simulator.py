@@ -22,6 +22,7 @@ State vectors are MuJoCo's ``mjSTATE_FULLPHYSICS`` (time, qpos, qvel, act, histo
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
@@ -310,6 +311,14 @@ def fall_mask(qpos: np.ndarray, qvel: np.ndarray, diverged: np.ndarray, referenc
             raise KinpolyError("reference pose is not finite")
         out[ok] = joint_deviation(qpos[ok], ref[ok]) > threshold
     return out
+
+
+@functools.cache
+def humanoid_weight_n() -> float:
+    """The humanoid's weight in newtons (its bodies' masses times g, no scene objects): the scale of the
+    residual root force."""
+    model = build_sim_model((), None)[0]
+    return float(np.sum(model.body_mass[1:]) * -model.opt.gravity[2])
 
 
 # ---------------------------------------------------------------------------
