@@ -96,6 +96,17 @@ def test_validate_runs_each_sequence_through_the_controller_and_marks_it(tmp_pat
     assert rows["loco"]["success"] == rows["loco"]["tracked"]
     marked = load_sequence(tmp_path / "seqs" / "push.npz")
     assert marked.meta["physics"]["success"] is False and marked.meta["synthetic"] is True
+    assert {r["checkpoint"] for r in out["rows"]} == {str(tmp_path / "run")}
+
+    # a controller per kind of scene (--uhc-for): the push-box scene with the teacher, the other as before
+    assert main(["data", "validate", str(tmp_path / "seqs"), "--checkpoint", str(tmp_path / "run"),
+                 "--uhc-for", "push_box=expert", "--json"]) == 0
+    routed = {r["action"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
+    assert routed["push"]["checkpoint"] == "expert" and routed["loco"]["checkpoint"] == str(tmp_path / "run")
+    assert routed["loco"]["mpjpe_mm"] == rows["loco"]["mpjpe_mm"]
+    assert load_sequence(tmp_path / "seqs" / "push.npz").meta["physics"]["checkpoint"] == "expert"
+    assert main(["data", "validate", str(tmp_path / "seqs"), "--uhc-for", "table=x.pt"]) == 2
+    assert "--uhc-for takes CLASS=CKPT" in capsys.readouterr().err
 
 
 def test_render_a_sequence_with_its_moving_object(tmp_path, capsys):

@@ -482,7 +482,8 @@ def cmd_data_validate(args) -> None:
                            "`kinpoly uhc train`); without a controller the physics check cannot run")
     from kinpoly.uhc.validate import validate_dataset
 
-    result = validate_dataset(args.dir, checkpoint, progress=_progress(args))
+    result = validate_dataset(args.dir, checkpoint, progress=_progress(args),
+                              checkpoint_for=_uhc_for_paths(args, bool(args.checkpoint)))
     if args.json:
         print(json.dumps(result))
         return
@@ -571,16 +572,13 @@ def _shipped(path: str | None, shipped: Path, what: str, train_hint: str) -> str
 SHIPPED_UHC_FOR: dict[str, Path] = {"step_box": SHIPPED_UHC.with_name("uhc_step.pt")}
 
 
-def _controllers(args):
-    """The controller of ``--uhc`` (default: the shipped one), or, with ``--uhc-for CLASS=CKPT`` entries
-    (and, without ``--uhc``, the shipped :data:`SHIPPED_UHC_FOR`), a dict of object class -> controller
-    whose ``None`` entry simulates every other scene (``estimate.controller_for``); ``--uhc-for none``
-    drops the shipped entries."""
+def _uhc_for_paths(args, default_given: bool) -> dict[str, str]:
+    """Object class -> controller file of the ``--uhc-for CLASS=CKPT`` entries, starting from the shipped
+    :data:`SHIPPED_UHC_FOR` unless the default controller was given (``default_given``); ``--uhc-for
+    none`` drops the entries before it."""
     from kinpoly.scene.objects import OBJECT_CLASSES
-    from kinpoly.uhc.evaluate import load_controller
 
-    default = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
-    entries = {} if args.uhc else {c: str(p) for c, p in SHIPPED_UHC_FOR.items()}
+    entries = {} if default_given else {c: str(p) for c, p in SHIPPED_UHC_FOR.items()}
     for item in args.uhc_for or []:
         if item == "none":
             entries = {}
@@ -590,6 +588,18 @@ def _controllers(args):
             raise KinpolyError(f"--uhc-for takes CLASS=CKPT with CLASS one of {', '.join(OBJECT_CLASSES)}, or "
                                f"'none'; got {item!r}")
         entries[cls] = path
+    return entries
+
+
+def _controllers(args):
+    """The controller of ``--uhc`` (default: the shipped one), or, with ``--uhc-for CLASS=CKPT`` entries
+    (and, without ``--uhc``, the shipped :data:`SHIPPED_UHC_FOR`), a dict of object class -> controller
+    whose ``None`` entry simulates every other scene (``estimate.controller_for``); ``--uhc-for none``
+    drops the shipped entries."""
+    from kinpoly.uhc.evaluate import load_controller
+
+    default = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
+    entries = _uhc_for_paths(args, bool(args.uhc))
     if not entries:
         return default
     return {None: default, **{cls: load_controller(path) for cls, path in entries.items()}}
@@ -689,8 +699,9 @@ def _add_split_args(sp) -> None:
 
 
 UHC_FOR_HELP = ("ours, repeatable: simulate the scenes with that object class (chair, push_box, step_box, "
-                "obstacle) with this controller, --uhc the others; 'none' drops the shipped per-scene controllers "
-                "(default: the shipped ones, where --uhc is not given)")
+                "obstacle) with this controller, the others with the default one (--uhc; data validate: "
+                "--checkpoint); 'none' drops the shipped per-scene controllers (default: the shipped ones, where "
+                "no default controller is given)")
 RESIDUAL_CAP_HELP = ("ours: cap the size of the controller's residual root force at N newtons and of its torque at "
                      "N newton-metres, to see how much of the motion the joints carry (default: no cap, the paper's)")
 RETRIES_HELP = ("ours: before a fail-safe reset, simulate the last 30 frames again with 0.01 rad of noise on "
@@ -1028,7 +1039,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add(dat, "validate", cmd_data_validate, "run each sequence through the controller (S_inter)")
     sp.add_argument("dir", help="folder of sequences")
     sp.add_argument("--checkpoint", help="controller checkpoint.pt or its run folder, or 'expert' (the "
-                    "model-based teacher) (default: the shipped checkpoints/uhc/uhc_scene.pt)")
+                    "model-based teacher) (default: the shipped checkpoints/uhc/uhc_scene.pt, and the shipped "
+                    "per-scene controllers)")
+    sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help=UHC_FOR_HELP)
 
     sp = add(sub, "render", cmd_render, "render one or two motions (or egocentric sequences, with their "
              "object) side by side to an MP4")

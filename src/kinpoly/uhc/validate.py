@@ -12,6 +12,7 @@ records the outcome.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 
@@ -58,11 +59,14 @@ def validate_sequence(policy, seq: EgoSequence) -> dict:
             "object_displacement_m": round(displacement, 4)}
 
 
-def validate_dataset(folder: str | Path, checkpoint: str | Path, progress: bool = False) -> dict:
+def validate_dataset(folder: str | Path, checkpoint: str | Path, progress: bool = False,
+                     checkpoint_for: Mapping[str, str | Path] | None = None) -> dict:
     """Validate every sequence under ``folder`` (with a controller checkpoint, or ``"expert"``: the
-    model-based teacher) and record the outcome in each file's
+    model-based teacher; ``checkpoint_for``: object class -> the checkpoint of that class's scenes, as
+    ``estimate --uhc-for``) and record the outcome and the checkpoint used in each file's
     ``meta["physics"]`` (rewritten atomically). Returns per-sequence rows and per-action success rates."""
-    policy = load_controller(checkpoint)
+    paths = {None: checkpoint, **(checkpoint_for or {})}
+    policies = {cls: load_controller(path) for cls, path in paths.items()}
     files = sequence_files(folder)
     rows = []
     iterator = files
@@ -72,10 +76,11 @@ def validate_dataset(folder: str | Path, checkpoint: str | Path, progress: bool 
         iterator = tqdm(files, desc="validate", unit="seq")
     for path in iterator:
         seq = load_sequence(path)
-        outcome = validate_sequence(policy, seq)
-        seq.meta["physics"] = {**outcome, "checkpoint": str(checkpoint)}
+        cls = seq.object_class if seq.object_class in paths else None
+        outcome = validate_sequence(policies[cls], seq)
+        seq.meta["physics"] = {**outcome, "checkpoint": str(paths[cls])}
         save_sequence(seq, path)
-        rows.append({"file": str(path), "action": seq.action, **outcome})
+        rows.append({"file": str(path), "action": seq.action, **outcome, "checkpoint": str(paths[cls])})
     per_action = {}
     for action in sorted({r["action"] for r in rows}):
         ok = [r["success"] for r in rows if r["action"] == action]
