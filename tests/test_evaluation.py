@@ -171,7 +171,7 @@ def test_retries_reach_every_simulated_method(setup, capsys, monkeypatch):
 
 def test_a_controller_per_object_class_simulates_its_scenes(setup, capsys, monkeypatch):
     import kinpoly.evaluation as evaluation
-    from kinpoly.estimate import controller_for
+    from kinpoly.uhc.evaluate import controller_for
 
     assert controller_for("one", "chair") == "one"
     pick = {None: "default", "chair": "seated"}

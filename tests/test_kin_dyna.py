@@ -121,6 +121,41 @@ def test_environments_start_in_the_ground_truth_and_end_episodes_on_drift():
     assert len(finished) == 3 and all(e["failed"] for e in finished) and envs.length.tolist() == [0, 0, 0]
 
 
+def test_a_controller_per_kind_of_scene_drives_each_environment_and_the_residual_is_rewarded():
+    from kinpoly.kin.context import DT
+    from kinpoly.motion.clip import forward_differences
+    from kinpoly.uhc.evaluate import control, policy_control
+    from kinpoly.uhc.train import PolicyConfig, build_networks
+
+    seqs = _sequences()  # a sit-down (chair) and a walk
+    _, step = build_policies(TINY)
+    learned = build_networks(PolicyConfig(kind="mlp", mlp_hidden=(16,), value_hidden=(16,)))[0]
+    expert = ComputedTorqueExpert()
+    envs = DynaEnvs([_Track(s) for s in seqs], step, {None: learned, "chair": expert},
+                    _config(num_envs=6, reward_weights=DynaRewardWeights(res=0.3)), np.random.default_rng(1))
+    chair = np.array([envs.tracks[k].seq.object_class == "chair" for k in envs.track])
+    assert chair.any() and not chair.all()
+    assert all((envs.experts[i] is not None) == chair[i] for i in range(6))  # the teacher plans with the chair
+    q, v = envs.qpos(), np.array([s.qvel for s in envs.sims])
+    q_kin = q.copy()
+    q_kin[:, 7:] += 0.05  # targets off the current pose
+    kin_fk, sim_fk = forward_kinematics(torch.as_tensor(q_kin)), envs._sim_fk()
+    pd, residual = envs._control(q, v, q_kin, sim_fk, kin_fk)
+    alone_pd, alone_res = policy_control(learned, q, v, q_kin, sim_fk, kin_fk)
+    np.testing.assert_allclose(pd[~chair], alone_pd[~chair], atol=1e-6)
+    np.testing.assert_allclose(residual[~chair], alone_res[~chair], atol=1e-4)
+    for i in np.flatnonzero(chair):
+        vel = forward_differences(np.stack([envs.kin_prev[i], q_kin[i]]), DT)[0]
+        want = control(envs.experts[i], q[i], v[i], q_kin[i], vel, scene_qpos=envs.sims[i].scene_qpos)
+        np.testing.assert_allclose(pd[i], want[0], atol=1e-9)
+        np.testing.assert_allclose(residual[i], want[1], atol=1e-9)
+    # a step: the reward's res term is the residual each environment's controller applied
+    mean, h = step.mean(envs.contexts(), envs.hidden)
+    out = envs.step(mean.detach(), h.detach())
+    assert (out["terms"]["res"] > 0).all() and (out["terms"]["res"] <= 1).all()
+    assert (out["terms"]["res"] < 1).any()  # some controller pushed the root
+
+
 def test_a_short_run_executes_end_to_end_and_resumes(tmp_path):
     seqs = _sequences()
     run = tmp_path / "run"
@@ -251,13 +286,14 @@ def test_cli_trains_dyna_and_refuses_to_resume_the_wrong_kind(tmp_path, capsys):
     assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(fresh), "--init",
                  str(sl_run / "checkpoint.pt"), "--uhc", "expert", "--iterations", "1", "--envs", "2",
                  "--check-sequences", "3", "--sl-correction", "0.5", "--threads", "1", "--check-data", str(val),
-                 "--reward", "jp_gt=0.3", "--reward", "hp=0.1", "--json"]) == 0
+                 "--reward", "jp_gt=0.3", "--reward", "hp=0.1", "--uhc-for", "step_box=expert", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["iteration"] == 1
     again = DynaTrainer(_sequences(), fresh, resume=True, progress=False)
     resumed = again.config
     assert resumed.validate_sequences == 3 and resumed.sl_correction == 0.5
     assert resumed.reward_weights.jp_gt == 0.3 and resumed.reward_weights.hp == 0.1
     assert resumed.reward_weights.hq == 0.15  # the others stay the paper's
+    assert resumed.uhc == "expert" and resumed.uhc_for == {"step_box": "expert"}
     assert resumed.check_data == str(val) and [s.name for s in again.validation] == ["held-out"]
     assert main(["kin", "train", "--mode", "dyna", "--data", str(data), "--run", str(tmp_path / "z"),
                  "--reward", "jp=1"]) == 2

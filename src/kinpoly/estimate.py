@@ -56,7 +56,6 @@ import copy
 import json
 import time
 from collections import deque
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -434,15 +433,6 @@ class StreamingEstimator:
             name = self.sim.layout.object_names[0]
             self.object_pose.append(np.concatenate([self.sim.object_positions()[0], self.sim.object_quaternions()[0]]))
             self.object_contact.append(self.sim.contacts().objects[name])
-
-
-def controller_for(controller, object_class: str | None):
-    """The controller that simulates a scene with ``object_class`` (None: no object): ``controller``
-    itself, or, from a dict of object class -> controller (ours: ``--uhc-for``), that class's entry, the
-    ``None`` entry for every other scene."""
-    if not isinstance(controller, Mapping):
-        return controller
-    return controller.get(object_class or None, controller[None])
 
 
 def cap_residual(residual: np.ndarray, cap: float) -> np.ndarray:

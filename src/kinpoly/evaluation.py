@@ -58,7 +58,7 @@ import numpy as np
 
 from kinpoly.baselines import load_baseline, run_baseline
 from kinpoly.errors import KinpolyError
-from kinpoly.estimate import (EstimateConfig, EstimateResult, controller_for, estimate, estimate_sequence_inputs,
+from kinpoly.estimate import (EstimateConfig, EstimateResult, estimate, estimate_sequence_inputs,
                               kinematic_result, result_metrics)
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.supervised import estimate_sequence, load_policies
@@ -66,6 +66,7 @@ from kinpoly.motion.clip import MotionClip
 from kinpoly.metrics import summary
 from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT
+from kinpoly.uhc.evaluate import controller_for
 from kinpoly.uhc.validate import FOOT_BODIES, RULE_BODIES
 
 __all__ = ["FAILURE_CAUSES", "KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "clean_inputs", "failure_cause",
@@ -101,7 +102,7 @@ def method_runner(method: str, checkpoint: str | Path | None, controller=None,
     file is an error naming it). ``checkpoint``: a kinematic-policy checkpoint for ``kin_poly``,
     ``dyna_no_rl``, ``sl_post`` and ``kin_sl``, a baseline file for ``posereg``/``egopose``; ``controller``:
     the loaded controller (``uhc.evaluate.load_controller``) for the methods that simulate, or a dict of
-    object class -> controller (``estimate.controller_for``: ours, one per kind of scene); repeat r > 0
+    object class -> controller (``uhc.evaluate.controller_for``: ours, one per kind of scene); repeat r > 0
     starts the simulation perturbed by ``start_jitter`` with seed r (kinematic methods ignore it);
     ``retries``, ``sim_heading``, ``start`` and ``residual_cap``: the simulated methods' ``EstimateConfig``
     fields of those names (ours; 0, None, "pi_init" and None are the paper's loop; ``kin_sl`` never simulates and keeps pi_init's

@@ -283,6 +283,7 @@ def _kin_train_dyna(args) -> None:
             raise KinpolyError("--small sizes a fresh network; a dynamics-regulated run takes its sizes from --init")
         config = DynaConfig(iterations=args.iterations or DynaConfig().iterations, seed=args.seed, rl=not args.no_rl,
                             uhc=_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"),
+                            uhc_for=_uhc_for_paths(args, bool(args.uhc)),
                             init=args.init, loss=_loss_weights(args.loss), num_envs=args.envs,
                             rollout_updates=args.rollout_updates,
                             terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
@@ -594,15 +595,12 @@ def _uhc_for_paths(args, default_given: bool) -> dict[str, str]:
 def _controllers(args):
     """The controller of ``--uhc`` (default: the shipped one), or, with ``--uhc-for CLASS=CKPT`` entries
     (and, without ``--uhc``, the shipped :data:`SHIPPED_UHC_FOR`), a dict of object class -> controller
-    whose ``None`` entry simulates every other scene (``estimate.controller_for``); ``--uhc-for none``
+    whose ``None`` entry simulates every other scene (``uhc.evaluate.controller_for``); ``--uhc-for none``
     drops the shipped entries."""
-    from kinpoly.uhc.evaluate import load_controller
+    from kinpoly.uhc.evaluate import load_controllers
 
-    default = load_controller(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"))
-    entries = _uhc_for_paths(args, bool(args.uhc))
-    if not entries:
-        return default
-    return {None: default, **{cls: load_controller(path) for cls, path in entries.items()}}
+    return load_controllers(_shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`"),
+                            _uhc_for_paths(args, bool(args.uhc)))
 
 
 def _estimator(args, object_class: str | None = None):
@@ -611,7 +609,7 @@ def _estimator(args, object_class: str | None = None):
     one core is fastest (and what the FPS claims)."""
     import torch
 
-    from kinpoly.estimate import controller_for
+    from kinpoly.uhc.evaluate import controller_for
     from kinpoly.kin.supervised import load_policies
 
     torch.set_num_threads(1)
@@ -915,6 +913,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--resume", action="store_true", help="continue the run in --run")
     sp.add_argument("--iterations", type=int, default=None, help="total updates (default 20000 sl, 1000 dyna)")
     sp.add_argument("--uhc", default=None, help="dyna, and the sl check: controller checkpoint or 'expert' (default: the shipped one)")
+    sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help="dyna: " + UHC_FOR_HELP)
     sp.add_argument("--init", default=None, help="a kinematic-policy checkpoint to start a new run from (its "
                     "network sizes and weights; dyna: Alg. 2's warm start)")
     sp.add_argument("--loss", action="append", metavar="NAME=W",

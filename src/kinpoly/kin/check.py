@@ -37,21 +37,23 @@ def check_sequences(seqs: Sequence[EgoSequence], n: int) -> list[EgoSequence]:
 
 def closed_loop_check(init_policy, step_policy, controller, sequences: Sequence[EgoSequence],
                       failsafe_m: float, fall_height: float, regulated: bool = True, **loop) -> dict:
-    """The test-time loop on ``sequences``: ``val_resets`` (fail-safe resets per sequence),
+    """The test-time loop on ``sequences`` (``controller``: one, or a dict of object class -> controller,
+    ``uhc.evaluate.controller_for``): ``val_resets`` (fail-safe resets per sequence),
     ``val_mpjpe_mm`` and ``val_s_inter`` (the fraction that succeeds), means over the sequences.
     ``regulated``: pi_step reads the simulated pose (a dynamics-regulated policy, ``kin_poly``); False:
     its own kinematic pose, the controller following (an SL policy, ``sl_post``). ``loop``: more
     ``EstimateConfig`` fields (e.g. ``retries``, ``retry_window``, ``sim_heading``; the trainers check with
     the defaults). The policies are put in eval mode for it and left in the mode they were in."""
     from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
+    from kinpoly.uhc.evaluate import controller_for
 
     modes = init_policy.training, step_policy.training
     init_policy.eval()
     step_policy.eval()
     cfg = EstimateConfig(failsafe_m=failsafe_m, fall_height=fall_height, regulated=regulated, **loop)
     try:
-        rows = [result_metrics(seq, estimate(init_policy, step_policy, controller, **estimate_sequence_inputs(seq),
-                                             config=cfg)) for seq in sequences]
+        rows = [result_metrics(seq, estimate(init_policy, step_policy, controller_for(controller, seq.object_class),
+                                             **estimate_sequence_inputs(seq), config=cfg)) for seq in sequences]
     finally:
         init_policy.train(modes[0])
         step_policy.train(modes[1])

@@ -85,7 +85,7 @@ from kinpoly.scene.sequence import EgoSequence, load_sequences
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim, humanoid_weight_n
 from kinpoly.training import TrainingLoop, float_state, open_run, update_weight_average
 from kinpoly.uhc.env import reference_fk
-from kinpoly.uhc.evaluate import control, load_controller, policy_control
+from kinpoly.uhc.evaluate import control, controller_for, load_controllers, policy_control
 from kinpoly.uhc.expert import ComputedTorqueExpert
 from kinpoly.uhc.reward import joint_position_error, joint_rotation_error, joint_velocity_error, prepare_reward_inputs
 
@@ -207,6 +207,7 @@ class DynaConfig:
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
     uhc: str = "checkpoints/uhc/uhc_scene.pt"  # controller checkpoint, or "expert"
+    uhc_for: dict[str, str] = field(default_factory=dict)  # ours: object class -> the controller of its scenes
     init: str | None = None  # SL checkpoint to start from (Alg. 2's optional warm start)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     loss: LossWeights = field(default_factory=LossWeights)
@@ -310,12 +311,36 @@ class DynaEnvs:
         else:
             sim.reset(tr.qpos[t0], tr.qvel[t0])
         self.sims[i] = sim
-        if isinstance(self.controller, ComputedTorqueExpert):  # the teacher plans with the scene's object
-            self.experts[i] = ComputedTorqueExpert(self.controller.config, objects) if objects else self.controller
         self.track[i], self.t[i], self.length[i] = k, t0, 0
+        controller = self._controller(i)
+        if isinstance(controller, ComputedTorqueExpert):  # the teacher plans with the scene's object
+            self.experts[i] = ComputedTorqueExpert(controller.config, objects) if objects else controller
         self.kin_prev[i] = sim.qpos
         self.hidden[i] = self._warm_hidden(tr, t0)[0]
         self.episode_return[i] = 0.0
+
+    def _controller(self, i: int):
+        """The controller of environment ``i``'s scene (``uhc.evaluate.controller_for``)."""
+        return controller_for(self.controller, self.tracks[self.track[i]].seq.object_class)
+
+    def _control(self, q_sim, v_sim, q_kin, sim_fk, kin_fk) -> tuple[np.ndarray, np.ndarray]:
+        """PD targets (N, 69) and residuals (N, 6) of every environment's controller, each learned one
+        batched over its environments."""
+        pd, residual = np.zeros((len(q_sim), q_sim.shape[1] - 7)), np.zeros((len(q_sim), 6))
+        groups: dict[int, list[int]] = {}
+        for i in range(len(q_sim)):
+            groups.setdefault(id(self._controller(i)), []).append(i)
+        for rows in groups.values():
+            controller = self._controller(rows[0])
+            if isinstance(controller, ComputedTorqueExpert):
+                for i in rows:
+                    vel = forward_differences(np.stack([self.kin_prev[i], q_kin[i]]), DT)[0]
+                    pd[i], residual[i] = control(self.experts[i], q_sim[i], v_sim[i], q_kin[i], vel,
+                                                 scene_qpos=self.sims[i].scene_qpos)
+            else:
+                pd[rows], residual[rows] = policy_control(controller, q_sim[rows], v_sim[rows], q_kin[rows],
+                                                          tuple(x[rows] for x in sim_fk), tuple(x[rows] for x in kin_fk))
+        return pd, residual
 
     @torch.no_grad()
     def _warm_hidden(self, tr: _Track, t0: int) -> torch.Tensor:
@@ -358,14 +383,7 @@ class DynaEnvs:
         q_kin = t_finite(torch.as_tensor(q_sim), actions.double(), DT)
         kin_fk = forward_kinematics(q_kin)
         q_kin_np = q_kin.numpy()
-        sim_fk = self._sim_fk()
-        if isinstance(self.controller, ComputedTorqueExpert):
-            vel = [forward_differences(np.stack([a, b]), DT)[0] for a, b in zip(self.kin_prev, q_kin_np)]
-            pd, residual = zip(*(control(e, q_sim[i], v_sim[i], q_kin_np[i], vel[i],
-                                         scene_qpos=self.sims[i].scene_qpos)
-                                 for i, e in enumerate(self.experts)))
-        else:
-            pd, residual = policy_control(self.controller, q_sim, v_sim, q_kin_np, sim_fk, kin_fk)
+        pd, residual = self._control(q_sim, v_sim, q_kin_np, self._sim_fk(), kin_fk)
         for i, sim in enumerate(self.sims):
             sim.step(pd[i], residual[i])
         nxt = self.t + 1
@@ -378,7 +396,7 @@ class DynaEnvs:
         gt_fk = (torch.stack([tr.fk[0][t] for tr, t in zip(trs, nxt)]), torch.stack([tr.fk[1][t] for tr, t in zip(trs, nxt)]))
         cam = torch.as_tensor(np.array([tr.camera[t] for tr, t in zip(trs, nxt)]))
         reward, terms = dyna_reward(q_next, v_next, sim_fk, cam, gt_q, gt_v, gt_fk, q_kin, kin_fk,
-                                    cfg.reward_weights, cfg.reward_scales, np.asarray(residual))
+                                    cfg.reward_weights, cfg.reward_scales, residual)
         d_gt = torch.linalg.norm(sim_fk[0] - gt_fk[0], dim=-1).mean(-1).numpy()
         d_kin = torch.linalg.norm(sim_fk[0] - kin_fk[0], dim=-1).mean(-1).numpy()
         diverged = np.array([s.diverged for s in self.sims])
@@ -481,7 +499,7 @@ class DynaWorker:
         self.value = _Value(self.step_policy, config.value_hidden)
         self.config = config
         self.envs = DynaEnvs([_Track(s, q) for s, q in zip(sequences, first_poses)], self.step_policy,
-                             load_controller(config.uhc), config, np.random.default_rng(seed))
+                             load_controllers(config.uhc, config.uhc_for), config, np.random.default_rng(seed))
 
     def ready(self) -> bool:
         return True
@@ -606,7 +624,7 @@ class DynaTrainer:
             self.step_policy.load_state_dict(float_state(source["step_policy"]))
         else:
             fit_normalizers(self.init_policy, self.step_policy, SequenceBank(seqs))
-        self.controller = load_controller(cfg.uhc)
+        self.controller = load_controllers(cfg.uhc, cfg.uhc_for)
         self.rng = np.random.default_rng(cfg.seed)
         self.value = _Value(self.step_policy, cfg.value_hidden)
         self.ppo = PPO(_PPOView(self.step_policy), self.value, cfg.ppo)

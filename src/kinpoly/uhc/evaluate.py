@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 import torch
@@ -58,6 +59,24 @@ EXPERT = "expert"
 def load_controller(checkpoint: str | Path):
     """``load_policy(checkpoint)``, or the model-based teacher when ``checkpoint`` is ``"expert"``."""
     return ComputedTorqueExpert() if str(checkpoint) == EXPERT else load_policy(checkpoint)
+
+
+def load_controllers(checkpoint: str | Path, per_class: Mapping[str, str | Path] | None = None):
+    """``load_controller(checkpoint)``, or with ``per_class`` entries (object class -> checkpoint; ours)
+    a dict of object class -> controller whose ``None`` entry is ``checkpoint``'s (:func:`controller_for`)."""
+    default = load_controller(checkpoint)
+    if not per_class:
+        return default
+    return {None: default, **{cls: load_controller(path) for cls, path in per_class.items()}}
+
+
+def controller_for(controller, object_class: str | None):
+    """The controller that simulates a scene with ``object_class`` (None: no object): ``controller``
+    itself, or, from a dict of object class -> controller (ours: ``--uhc-for``), that class's entry, the
+    ``None`` entry for every other scene."""
+    if not isinstance(controller, Mapping):
+        return controller
+    return controller.get(object_class or None, controller[None])
 
 
 @dataclass
