@@ -610,8 +610,8 @@ def _estimator(args, object_class: str | None = None):
     one core is fastest (and what the FPS claims)."""
     import torch
 
-    from kinpoly.uhc.evaluate import controller_for
     from kinpoly.kin.supervised import load_policies
+    from kinpoly.uhc.evaluate import controller_for
 
     torch.set_num_threads(1)
     init, step, _ = load_policies(_shipped(args.kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
