@@ -165,7 +165,7 @@ def residual_error(residual: torch.Tensor | None, n: int, dtype) -> torch.Tensor
         return torch.zeros(n, dtype=dtype)
     w = humanoid_weight_n()
     residual = torch.as_tensor(residual, dtype=dtype)
-    return (residual[:, :3].square().sum(-1) + residual[:, 3:].square().sum(-1)) / w ** 2
+    return residual.square().sum(-1) / w ** 2  # (force^2 + torque^2 / 1 m^2) / W^2
 
 
 @dataclass

@@ -19,7 +19,7 @@ import numpy as np
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.metrics.interaction import interaction_success
 from kinpoly.scene.sequence import EgoSequence, load_sequence, save_sequence, sequence_files
-from kinpoly.uhc.evaluate import evaluate_clip, load_controller
+from kinpoly.uhc.evaluate import controller_for, evaluate_clip, load_controllers
 
 #: the bodies S_inter's sit rule reads (the pelvis and the thighs) and its step rule's feet
 RULE_BODIES = {n: MUJOCO_NAMES.index(n) for n in ("Pelvis", "L_Hip", "R_Hip")}
@@ -66,7 +66,7 @@ def validate_dataset(folder: str | Path, checkpoint: str | Path, progress: bool 
     ``estimate --uhc-for``) and record the outcome and the checkpoint used in each file's
     ``meta["physics"]`` (rewritten atomically). Returns per-sequence rows and per-action success rates."""
     paths = {None: checkpoint, **(checkpoint_for or {})}
-    policies = {cls: load_controller(path) for cls, path in paths.items()}
+    policies = load_controllers(checkpoint, checkpoint_for)
     files = sequence_files(folder)
     rows = []
     iterator = files
@@ -76,11 +76,11 @@ def validate_dataset(folder: str | Path, checkpoint: str | Path, progress: bool 
         iterator = tqdm(files, desc="validate", unit="seq")
     for path in iterator:
         seq = load_sequence(path)
-        cls = seq.object_class if seq.object_class in paths else None
-        outcome = validate_sequence(policies[cls], seq)
-        seq.meta["physics"] = {**outcome, "checkpoint": str(paths[cls])}
+        used = str(controller_for(paths, seq.object_class))
+        outcome = validate_sequence(controller_for(policies, seq.object_class), seq)
+        seq.meta["physics"] = {**outcome, "checkpoint": used}
         save_sequence(seq, path)
-        rows.append({"file": str(path), "action": seq.action, **outcome, "checkpoint": str(paths[cls])})
+        rows.append({"file": str(path), "action": seq.action, **outcome, "checkpoint": used})
     per_action = {}
     for action in sorted({r["action"] for r in rows}):
         ok = [r["success"] for r in rows if r["action"] == action]
