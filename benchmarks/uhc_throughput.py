@@ -8,6 +8,11 @@
   physics threads each (``rl.ray_workers.RayCollector``: weights out, batches back, merged, normalizer
   updated), after one warm-up call;
 * end to end: collection + one PPO update (10 epochs of 2048-sample minibatches) on the same batch;
+* what the update costs: its floating-point operations per sample (counted by
+  ``torch.utils.flop_counter.FlopCounterMode`` on a second update of the same batch: matrix products,
+  forward and backward) and the rate it ran at, beside the rate of a plain fp32 matrix product of the
+  update's commonest shape (a 2048-sample minibatch through a (640 -> 512) layer) on the same threads:
+  the update's share of what this machine's matrix products reach;
 * torch runs with ``--torch-threads`` (default: the physics threads, as ``kinpoly uhc train`` runs it:
   torch's default is every core, and physics and network alternate, never overlap);
 * evaluation of one clip (``uhc.evaluate.evaluate_clip``), in frames/s and as a multiple of real time, by
@@ -29,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from kinpoly.humanoid.fk import rest_qpos
 from kinpoly.motion.clip import MotionClip
@@ -61,6 +67,29 @@ def _median_rate(fn, count: int, repeats: int) -> float:
         fn()
         rates.append(count / (time.perf_counter() - t))
     return float(np.median(rates))
+
+
+def _matmul_gflops(repeats: int, rows: int = 2048, inner: int = 640, cols: int = 512, count: int = 50) -> float:
+    """Median GFLOP/s of fp32 ``(rows x inner) @ (inner x cols)`` products on torch's current threads."""
+    a, b = torch.randn(rows, inner), torch.randn(inner, cols)
+    for _ in range(5):
+        a @ b
+    rates = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for _ in range(count):
+            a @ b
+        rates.append(2.0 * rows * inner * cols * count / (time.perf_counter() - t) / 1e9)
+    return float(np.median(rates))
+
+
+def _update_flops(ppo: PPO, batch: dict) -> int:
+    """Floating-point operations of one PPO update on ``batch`` (its matrix products, forward and
+    backward; the optimizer's elementwise work is not counted)."""
+    counter = FlopCounterMode(display=False)
+    with counter:
+        ppo.update(batch)
+    return int(counter.get_total_flops())
 
 
 def main() -> int:
@@ -129,6 +158,9 @@ def main() -> int:
     t = time.perf_counter()
     ppo.update(state["batch"])
     update_s = time.perf_counter() - t
+    update_flops = _update_flops(ppo, state["batch"])
+    matmul_rate = _matmul_gflops(args.repeats)
+    update_rate = update_flops / update_s / 1e9
     torch.set_num_threads(1)  # evaluation of one clip on one core
     end_to_end = samples / (samples / collect_rate + update_s)
     env.close()
@@ -145,7 +177,10 @@ def main() -> int:
            "raw_physics_samples_per_s": round(raw_rate, 1), "env_samples_per_s": round(env_rate, 1),
            "env_to_raw_ratio": round(env_rate / raw_rate, 3), "collect_samples_per_s": round(collect_rate, 1),
            "ppo_update_s": round(update_s, 2), "ppo_update_ms_per_sample": round(1000 * update_s / samples, 3),
-           "end_to_end_samples_per_s": round(end_to_end, 1), "eval_frames_per_s": round(eval_fps, 1),
+           "end_to_end_samples_per_s": round(end_to_end, 1),
+           "ppo_update_mflop_per_sample": round(update_flops / samples / 1e6, 1),
+           "ppo_update_gflop_per_s": round(update_rate, 1), "matmul_gflop_per_s": round(matmul_rate, 1),
+           "ppo_update_share_of_matmul": round(update_rate / matmul_rate, 3), "eval_frames_per_s": round(eval_fps, 1),
            "eval_x_real_time": round(eval_fps / clip.fps, 1),
            "eval_controller": str(SHIPPED) if shipped else "untrained",
            "eval_fast_frames_per_s": round(fast_fps, 1), "eval_fast_x_real_time": round(fast_fps / clip.fps, 1),
@@ -155,7 +190,8 @@ def main() -> int:
               f"{torch_threads} (1 in the evaluation), "
               f"MCP policy (8 x (512, 256) primitives), medians of {args.repeats}")
         for key in ("raw_physics_samples_per_s", "env_samples_per_s", "env_to_raw_ratio", "collect_samples_per_s",
-                    "ppo_update_ms_per_sample", "end_to_end_samples_per_s", "eval_frames_per_s",
+                    "ppo_update_ms_per_sample", "ppo_update_mflop_per_sample", "ppo_update_gflop_per_s",
+                    "matmul_gflop_per_s", "ppo_update_share_of_matmul", "end_to_end_samples_per_s", "eval_frames_per_s",
                     "eval_x_real_time", "eval_controller", "eval_fast_frames_per_s", "eval_fast_x_real_time",
                     "original_samples_per_s_per_thread", *ray_out):
             print(f"  {key:<36} {out[key]}")

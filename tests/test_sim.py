@@ -11,7 +11,7 @@ from kinpoly.humanoid.fk import lowest_point, rest_qpos
 from kinpoly.humanoid.hinges import hinge_axis_names
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.scene import push_box
-from kinpoly.sim import CONTROL_DT, BatchedHumanoidSim, HumanoidSim, root_pd_residual
+from kinpoly.sim import CONTROL_DT, BatchedHumanoidSim, HumanoidSim, landing_penetration, root_pd_residual
 
 SLOT = {n: 7 + i for i, n in enumerate(hinge_axis_names())}
 BODY = {n: i for i, n in enumerate(MUJOCO_NAMES)}
@@ -213,6 +213,17 @@ def test_standing_contacts_and_penetration():
     assert 0.0 <= sim.penetration() < 0.02
     pen = sim.penetration_by_body()
     assert pen.shape == (24,) and pen[BODY["Head"]] == 0.0
+
+
+def test_contact_stiffness_sets_how_deep_a_landing_sinks():
+    # HumanoidConfig.contact_solref: MuJoCo's default 20 ms lets a landing sink ~1 cm, 5 ms under 1 mm
+    from kinpoly.humanoid.mjcf import HumanoidConfig
+
+    assert np.all(HumanoidSim().model.geom_solref == [0.02, 1.0])
+    stiff = HumanoidConfig(contact_solref=(0.005, 1.0))
+    assert np.all(HumanoidSim(config=stiff).model.geom_solref == [0.005, 1.0])
+    assert landing_penetration(stiff) < 0.002
+    assert landing_penetration() > 0.005
 
 
 def test_penetration_reported_for_a_sunken_pose():

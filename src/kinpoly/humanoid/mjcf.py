@@ -12,6 +12,11 @@ The model (MuJoCo 4.0.1):
   squatting, reaching); their coverage of real motion is measured in ``benchmarks/motion_io.py``.
 * Timestep 1/450 s; a floor plane; humanoid geoms collide with the floor and scene objects, not with each
   other (self-collision is off, as in the original release's controller).
+* Contacts: every geom's ``solref`` is ``HumanoidConfig.contact_solref``, by default MuJoCo's own (a 20 ms
+  time constant, critical damping). With it a foot landing sinks about 1 cm into the floor and a
+  controller imitating a walk keeps its feet ~6 mm in it (the PT of the closed loop); 5 ms keeps it under
+  1 mm (``benchmarks/contact_stiffness.py``), but the shipped controllers were trained with 20 ms and
+  lose accuracy under 5 ms until retrained (README, *Contact stiffness*).
 * Cameras: ``track`` (follows the humanoid's centre of mass) and ``egocentric`` (mounted on the head).
 
 Scene objects are added through ``SceneObject`` (a list of box/capsule/... geoms, a pose, free or fixed);
@@ -107,6 +112,8 @@ class HumanoidConfig:
     gain_scale: float = 1.0
     armature: float = 0.02
     self_collision: bool = False
+    #: every contact's (time constant s, damping ratio): MuJoCo's ``solref``, its default here
+    contact_solref: tuple[float, float] = (0.02, 1.0)
     objects: tuple[SceneObject, ...] = field(default_factory=tuple)
 
 
@@ -195,6 +202,8 @@ def build_mjcf(cfg: HumanoidConfig = HumanoidConfig()) -> str:
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
     ET.SubElement(root, "option", timestep=repr(cfg.timestep), integrator="implicitfast")
     ET.SubElement(root, "size", memory="16M")
+    default = ET.SubElement(root, "default")
+    ET.SubElement(default, "geom", solref=_fmt(cfg.contact_solref))
     visual = ET.SubElement(root, "visual")
     ET.SubElement(visual, "global", offwidth="1920", offheight="1080")
     ET.SubElement(visual, "quality", shadowsize="1024")

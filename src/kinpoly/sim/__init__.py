@@ -8,10 +8,11 @@ from kinpoly.sim.simulator import (
     Contacts,
     HumanoidSim,
     joint_deviation,
+    landing_penetration,
     root_pd_residual,
 )
 
 __all__ = [
     "CONTROL_DT", "CONTROL_SUBSTEPS", "BatchedHumanoidSim", "Contacts", "HumanoidSim",
-    "joint_deviation", "root_pd_residual",
+    "joint_deviation", "landing_penetration", "root_pd_residual",
 ]

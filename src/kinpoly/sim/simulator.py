@@ -491,3 +491,23 @@ class HumanoidSim:
         ref = None if reference_qpos is None else _as_array(reference_qpos, (NQ,), "reference_qpos")[None]
         return bool(fall_mask(self.data.qpos[None, :NQ], self.data.qvel[None, :NV],
                               np.array([self._diverged]), ref, threshold, min_pelvis_height)[0])
+
+
+def landing_penetration(config: HumanoidConfig | None = None, height: float = 0.02, speed: float = 1.0,
+                        seconds: float = 0.5) -> float:
+    """Deepest floor penetration (m) within ``seconds`` after the humanoid lands on its feet from ``height``
+    (m, above standing) at ``speed`` (m/s, downward): the PD holds the rest pose and the residual
+    (``root_pd_residual``'s torque only, no force) keeps it upright, so the feet take the impact and the
+    whole weight. How soft the model's contacts are (``HumanoidConfig.contact_solref``) in one number."""
+    q0 = rest_qpos()
+    q = q0.copy()
+    q[2] += height
+    sim = HumanoidSim(config=config)
+    sim.reset(q, np.r_[0.0, 0.0, -speed, np.zeros(NV - 3)])
+    deepest = 0.0
+    for _ in range(int(round(seconds / CONTROL_DT))):
+        residual = root_pd_residual(sim.qpos, sim.qvel, q0[:3], q0[3:7])
+        residual[:3] = 0.0
+        sim.step(q0[7:], residual)
+        deepest = max(deepest, sim.penetration())
+    return deepest

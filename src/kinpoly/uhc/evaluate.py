@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from kinpoly.errors import KinpolyError
-from kinpoly.humanoid.mjcf import SceneObject
+from kinpoly.humanoid.mjcf import HumanoidConfig, SceneObject
 from kinpoly.metrics import accel_error_mm, foot_sliding_mm, mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
 from kinpoly.rl.fast import GaussianMean
@@ -133,9 +133,11 @@ def policy_control(policy, qpos: np.ndarray, qvel: np.ndarray, target: np.ndarra
 
 
 @torch.no_grad()
-def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = ()) -> ClipResult:
+def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (),
+                  config: HumanoidConfig | None = None) -> ClipResult:
     """Run one clip through the controller in the simulator (see the module docstring), in a scene with
-    ``objects`` (their positions and contacts with the humanoid are recorded per frame). ``policy`` is a
+    ``objects`` (their positions and contacts with the humanoid are recorded per frame); ``config``: the
+    simulated model's knobs (default: ``HumanoidConfig()``). ``policy`` is a
     learned Gaussian policy (its mean acts, by the torch modules), the numpy mirror of one
     (``uhc.fast.controller_mean``: the same mean to float32 rounding, about twice as fast per clip:
     ``benchmarks/uhc_throughput.py``) or
@@ -143,7 +145,7 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     if isinstance(policy, ComputedTorqueExpert) and objects:
         policy = ComputedTorqueExpert(policy.config, objects)
     numpy_mean = isinstance(policy, GaussianMean)
-    sim = HumanoidSim(objects=objects)
+    sim = HumanoidSim(objects=objects, config=config)
     ref, ref_vel = clip.qpos, clip.qvel()
     sim.reset(ref[0], ref_vel[0])
     qpos, qvel = sim.qpos, sim.qvel
