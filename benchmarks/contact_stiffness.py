@@ -2,7 +2,7 @@
 
 MuJoCo's contacts are soft: a constraint with time constant ``solref[0]`` lets bodies overlap while the
 contact force builds up. The model sets every geom's ``solref`` from ``HumanoidConfig.contact_solref``
-(ours: 5 ms; MuJoCo's default 20 ms). For each time constant of ``--timeconst`` this prints:
+(by default MuJoCo's own 20 ms). For each time constant of ``--timeconst`` this prints:
 
 * ``landing_mm``: the deepest penetration after the humanoid lands on its feet from 2 cm at 1 m/s
   (``sim.landing_penetration``);
@@ -17,7 +17,8 @@ compare a controller's rows only with its own time constant's - or use the teach
 step anew.
 
 Run: ``python benchmarks/contact_stiffness.py [CLIP ...] [--timeconst 0.02 0.01 0.005] [--checkpoint
-CKPT|expert] [--limit N] [--json]`` (default clips: the held-out Bandai walks under ``../shared/data/bandai``).
+CKPT|expert] [--limit N] [--json]`` (default clips: the first ``--limit`` (8) held-out
+Bandai walks, ``happy`` and ``youthful``, under ``../shared/data/bandai``).
 """
 
 from __future__ import annotations

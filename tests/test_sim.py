@@ -9,6 +9,7 @@ import pytest
 from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.fk import lowest_point, rest_qpos
 from kinpoly.humanoid.hinges import hinge_axis_names
+from kinpoly.humanoid.mjcf import HumanoidConfig
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.scene import push_box
 from kinpoly.sim import CONTROL_DT, BatchedHumanoidSim, HumanoidSim, landing_penetration, root_pd_residual
@@ -217,8 +218,6 @@ def test_standing_contacts_and_penetration():
 
 def test_contact_stiffness_sets_how_deep_a_landing_sinks():
     # HumanoidConfig.contact_solref: MuJoCo's default 20 ms lets a landing sink ~1 cm, 5 ms under 1 mm
-    from kinpoly.humanoid.mjcf import HumanoidConfig
-
     assert np.all(HumanoidSim().model.geom_solref == [0.02, 1.0])
     stiff = HumanoidConfig(contact_solref=(0.005, 1.0))
     assert np.all(HumanoidSim(config=stiff).model.geom_solref == [0.005, 1.0])
