@@ -32,10 +32,9 @@ import numpy as np
 import torch
 
 from kinpoly.humanoid.mjcf import HumanoidConfig
-from kinpoly.metrics import penetration_mm
+from kinpoly.metrics.plausibility import replay_plausibility
 from kinpoly.motion.io import load_motion
 from kinpoly.sim import landing_penetration
-from kinpoly.sim.replay import kinematic_replay
 from kinpoly.uhc.evaluate import evaluate_clip, load_controller
 from kinpoly.uhc.fast import controller_mean
 
@@ -52,7 +51,7 @@ def imitation(controller, clips, config: HumanoidConfig) -> dict:
         r = evaluate_clip(controller, clip, config=config)
         seconds += time.perf_counter() - t
         frames += clip.num_frames
-        pt = penetration_mm(kinematic_replay(r.simulated).penetration)
+        pt = replay_plausibility(r.simulated)["pt_mm"]
         rows.append((r.success, r.mpjpe_mm, r.residual_force_mean, r.fs_mm, pt))
     success, mpjpe, force, fs, pt = np.mean(np.array(rows, dtype=float), axis=0)
     return {"success_rate": round(success, 3), "mpjpe_mm": round(mpjpe, 1), "residual_force_n": round(force, 1),

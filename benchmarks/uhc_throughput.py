@@ -74,13 +74,12 @@ def _matmul_gflops(repeats: int, rows: int = 2048, inner: int = 640, cols: int =
     a, b = torch.randn(rows, inner), torch.randn(inner, cols)
     for _ in range(5):
         a @ b
-    rates = []
-    for _ in range(repeats):
-        t = time.perf_counter()
+
+    def products():
         for _ in range(count):
             a @ b
-        rates.append(2.0 * rows * inner * cols * count / (time.perf_counter() - t) / 1e9)
-    return float(np.median(rates))
+
+    return _median_rate(products, 2.0 * rows * inner * cols * count, repeats) / 1e9
 
 
 def _update_flops(ppo: PPO, batch: dict) -> int:
