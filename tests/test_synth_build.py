@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from kinpoly.errors import KinpolyError
+from kinpoly.motion.library import LibraryEntry
 from kinpoly.scene.sequence import load_sequence
 from kinpoly.synth import build
 from kinpoly.synth.build import SynthConfig, build_dataset
@@ -114,3 +115,22 @@ def test_a_validation_split_comes_out_of_the_training_side_only(source, built, t
     assert (tmp_path / "val" / "val").is_dir()
     with pytest.raises(KinpolyError, match="val_fraction"):
         build_dataset(source, tmp_path / "bad", SynthConfig(val_fraction=1.0), progress=False, cache_dir=cache)
+
+
+def test_validation_styles_go_whole_to_val_and_never_take_test_styles(tmp_path):
+    def entry(name, style=""):
+        return LibraryEntry(path=f"{name}.bvh", name=name, format="bvh", frames=90, fps=30.0, duration_s=3.0,
+                            attributes={"style": style} if style else {})
+
+    cfg = SynthConfig(val_styles=("proud", "sad"))
+    clips = [entry(f"dataset-1_walk_{style}_{i:03d}", style) for style in ("proud", "sad", "angry", "happy")
+             for i in range(1, 6)]
+    splits = {e.name: build._split_of(e, cfg) for e in clips}
+    assert all(splits[e.name] == "val" for e in clips if e.get("style") in ("proud", "sad"))
+    assert all(splits[e.name] == "test" for e in clips if e.get("style") == "happy")
+    assert all(splits[e.name] == "train" for e in clips if e.get("style") == "angry")  # val_fraction 0
+    # clips without a style (SAMP, AMASS) are split by the name hashes as before
+    samp = entry("armchair001")
+    assert build._split_of(samp, cfg) == build._split_of(samp, SynthConfig())
+    with pytest.raises(KinpolyError, match="happy"):
+        build_dataset(tmp_path / "none", tmp_path / "out", SynthConfig(val_styles=("happy",)), progress=False)

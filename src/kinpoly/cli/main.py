@@ -438,7 +438,8 @@ def cmd_data_synth(args) -> None:
 
     actions = tuple(args.actions.split(",")) if args.actions else ACTIONS
     cfg = SynthConfig(per_action=args.per_action, seed=args.seed, actions=actions, clean=args.clean,
-                      test_styles=tuple(args.test_styles.split(",")), val_fraction=args.val_fraction)
+                      test_styles=tuple(args.test_styles.split(",")), val_fraction=args.val_fraction,
+                      val_styles=tuple(args.val_styles.split(",")) if args.val_styles else ())
     index = build_dataset(args.source, args.out, cfg, overwrite=args.overwrite, progress=_progress(args))
     counts = {}
     for row in index["rows"]:
@@ -1031,6 +1032,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="(ours) a share F of the source clips not held out for test (by a hash of their "
                          "name) goes to a third split, OUT/val, for choosing checkpoints (default 0: none; "
                          "the test split is the same either way)")
+    sp.add_argument("--val-styles", metavar="A,B",
+                    help="(ours) Bandai styles whose clips all go to OUT/val (not test styles), so that "
+                         "checkpoints are chosen on styles no training sequence has")
     sp.add_argument("--clean", action="store_true", help="no VIO / detection noise on the inputs")
     sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     sp = add(dat, "stats", cmd_data_stats, "per-action counts and walking speeds; camera-path plot")

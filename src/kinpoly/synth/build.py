@@ -13,7 +13,10 @@ exhausted. A sequence goes to the split of its source clip: Bandai clips by styl
 the controller's split), other clips by a stable hash of their name (``test_fraction``), so no source
 clip is on both sides. With ``val_fraction`` > 0 a share of the source clips that are not held out for
 testing (by another stable hash of their name, whatever their style) makes a third split, ``val``, for
-choosing between checkpoints; the test split is the same with or without it. The camera the estimator
+choosing between checkpoints; the test split is the same with or without it. ``val_styles`` sends
+every clip of those Bandai styles to ``val`` as well, so that checkpoints can be chosen on styles no
+training sequence has, as the test split's are (ours; hold them out of the controller's training too,
+``uhc distill --test happy,youthful,<val styles>``). The camera the estimator
 sees gets the VIO noise model and the object the detection noise model (``scene.noise``) unless ``clean``.
 
 The whole dataset is written into a temporary folder beside ``out`` and renamed at the end, so an
@@ -70,6 +73,7 @@ class SynthConfig:
     test_styles: tuple[str, ...] = ("happy", "youthful")  #: Bandai styles held out (the controller's split)
     test_fraction: float = 0.2  #: share of other source clips (by name hash) held out
     val_fraction: float = 0.0  #: share of the remaining source clips (another name hash) in ``val`` (ours)
+    val_styles: tuple[str, ...] = ()  #: Bandai styles whose clips all go to ``val`` (ours; not test styles)
     max_variants: int = 4  #: uses of one source clip per action (alternately mirrored)
     clean: bool = False  #: no VIO / detection noise on the inputs
     vio: VioNoise = field(default_factory=VioNoise)
@@ -85,6 +89,8 @@ def _split_of(entry: LibraryEntry, cfg: SynthConfig) -> str:
     test = style in cfg.test_styles if style else _hash_unit(entry.name) < cfg.test_fraction
     if test:
         return "test"
+    if style and style in cfg.val_styles:
+        return "val"
     return "val" if _hash_unit(f"val:{entry.name}") < cfg.val_fraction else "train"
 
 
@@ -148,6 +154,9 @@ def build_dataset(source: str | Path, out: str | Path, config: SynthConfig | Non
         raise KinpolyError(f"unknown action(s) {sorted(unknown)}; expected some of {', '.join(ACTIONS)}")
     if not 0.0 <= cfg.val_fraction < 1.0:
         raise KinpolyError(f"val_fraction must be in [0, 1), got {cfg.val_fraction}")
+    if set(cfg.val_styles) & set(cfg.test_styles):
+        raise KinpolyError(f"val_styles and test_styles share {sorted(set(cfg.val_styles) & set(cfg.test_styles))}; "
+                           "a style can be held out for one of them only")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise KinpolyError("output folder exists and is not empty (pass --overwrite to replace it)", out)
     library = MotionLibrary(source, cache_dir=cache_dir).index(progress=progress)
