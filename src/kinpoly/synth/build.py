@@ -154,9 +154,10 @@ def build_dataset(source: str | Path, out: str | Path, config: SynthConfig | Non
         raise KinpolyError(f"unknown action(s) {sorted(unknown)}; expected some of {', '.join(ACTIONS)}")
     if not 0.0 <= cfg.val_fraction < 1.0:
         raise KinpolyError(f"val_fraction must be in [0, 1), got {cfg.val_fraction}")
-    if set(cfg.val_styles) & set(cfg.test_styles):
-        raise KinpolyError(f"val_styles and test_styles share {sorted(set(cfg.val_styles) & set(cfg.test_styles))}; "
-                           "a style can be held out for one of them only")
+    shared = set(cfg.val_styles) & set(cfg.test_styles)
+    if shared:
+        raise KinpolyError(f"val_styles and test_styles share {sorted(shared)}; a style can be held out for one "
+                           "of them only")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise KinpolyError("output folder exists and is not empty (pass --overwrite to replace it)", out)
     library = MotionLibrary(source, cache_dir=cache_dir).index(progress=progress)
