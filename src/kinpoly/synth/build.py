@@ -89,9 +89,8 @@ def _split_of(entry: LibraryEntry, cfg: SynthConfig) -> str:
     test = style in cfg.test_styles if style else _hash_unit(entry.name) < cfg.test_fraction
     if test:
         return "test"
-    if style and style in cfg.val_styles:
-        return "val"
-    return "val" if _hash_unit(f"val:{entry.name}") < cfg.val_fraction else "train"
+    in_val = (style in cfg.val_styles) if style else False
+    return "val" if in_val or _hash_unit(f"val:{entry.name}") < cfg.val_fraction else "train"
 
 
 def _mean_speed(clip: MotionClip) -> float:
