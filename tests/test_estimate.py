@@ -104,25 +104,62 @@ def test_the_residual_root_force_applied_each_frame_is_recorded_and_reported(pol
 
 
 def test_a_residual_cap_scales_the_force_and_torque_down_and_the_loop_applies_it(policies):
-    from kinpoly.estimate import cap_residual
+    from kinpoly.sim.simulator import limit_residual
 
     r = np.array([300.0, 0.0, 400.0, 0.0, 30.0, 40.0])  # 500 N, 50 N m
-    np.testing.assert_allclose(cap_residual(r, 100.0), [60.0, 0.0, 80.0, 0.0, 30.0, 40.0])
-    np.testing.assert_array_equal(cap_residual(r, 1000.0), r)
+    np.testing.assert_allclose(limit_residual(r, 100.0), [60.0, 0.0, 80.0, 0.0, 30.0, 40.0])
+    np.testing.assert_array_equal(limit_residual(r, 1000.0), r)
+    np.testing.assert_array_equal(limit_residual(r), r)
+    np.testing.assert_allclose(limit_residual(np.stack([r, 2 * r]), 100.0)[1], [60.0, 0.0, 80.0, 0.0, 60.0, 80.0])
     seq = make_sequence(12, seed=4, with_object=False)
     inputs = estimate_sequence_inputs(seq)
-    from kinpoly.uhc.train import PolicyConfig, build_networks
-
-    torch.manual_seed(2)  # an untrained controller (a small residual)
-    controller = build_networks(PolicyConfig(kind="mlp", mlp_hidden=(32, 32), value_hidden=(32, 32)))[0]
-    free = estimate(*policies, controller, **inputs, config=EstimateConfig(failsafe_m=np.inf))
+    controller = _untrained_controller()
+    free = estimate(*policies, controller, **inputs, config=EstimateConfig(failsafe_m=np.inf, residual_down=None))
     cap = 0.5 * min(free.residual_force[1:].min(), free.residual_torque[1:].min())
-    capped = estimate(*policies, controller, **inputs, config=EstimateConfig(failsafe_m=np.inf, residual_cap=cap))
+    capped = estimate(*policies, controller, **inputs,
+                      config=EstimateConfig(failsafe_m=np.inf, residual_cap=cap, residual_down=None))
     np.testing.assert_allclose(capped.residual_force[1:], cap)  # every step's force scaled down to the cap
     np.testing.assert_allclose(capped.residual_torque[1:], cap)
     assert not np.array_equal(capped.sim_qpos[2:], free.sim_qpos[2:])
     with pytest.raises(KinpolyError, match="residual_cap"):
         EstimateConfig(residual_cap=-1.0)
+
+
+def _untrained_controller():
+    from kinpoly.uhc.train import PolicyConfig, build_networks
+
+    torch.manual_seed(2)  # an untrained controller (a small residual, in every direction)
+    return build_networks(PolicyConfig(kind="mlp", mlp_hidden=(32, 32), value_hidden=(32, 32)))[0]
+
+
+def test_the_residual_pushes_the_pelvis_down_by_at_most_residual_down(policies, monkeypatch):
+    from kinpoly.sim.simulator import HumanoidSim, limit_residual
+
+    r = np.array([[300.0, 0.0, -400.0, 0.0, 30.0, 40.0], [0.0, 10.0, 50.0, 1.0, 2.0, 3.0]])
+    np.testing.assert_allclose(limit_residual(r, down=100.0), [[300.0, 0.0, -100.0, 0.0, 30.0, 40.0], r[1]])
+    np.testing.assert_allclose(limit_residual(r, 100.0, 0.0)[0], [60.0, 0.0, 0.0, 0.0, 30.0, 40.0])  # cap, then floor
+    applied = []
+    step = HumanoidSim.step
+
+    def spy(self, target, residual=None):
+        applied.append(np.array(residual))
+        return step(self, target, residual)
+
+    monkeypatch.setattr(HumanoidSim, "step", spy)
+    seq = make_sequence(12, seed=4, with_object=False)
+    inputs = estimate_sequence_inputs(seq)
+    controller = _untrained_controller()
+    free = estimate(*policies, controller, **inputs, config=EstimateConfig(failsafe_m=np.inf, residual_down=None))
+    free_z = np.array(applied)[:, 2]
+    down = -0.5 * free_z.min()
+    assert down > 0  # the free controller pushes down somewhere
+    applied.clear()
+    held = estimate(*policies, controller, **inputs, config=EstimateConfig(failsafe_m=np.inf, residual_down=down))
+    z = np.array(applied)[:, 2]
+    assert (z >= -down).all() and z.min() == pytest.approx(-down)  # limited in every step, and it bit
+    assert not np.array_equal(held.sim_qpos[2:], free.sim_qpos[2:])
+    with pytest.raises(KinpolyError, match="residual_down"):
+        EstimateConfig(residual_down=-1.0)
 
 
 def test_bad_inputs_are_clear_errors(policies):
@@ -170,6 +207,12 @@ def test_cli_estimate_on_a_sequence(policies, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(bad + ["--sim-heading", "north"])
     assert exit_info.value.code == 2 and "expected degrees or 'none'" in capsys.readouterr().err
+    for down in ("0", "none"):
+        assert main(args + ["--residual-down", down]) == 0 and json.loads(capsys.readouterr().out)["frames"] == 14
+    with pytest.raises(SystemExit) as exit_info:
+        main(bad + ["--residual-down", "-3"])
+    assert exit_info.value.code == 2 and "expected a finite number of newtons" in capsys.readouterr().err
+    assert not (tmp_path / "r3.npz").exists()
 
 
 def test_a_fall_resets_and_fails_s_inter(policies):

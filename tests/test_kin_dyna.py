@@ -156,6 +156,37 @@ def test_a_controller_per_kind_of_scene_drives_each_environment_and_the_residual
     assert (out["terms"]["res"] < 1).any()  # some controller pushed the root
 
 
+def test_the_training_loop_limits_the_downward_residual_and_old_configs_keep_the_papers(monkeypatch):
+    from kinpoly.sim.simulator import HumanoidSim
+    from kinpoly.uhc.train import PolicyConfig, build_networks
+
+    applied = []
+    step_sim = HumanoidSim.step
+
+    def spy(self, target, residual=None):
+        applied.append(np.array(residual))
+        return step_sim(self, target, residual)
+
+    monkeypatch.setattr(HumanoidSim, "step", spy)
+    torch.manual_seed(3)
+    learned = build_networks(PolicyConfig(kind="mlp", mlp_hidden=(16,), value_hidden=(16,)))[0]
+    _, step = build_policies(TINY)
+    z = {}
+    for down in (None, 0.0):
+        envs = DynaEnvs([_Track(s) for s in _sequences()], step, learned, _config(num_envs=4, residual_down=down),
+                        np.random.default_rng(1))
+        applied.clear()
+        for _ in range(3):
+            mean, h = step.mean(envs.contexts(), envs.hidden)
+            envs.step(mean.detach(), h.detach())
+        z[down] = np.array(applied)[:, 2]
+    assert (z[None] < 0).any() and (z[0.0] >= 0).all()
+    old = asdict(_config())
+    del old["residual_down"]
+    assert dyna_config_from_dict(old).residual_down is None  # a run from before the option: the paper's residual
+    assert dyna_config_from_dict(asdict(_config(residual_down=0.0))).residual_down == 0.0
+
+
 def test_a_short_run_executes_end_to_end_and_resumes(tmp_path):
     seqs = _sequences()
     run = tmp_path / "run"

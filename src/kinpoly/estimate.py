@@ -15,7 +15,9 @@ The closed loop, one frame at a time and causal:
    ``regulated=False`` its own kinematic pose - the ablation "SL + controller as post-processing"), the
    next camera and object pose, and ``T_finite`` turns its mean action into the next kinematic pose.
 3. The controller (the learned UHC, or the model-based teacher) drives the simulated humanoid towards
-   that pose for one 1/30 s control step; the object moves as the physics says.
+   that pose for one 1/30 s control step; the object moves as the physics says. Ours, on by default
+   (``EstimateConfig.residual_down``, ``sim.simulator.DEFAULT_RESIDUAL_DOWN``): the controller's residual
+   root force may hold the body up but not press it down (``residual_cap`` also caps its size).
 4. Fail-safe (EgoPose's, as the paper evaluates): when the mean joint-position distance between the
    simulated and the kinematic pose exceeds ``failsafe_m``, or the simulated pelvis drops below
    ``fall_height`` (with ``regulated`` the kinematic pose follows the simulated one, so a fall alone would
@@ -76,7 +78,7 @@ from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_pose, p
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence
 from kinpoly.sim.replay import kinematic_replay
-from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim
+from kinpoly.sim.simulator import DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, limit_residual
 from kinpoly.uhc import fast as uhc_fast
 from kinpoly.uhc.evaluate import control
 from kinpoly.uhc.expert import ComputedTorqueExpert
@@ -99,6 +101,7 @@ class EstimateConfig:
     sim_heading: float | None = None  # ours: degrees the first camera frame heads in the simulation's frame
     start: str = DEFAULT_START  # ours: where the first pose is placed (scene.camera.place_start; "pi_init": the paper)
     residual_cap: float | None = None  # ours: the residual root force's size capped at this (N), its torque's (N m)
+    residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: the most (N) the residual force may push the pelvis down (None: no limit)
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
@@ -106,6 +109,8 @@ class EstimateConfig:
                                f"{self.retries}, {self.retry_window} and {self.retry_noise}")
         if self.residual_cap is not None and not (np.isfinite(self.residual_cap) and self.residual_cap >= 0):
             raise KinpolyError(f"residual_cap must be a finite number >= 0 or None, got {self.residual_cap}")
+        if self.residual_down is not None and not (np.isfinite(self.residual_down) and self.residual_down >= 0):
+            raise KinpolyError(f"residual_down must be a finite number >= 0 or None, got {self.residual_down}")
         if self.sim_heading is not None and not np.isfinite(self.sim_heading):
             raise KinpolyError(f"sim_heading must be a finite number of degrees or None, got {self.sim_heading}")
         check_start(self.start)
@@ -370,8 +375,7 @@ class StreamingEstimator:
         sim_fk = (sim.body_positions(), sim.body_quaternions())  # MuJoCo's own, of the current state
         pd, residual = path.control(self._controller, q_sim, sim.qvel, q_kin, target_vel, sim_fk, kin_fk,
                                     sim.scene_qpos)
-        if self.config.residual_cap is not None:
-            residual = cap_residual(residual, self.config.residual_cap)
+        residual = limit_residual(residual, self.config.residual_cap, self.config.residual_down)
         sim.step(pd, residual)
         q_next = sim.qpos
         distance = np.linalg.norm(sim.body_positions() - kin_fk[0], axis=-1).mean()
@@ -433,17 +437,6 @@ class StreamingEstimator:
             name = self.sim.layout.object_names[0]
             self.object_pose.append(np.concatenate([self.sim.object_positions()[0], self.sim.object_quaternions()[0]]))
             self.object_contact.append(self.sim.contacts().objects[name])
-
-
-def cap_residual(residual: np.ndarray, cap: float) -> np.ndarray:
-    """The residual (6,) with its force (first 3, N) and its torque (last 3, N m) each scaled down to a
-    size of at most ``cap`` (their directions kept)."""
-    out = np.array(residual, dtype=np.float64)
-    for part in (slice(0, 3), slice(3, 6)):
-        size = np.linalg.norm(out[part])
-        if size > cap:
-            out[part] *= cap / size
-    return out
 
 
 def start_perturbed(qpos: np.ndarray, sigma: float, seed: int) -> np.ndarray:

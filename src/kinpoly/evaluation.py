@@ -96,17 +96,16 @@ _FLAGS = {"kin_poly": "--checkpoint: a dynamics-regulated kinematic policy", "dy
 
 
 def method_runner(method: str, checkpoint: str | Path | None, controller=None,
-                  start_jitter: float = START_JITTER, retries: int = 0, sim_heading: float | None = None,
-                  start: str = EstimateConfig.start, residual_cap: float | None = None) -> Runner:
+                  start_jitter: float = START_JITTER, config: EstimateConfig = EstimateConfig()) -> Runner:
     """One method as ``(sequence, repeat) -> EstimateResult``, its weights loaded now (a missing or wrong
     file is an error naming it). ``checkpoint``: a kinematic-policy checkpoint for ``kin_poly``,
     ``dyna_no_rl``, ``sl_post`` and ``kin_sl``, a baseline file for ``posereg``/``egopose``; ``controller``:
     the loaded controller (``uhc.evaluate.load_controller``) for the methods that simulate, or a dict of
     object class -> controller (``uhc.evaluate.controller_for``: ours, one per kind of scene); repeat r > 0
     starts the simulation perturbed by ``start_jitter`` with seed r (kinematic methods ignore it);
-    ``retries``, ``sim_heading``, ``start`` and ``residual_cap``: the simulated methods' ``EstimateConfig``
-    fields of those names (ours; 0, None, "pi_init" and None are the paper's loop; ``kin_sl`` never simulates and keeps pi_init's
-    first pose: placing it made its kinematic replay worse on training sequences)."""
+    ``config``: the simulated methods' loop (retries, simulation frame, start, residual limits; ``sl_post``
+    runs it unregulated; ``kin_sl`` never simulates and keeps pi_init's first pose: placing it made its
+    kinematic replay worse on training sequences)."""
     if method not in METHODS:
         raise KinpolyError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     if checkpoint is None:
@@ -117,15 +116,13 @@ def method_runner(method: str, checkpoint: str | Path | None, controller=None,
         model, cfg = load_baseline(checkpoint)
         if cfg.method != method:
             raise KinpolyError(f"a {cfg.method} checkpoint was given for {method}", checkpoint)
-        config = EstimateConfig(retries=retries, sim_heading=sim_heading, start=start, residual_cap=residual_cap)
         return lambda seq, repeat=0: run_baseline(model, cfg, controller_for(controller, seq.object_class),
                                                   **estimate_sequence_inputs(seq),
                                                   config=_repeat_config(config, start_jitter, repeat))
     init, step, _ = load_policies(checkpoint)
     if method == "kin_sl":
         return lambda seq, repeat=0: _kinematic(init, step, seq)
-    config = EstimateConfig(regulated=method != "sl_post", retries=retries, sim_heading=sim_heading, start=start,
-                            residual_cap=residual_cap)
+    config = replace(config, regulated=method != "sl_post")
     return lambda seq, repeat=0: estimate(init, step, controller_for(controller, seq.object_class),
                                           **estimate_sequence_inputs(seq),
                                           config=_repeat_config(config, start_jitter, repeat))

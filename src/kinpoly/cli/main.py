@@ -289,7 +289,7 @@ def _kin_train_dyna(args) -> None:
                             terminate_gt_m=args.terminate_gt, sl_epochs=args.sl_epochs,
                             sl_correction=args.sl_correction, weight_average=args.weight_average,
                             validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
-                            start=_start(args), check_data=args.check_data,
+                            start=_start(args), check_data=args.check_data, residual_down=_residual_down(args),
                             reward_weights=_named_weights(args.reward, "reward", REWARD_TERMS, DynaRewardWeights),
                             validate_every=DynaConfig().validate_every if args.check_every is None else args.check_every)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=_progress(args),
@@ -415,9 +415,7 @@ def cmd_eval(args) -> None:
         raise KinpolyError(f"--start-jitter must be a finite number >= 0, got {jitter}")
     if args.retries < 0:
         raise KinpolyError(f"--retries must be >= 0, got {args.retries}")
-    runners = {m: method_runner(m, checkpoints.get(m), controller, jitter, args.retries, args.sim_heading,
-                                _start(args), args.residual_cap)
-               for m in methods}
+    runners = {m: method_runner(m, checkpoints.get(m), controller, jitter, _loop_config(args)) for m in methods}
     report = evaluate(args.data, runners, limit=args.limit, progress=_progress(args), clean=args.clean_inputs,
                       repeats=args.repeats)
     print(json.dumps(report) if args.json else markdown_table(report))
@@ -631,7 +629,7 @@ def _render_estimate(clips: list, result, out, args) -> None:
 
 def cmd_estimate(args) -> None:
     """Camera trajectory (+ object) -> simulated full-body motion, by the kinematic policy and the controller."""
-    from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
+    from kinpoly.estimate import estimate, estimate_sequence_inputs, result_metrics
     from kinpoly.motion.clip import MotionClip
     from kinpoly.motion.io import save_motion
     from kinpoly.scene.sequence import load_sequence
@@ -650,9 +648,7 @@ def cmd_estimate(args) -> None:
             inputs.update(object_class=args.object.partition(":")[0], object_pose=np.r_[obj.pos, obj.quat])
     init, step, controller = _estimator(args, inputs.get("object_class"))
     result = estimate(init, step, controller, **inputs,
-                      config=EstimateConfig(regulated=not args.post, retries=args.retries,
-                                            sim_heading=args.sim_heading, start=_start(args),
-                                            residual_cap=args.residual_cap))
+                      config=_loop_config(args, regulated=not args.post))
     result.save(args.out)
     report = {"output": args.out, "frames": result.num_frames, "resets": len(result.resets),
               "retried": len(result.retried), "fps": round(result.fps, 1)}
@@ -712,6 +708,41 @@ START_HELP = ("ours: where the simulation starts: 'camera' moves pi_init's first
 SIM_HEADING_HELP = ("ours: simulate in a frame turned about the vertical so that the first camera frame heads DEG "
                     "degrees there (the result is turned back); 'none': the input's own world frame, the paper's "
                     "loop (default: %(default)s)")
+
+
+RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may push the pelvis down, N newtons "
+                      "(its upward and horizontal parts are left as they are); 'none': no limit, the paper's "
+                      "residual (default: estimate.DEFAULT_RESIDUAL_DOWN)")
+
+
+def _loop_config(args, **fields):
+    """The closed loop's ``EstimateConfig`` from the estimate/eval options (and ``fields``)."""
+    from kinpoly.estimate import EstimateConfig
+
+    return EstimateConfig(retries=args.retries, sim_heading=args.sim_heading, start=_start(args),
+                          residual_cap=args.residual_cap, residual_down=_residual_down(args), **fields)
+
+
+def _residual_down(args) -> float | None:
+    """``--residual-down``: newtons, None for 'none', the default where it was not given."""
+    from kinpoly.estimate import DEFAULT_RESIDUAL_DOWN
+
+    if args.residual_down is None:
+        return DEFAULT_RESIDUAL_DOWN
+    return None if args.residual_down == "none" else args.residual_down
+
+
+def _newtons_or_none(value: str) -> float | str:
+    """``--residual-down``: a finite number >= 0, or 'none'."""
+    if value.strip().lower() == "none":
+        return "none"
+    try:
+        n = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected newtons or 'none', got {value!r}") from None
+    if not (np.isfinite(n) and n >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of newtons >= 0 or 'none', got {value!r}")
+    return n
 
 
 def _start(args) -> str:
@@ -901,6 +932,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG", help=SIM_HEADING_HELP)
     sp.add_argument("--start", default=None, metavar="PLACEMENT", help=START_HELP)
     sp.add_argument("--residual-cap", type=float, default=None, metavar="N", help=RESIDUAL_CAP_HELP)
+    sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N", help=RESIDUAL_DOWN_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -948,6 +980,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--start", default=None, metavar="PLACEMENT",
                     help="dyna: where episodes from pi_init's pose start, as estimate --start (default: "
                          "scene.camera.DEFAULT_START)")
+    sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N",
+                    help="dyna: " + RESIDUAL_DOWN_HELP + "; in training and in its check")
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG",
                     help="dyna (ours): each training sequence turned so that its first input camera heads DEG "
                          "degrees, the frame estimate --sim-heading simulates in (default: as recorded)")
@@ -1013,6 +1047,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG", help=SIM_HEADING_HELP)
     sp.add_argument("--start", default=None, metavar="PLACEMENT", help=START_HELP)
     sp.add_argument("--residual-cap", type=float, default=None, metavar="N", help=RESIDUAL_CAP_HELP)
+    sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N", help=RESIDUAL_DOWN_HELP)
 
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
                          ).add_subparsers(dest="sub", required=True)

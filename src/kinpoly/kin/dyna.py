@@ -82,7 +82,7 @@ from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
 from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_from_bodies, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
-from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT, HumanoidSim, humanoid_weight_n
+from kinpoly.sim.simulator import DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, humanoid_weight_n, limit_residual
 from kinpoly.training import TrainingLoop, float_state, open_run, update_weight_average
 from kinpoly.uhc.env import reference_fk
 from kinpoly.uhc.evaluate import control, controller_for, load_controllers, policy_control
@@ -203,6 +203,7 @@ class DynaConfig:
     check_data: str | None = None  # ours: the check's sequences from this folder (a validation split) instead
     sim_heading: float | None = None  # ours: each sequence turned so its first input camera heads this (degrees)
     start: str = DEFAULT_START  # where episodes from pi_init's pose start (scene.camera.place_start), as EstimateConfig.start
+    residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: as EstimateConfig.residual_down, in training and the check
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
@@ -221,6 +222,7 @@ class DynaConfig:
 def dyna_config_from_dict(d: dict) -> DynaConfig:
     """Inverse of ``dataclasses.asdict`` for :class:`DynaConfig`; unknown keys are an error."""
     d = dict(d)
+    d.setdefault("residual_down", None)  # runs from before the option simulated the paper's residual
     net = {k: tuple(v) if isinstance(v, list) else v for k, v in d.pop("network", {}).items()}
     try:
         return DynaConfig(network=NetworkConfig(**net), loss=LossWeights(**d.pop("loss", {})),
@@ -384,6 +386,7 @@ class DynaEnvs:
         kin_fk = forward_kinematics(q_kin)
         q_kin_np = q_kin.numpy()
         pd, residual = self._control(q_sim, v_sim, q_kin_np, self._sim_fk(), kin_fk)
+        residual = limit_residual(residual, down=cfg.residual_down)
         for i, sim in enumerate(self.sims):
             sim.step(pd[i], residual[i])
         nxt = self.t + 1
@@ -783,7 +786,8 @@ class DynaTrainer:
         """The closed-loop check (``kin.check``) on the check's sequences; writes ``best.pt`` when it
         improves."""
         check = closed_loop_check(self.init_policy, self.step_policy, self.controller, self.validation,
-                                  self.config.failsafe_m, self.config.fall_height, start=self.config.start)
+                                  self.config.failsafe_m, self.config.fall_height, start=self.config.start,
+                                  residual_down=self.config.residual_down)
         best = improved_best(self.best, check, self.iteration)
         if best is not None:
             self.best = best

@@ -260,6 +260,31 @@ def penetration_by_body_from_data(layout: SimLayout, data: mujoco.MjData) -> np.
     return out
 
 
+#: ours: the most (N) the controller's residual root force may push the pelvis down in the closed loops of
+#: ``kinpoly estimate`` and of the dynamics-regulated training (None: no limit, the paper's residual; see
+#: :func:`limit_residual`). In those loops the learned controllers and the model-based teacher press the
+#: body down (a mean vertical residual of -185 to -410 N per action on EGO12/val) - a push that also gives
+#: the feet friction no real body has - and the simulated pelvis sags below its targets; with 0 the
+#: residual may hold the body up or push it sideways, never down (README: *A residual that holds up but
+#: never presses down*). The controllers' own imitation (``uhc eval``, ``data validate``) is unlimited.
+DEFAULT_RESIDUAL_DOWN: float | None = 0.0
+
+
+def limit_residual(residual: np.ndarray, cap: float | None = None, down: float | None = None) -> np.ndarray:
+    """The residual (..., 6) - force (first 3, N, world frame), torque (last 3, N m) - with the force and
+    the torque each scaled down to a size of at most ``cap`` (their directions kept), then the force's
+    vertical component raised to at least ``-down``: a residual that may hold the body up but push it
+    down by no more than ``down`` newtons. None: no such limit (the paper's residual)."""
+    out = np.array(residual, dtype=np.float64)
+    if cap is not None:
+        for part in (slice(0, 3), slice(3, 6)):
+            size = np.linalg.norm(out[..., part], axis=-1, keepdims=True)
+            out[..., part] *= np.minimum(1.0, cap / np.maximum(size, 1e-300))
+    if down is not None:
+        out[..., 2] = np.maximum(out[..., 2], -down)
+    return out
+
+
 def root_pd_residual(qpos, qvel, target_pos, target_quat, kp_pos: float = 3000.0, kd_pos: float = 300.0,
                      kp_rot: float = 1000.0, kd_rot: float = 25.0, max_force: float | None = None,
                      max_torque: float | None = None) -> np.ndarray:
