@@ -2,11 +2,17 @@
 
 For each sequence of ``--data`` (a split built by ``kinpoly data synth``), the shipped loop with one
 controller for every scene (``kinpoly estimate --uhc-for none``'s defaults: ``kin_dyna.pt`` and
-``uhc_scene.pt``; ``--kin``/``--uhc`` for others; ``--residual-cap N`` to cap the residual) runs once. Per action, the means over sequences of:
+``uhc_scene.pt``; ``--kin``/``--uhc`` for others; ``--routed``: the shipped per-scene controllers too,
+``kinpoly estimate``'s default; ``--residual-cap N`` to cap the residual, ``--residual-down N|none`` to
+limit how hard it may press the body down, default ``estimate``'s) runs once. Per action, the means over
+sequences of:
 
 * ``force_n`` / ``torque_nm``: the size of the residual root force and torque the controller applied per
   frame (``EstimateResult.residual_force`` / ``residual_torque``); ``weights``: the force over the
-  humanoid's weight;
+  humanoid's weight; ``vertical_n``: the force's vertical component (up positive; negative: it pressed
+  the body down);
+* ``sag_mm``: how far the simulated pelvis is below its kinematic target, ``target_t - sim_t`` in height
+  (mm), frame by frame;
 * ``ask_mps``: how much the target asks the root's velocity to change in one frame, ``|(target_{t+1} -
   sim_t) / dt - (sim_t - sim_{t-1}) / dt|`` (m/s): the target's root is placed from the simulated one, so
   this is the jump the policy asks of the body each 1/30 s step;
@@ -14,8 +20,8 @@ controller for every scene (``kinpoly estimate --uhc-for none``'s defaults: ``ki
   ground truth's: a walker's root changes its velocity by a few cm/s per frame;
 * ``s_inter``: the share of sequences that met their interaction.
 
-Run: ``python benchmarks/loop_residual.py --data EGO/val [--kin CKPT] [--uhc CKPT] [--residual-cap N]
-[--limit N] [--json]``.
+Run: ``python benchmarks/loop_residual.py --data EGO/val [--kin CKPT] [--uhc CKPT] [--routed]
+[--residual-cap N] [--residual-down N|none] [--limit N] [--json]``.
 """
 
 from __future__ import annotations
@@ -28,13 +34,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from kinpoly.cli.main import SHIPPED_UHC_FOR
 from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
 from kinpoly.evaluation import evaluation_files
 from kinpoly.kin.context import DT
 from kinpoly.kin.supervised import load_policies
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.sim.simulator import humanoid_weight_n
-from kinpoly.uhc.evaluate import load_controller
+from kinpoly.sim.simulator import DEFAULT_RESIDUAL_DOWN, humanoid_weight_n
+from kinpoly.uhc.evaluate import controller_for, load_controllers
 
 ROOT = Path(__file__).resolve().parents[1]
 KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
@@ -52,6 +59,8 @@ def sequence_row(seq, result) -> dict:
     ask = (kin[2:] - sim[1:-1]) / DT - (sim[1:-1] - sim[:-2]) / DT  # kin[t + 1]: the target of the step from sim[t]
     metrics = result_metrics(seq, result)
     return {"action": seq.action, "force_n": metrics["residual_force_n"], "torque_nm": metrics["residual_torque_nm"],
+            "vertical_n": metrics["residual_vertical_n"],
+            "sag_mm": float(1000 * np.mean(result.kin_qpos[1:, 2] - result.sim_qpos[1:, 2])),
             "ask_mps": float(np.linalg.norm(ask, axis=1).mean()), "sim_dv_mps": float(velocity_changes(sim).mean()),
             "truth_dv_mps": float(velocity_changes(seq.qpos[:, :3]).mean()), "s_inter": float(metrics["s_inter"])}
 
@@ -61,36 +70,44 @@ def main() -> None:
     ap.add_argument("--data", required=True)
     ap.add_argument("--kin", default=str(KIN))
     ap.add_argument("--uhc", default=str(UHC))
+    ap.add_argument("--routed", action="store_true", help="the shipped per-scene controllers too (estimate's default)")
     ap.add_argument("--residual-cap", type=float, default=None)
+    ap.add_argument("--residual-down", default=None, help="newtons or 'none' (default: estimate's)")
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
     init, step, _ = load_policies(args.kin)
-    controller = load_controller(args.uhc)
+    controller = load_controllers(args.uhc, SHIPPED_UHC_FOR if args.routed else None)
     weight = humanoid_weight_n()
-    config = EstimateConfig(residual_cap=args.residual_cap)
+    down = DEFAULT_RESIDUAL_DOWN if args.residual_down is None else (
+        None if args.residual_down == "none" else float(args.residual_down))
+    config = EstimateConfig(residual_cap=args.residual_cap, residual_down=down)
     rows = []
     for path in evaluation_files(args.data, args.limit):
         seq = load_sequence(path)
-        rows.append(sequence_row(seq, estimate(init, step, controller, **estimate_sequence_inputs(seq), config=config)))
+        rows.append(sequence_row(seq, estimate(init, step, controller_for(controller, seq.object_class),
+                                               **estimate_sequence_inputs(seq), config=config)))
     groups = defaultdict(list)
     for row in rows:
         groups[row["action"]].append(row)
     groups["all"] = rows
-    keys = ("force_n", "torque_nm", "ask_mps", "sim_dv_mps", "truth_dv_mps", "s_inter")
+    keys = ("force_n", "torque_nm", "vertical_n", "sag_mm", "ask_mps", "sim_dv_mps", "truth_dv_mps", "s_inter")
     table = {a: {"sequences": len(g), **{k: float(np.mean([r[k] for r in g])) for k in keys}} for a, g in groups.items()}
     for entry in table.values():
         entry["weights"] = entry["force_n"] / weight
     if args.json:
         print(json.dumps({"weight_n": weight, "per_action": table}))
         return
-    print(f"humanoid weight {weight:.0f} N; {args.kin} + {args.uhc}, residual cap {args.residual_cap}")
-    print("| action | sequences | force N (weights) | torque N m | target asks dv m/s | sim dv m/s | truth dv m/s | S_inter |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(f"humanoid weight {weight:.0f} N; {args.kin} + {args.uhc}{' (routed)' if args.routed else ''}, residual cap "
+          f"{args.residual_cap}, down {down}")
+    print("| action | sequences | force N (weights) | vertical N | torque N m | sim below target mm | target asks dv m/s "
+          "| sim dv m/s | truth dv m/s | S_inter |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for action in sorted(table, key=lambda a: (a == "all", a)):
         e = table[action]
-        print(f"| {action} | {e['sequences']} | {e['force_n']:.0f} ({e['weights']:.2f}) | {e['torque_nm']:.0f} | "
+        print(f"| {action} | {e['sequences']} | {e['force_n']:.0f} ({e['weights']:.2f}) | {e['vertical_n']:.0f} | "
+              f"{e['torque_nm']:.0f} | {e['sag_mm']:.0f} | "
               f"{e['ask_mps']:.2f} | {e['sim_dv_mps']:.2f} | {e['truth_dv_mps']:.3f} | {100 * e['s_inter']:.0f}% |")
 
 

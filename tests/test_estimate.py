@@ -90,17 +90,23 @@ def test_the_residual_root_force_applied_each_frame_is_recorded_and_reported(pol
     monkeypatch.setattr(est.uhc_fast, "control", spy)
     seq = make_sequence(15, seed=3)
     result = estimate(*policies, ComputedTorqueExpert(), **estimate_sequence_inputs(seq))
-    applied = np.array(applied)
+    from kinpoly.sim.simulator import limit_residual
+
+    applied = limit_residual(np.array(applied), down=EstimateConfig().residual_down)  # what the loop applies
     assert result.resets == [] and len(applied) == 14  # one control step per frame after the first
     np.testing.assert_allclose(result.residual_force, np.r_[0.0, np.linalg.norm(applied[:, :3], axis=1)])
     np.testing.assert_allclose(result.residual_torque, np.r_[0.0, np.linalg.norm(applied[:, 3:], axis=1)])
+    np.testing.assert_allclose(result.residual_vertical, np.r_[0.0, applied[:, 2]])
     row = result_metrics(seq, result)
     assert row["residual_force_n"] == pytest.approx(np.linalg.norm(applied[:, :3], axis=1).mean())
+    assert row["residual_vertical_n"] == pytest.approx(applied[:, 2].mean())
     assert row["residual_force_n"] > 0 and row["residual_torque_nm"] > 0
     result.save(tmp_path / "out.npz")
     np.testing.assert_allclose(load_npz(tmp_path / "out.npz")["residual_force"], result.residual_force)
+    np.testing.assert_allclose(load_npz(tmp_path / "out.npz")["residual_vertical"], result.residual_vertical)
     # no physics: nothing to report
-    assert est.residual_metrics(est.kinematic_result(seq.qpos)) == {"residual_force_n": None, "residual_torque_nm": None}
+    assert est.residual_metrics(est.kinematic_result(seq.qpos)) == {"residual_force_n": None, "residual_torque_nm": None,
+                                                                    "residual_vertical_n": None}
 
 
 def test_a_residual_cap_scales_the_force_and_torque_down_and_the_loop_applies_it(policies):

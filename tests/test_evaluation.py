@@ -26,7 +26,7 @@ from kinpoly.scene.sequence import save_sequence
 from kinpoly.uhc.train import PolicyConfig, TrainConfig, build_networks
 
 torch.set_num_threads(1)
-ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "residual_force_n", "residual_torque_nm", "target", "sequences", "repeats", "per_repeat",
+ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "residual_force_n", "residual_torque_nm", "residual_vertical_n", "target", "sequences", "repeats", "per_repeat",
               "failures", "per_sequence"}
 
 

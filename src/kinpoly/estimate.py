@@ -121,7 +121,8 @@ class EstimateResult:
     """Per frame: simulated qpos (T, 76), kinematic qpos (T, 76), the object's simulated pose (T, 7) and
     which humanoid bodies touch it (T, 24) (None without an object); the fail-safe resets' frames; and
     the size of the residual root force (N) and torque (N m) the controller applied in the step that made
-    each frame (T,), 0 at the first frame (ours; None for a kinematic result: no physics)."""
+    each frame (T,) and the force's vertical component (N, up positive), 0 at the first frame (ours; None
+    for a kinematic result: no physics)."""
 
     sim_qpos: np.ndarray
     kin_qpos: np.ndarray
@@ -134,6 +135,7 @@ class EstimateResult:
     retried: list[int] = field(default_factory=list)  # frames where a would-be reset sent the loop back (retries)
     residual_force: np.ndarray | None = None  # (T,) N
     residual_torque: np.ndarray | None = None  # (T,) N m
+    residual_vertical: np.ndarray | None = None  # (T,) N, + up (the world z of the force)
 
     @property
     def num_frames(self) -> int:
@@ -162,7 +164,8 @@ class EstimateResult:
         if self.object_pose is not None:
             arrays.update(object_pose=self.object_pose, object_contact=self.object_contact)
         if self.residual_force is not None:
-            arrays.update(residual_force=self.residual_force, residual_torque=self.residual_torque)
+            arrays.update(residual_force=self.residual_force, residual_torque=self.residual_torque,
+                          residual_vertical=self.residual_vertical)
         meta = {"format": "kinpoly-estimate", "frames": self.num_frames, "resets": self.resets,
                 "retried": self.retried, "object_class": self.object_class}
         atomic_save_npz(path, **arrays, meta=np.str_(json.dumps(meta)))
@@ -247,7 +250,7 @@ class StreamingEstimator:
         self.kin_qpos: list[np.ndarray] = []
         self.object_pose: list[np.ndarray] = []
         self.object_contact: list[np.ndarray] = []
-        self.residual: list[np.ndarray] = []  # (|force| N, |torque| N m) of each frame's step
+        self.residual: list[tuple] = []  # (|force| N, |torque| N m, vertical force N) of each frame's step
         self.resets: list[int] = []
         self.retried: list[int] = []
         self._snapshots: deque = deque(maxlen=config.retry_window)
@@ -309,8 +312,7 @@ class StreamingEstimator:
                               self.object_size if has_obj else None,
                               self.to_world(self.object_pose) if has_obj else None,
                               np.array(self.object_contact) if has_obj else None, list(self.resets), self.seconds,
-                              list(self.retried), np.array([r[0] for r in self.residual]),
-                              np.array([r[1] for r in self.residual]))
+                              list(self.retried), *np.array(self.residual, dtype=np.float64).reshape(-1, 3).T)
 
     def to_world(self, poses) -> np.ndarray:
         """Poses (..., 7) or qpos (..., 76) of the simulation's frame (e.g. ``est.sim_qpos[:n]`` while
@@ -432,7 +434,7 @@ class StreamingEstimator:
         self.sim_qpos.append(np.array(q_sim))
         self.kin_qpos.append(np.array(q_kin))
         r = np.zeros(6) if residual is None else np.asarray(residual, dtype=np.float64)
-        self.residual.append((float(np.linalg.norm(r[:3])), float(np.linalg.norm(r[3:]))))
+        self.residual.append((float(np.linalg.norm(r[:3])), float(np.linalg.norm(r[3:])), float(r[2])))
         if self.object_class:
             name = self.sim.layout.object_names[0]
             self.object_pose.append(np.concatenate([self.sim.object_positions()[0], self.sim.object_quaternions()[0]]))
@@ -522,11 +524,14 @@ def estimate_sequence_inputs(seq: EgoSequence) -> dict:
 
 def residual_metrics(result: EstimateResult) -> dict:
     """``residual_force_n`` / ``residual_torque_nm``: the mean size of the residual root force (N) and
-    torque (N m) over the simulated steps (frames 1..T-1); None for a kinematic result or one frame."""
+    torque (N m) over the simulated steps (frames 1..T-1), ``residual_vertical_n`` the force's mean
+    vertical component (N, up positive: negative where it pressed the body down); None for a kinematic
+    result or one frame."""
     if result.residual_force is None or len(result.residual_force) < 2:
-        return {"residual_force_n": None, "residual_torque_nm": None}
+        return {"residual_force_n": None, "residual_torque_nm": None, "residual_vertical_n": None}
     return {"residual_force_n": float(np.mean(result.residual_force[1:])),
-            "residual_torque_nm": float(np.mean(result.residual_torque[1:]))}
+            "residual_torque_nm": float(np.mean(result.residual_torque[1:])),
+            "residual_vertical_n": float(np.mean(result.residual_vertical[1:]))}
 
 
 def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:

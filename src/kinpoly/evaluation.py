@@ -34,12 +34,12 @@ deterministic and run once.
 
 The report (:func:`evaluate`) is ``{"methods": {name: {"s_inter", "e_root", "mpjpe_mm", "e_acc",
 "fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "retries_per_seq", "residual_force_n",
-"residual_torque_nm", "target": {"e_root",
+"residual_torque_nm", "residual_vertical_n", "target": {"e_root",
 "mpjpe_mm", "e_acc"}, "sequences", "repeats", "per_repeat": {key: [one value per repeat]}, "failures":
 {action: {cause: runs}}, "per_sequence"}}}`` (``target``: the same errors of the kinematic targets the
 controller was given, means over the runs, for a kinematic method the row's own; ``residual_*``: the
-mean size of the residual root force (N) and torque (N m) the controller applied per simulated frame,
-means over the runs, None for a kinematic method (ours: the paper reports neither); ``failures``: the runs
+mean size of the residual root force (N) and torque (N m) the controller applied per simulated frame
+and the force's mean vertical component (N, up positive), means over the runs, None for a kinematic method (ours: the paper reports neither); ``failures``: the runs
 that failed S_inter, by :func:`failure_cause`; ``per_sequence``: one row per sequence and repeat,
 ``{"sequence", "action", "repeat", "s_inter", ..., "resets", "retried", "failure"}``, ``failure`` the
 cause or None); S_inter is a fraction (0..1) in the summary and a bool per sequence, positions in mm,
@@ -232,7 +232,7 @@ def _report_row(rows: list[dict]) -> dict:
     out["per_action"] = {action: entry["s_inter"] for action, entry in sorted(s["per_action"].items())}
     out["resets_per_seq"] = float(np.mean([r["resets"] for r in rows]))
     out["retries_per_seq"] = float(np.mean([r["retried"] for r in rows]))
-    for key in ("residual_force_n", "residual_torque_nm"):  # None for a kinematic method
+    for key in ("residual_force_n", "residual_torque_nm", "residual_vertical_n"):  # None for a kinematic method
         values = [r[key] for r in rows if r.get(key) is not None]
         out[key] = float(np.mean(values)) if values else None
     target_keys = ("e_root", "mpjpe_mm", "e_acc")
