@@ -63,6 +63,8 @@ def test_expert_tracks_a_swaying_stand():
     assert result.success and result.mpjpe_mm < 20.0 and result.residual_force_mean < 50.0
     assert result.residual_force.shape == (89, 3)  # one world-frame force per control step
     assert result.residual_force_mean == pytest.approx(np.linalg.norm(result.residual_force, axis=1).mean())
+    assert result.residual_vertical_mean == pytest.approx(result.residual_force[:, 2].mean())
+    assert result.row()["residual_vertical_mean"] == round(result.residual_vertical_mean, 2)
     assert result.ref_fs_mm == 0.0 and result.fs_mm < 3.0  # the planted feet stay planted
 
 

@@ -98,10 +98,16 @@ class ClipResult:
     #: (steps, 3) the residual root force (N, world frame) applied at each control step
     residual_force: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
+    @property
+    def residual_vertical_mean(self) -> float:
+        """The residual force's mean vertical component (N, up positive; 0 without steps)."""
+        return float(self.residual_force[:, 2].mean()) if len(self.residual_force) else 0.0
+
     def row(self) -> dict:
         return {"clip": self.name, "frames": self.frames, "success": self.success,
                 "e_root": round(self.e_root, 4), "mpjpe_mm": round(self.mpjpe_mm, 2),
                 "e_acc": round(self.e_acc, 3), "residual_force_mean": round(self.residual_force_mean, 2),
+                "residual_vertical_mean": round(self.residual_vertical_mean, 2),
                 "fs_mm": round(self.fs_mm, 2), "ref_fs_mm": round(self.ref_fs_mm, 2)}
 
 
@@ -221,5 +227,6 @@ def summarize(results: list[ClipResult]) -> dict:
     mean = lambda key: round(float(np.nanmean([getattr(r, key) for r in results])), 4)  # noqa: E731
     return {"clips": len(results), "success_rate": round(float(np.mean([r.success for r in results])), 4),
             "e_root": mean("e_root"), "mpjpe_mm": mean("mpjpe_mm"), "e_acc": mean("e_acc"),
-            "residual_force_mean": mean("residual_force_mean"), "fs_mm": mean("fs_mm"),
+            "residual_force_mean": mean("residual_force_mean"),
+            "residual_vertical_mean": mean("residual_vertical_mean"), "fs_mm": mean("fs_mm"),
             "ref_fs_mm": mean("ref_fs_mm")}
