@@ -52,3 +52,21 @@ def quat_close_up_to_sign(a: np.ndarray, b: np.ndarray, atol: float) -> bool:
 
 def bandai_files(data_dir: Path) -> list[Path]:
     return sorted((data_dir / "bandai").glob("dataset-*/*.bvh"))
+
+
+@pytest.fixture
+def applied_residuals(monkeypatch) -> list:
+    """The residual (6,) of every ``HumanoidSim.step`` call from now on, in order (None where none was
+    given): a spy on what a loop actually applies to the simulator."""
+    from kinpoly.sim.simulator import HumanoidSim
+
+    applied: list = []
+    step = HumanoidSim.step
+
+    def spy(self, target, residual=None):
+        applied.append(None if residual is None else np.array(residual))
+        return step(self, target, residual)
+
+    monkeypatch.setattr(HumanoidSim, "step", spy)
+    return applied
+

@@ -138,20 +138,13 @@ def _untrained_controller():
     return build_networks(PolicyConfig(kind="mlp", mlp_hidden=(32, 32), value_hidden=(32, 32)))[0]
 
 
-def test_the_residual_pushes_the_pelvis_down_by_at_most_residual_down(policies, monkeypatch):
-    from kinpoly.sim.simulator import HumanoidSim, limit_residual
+def test_the_residual_pushes_the_pelvis_down_by_at_most_residual_down(policies, applied_residuals):
+    from kinpoly.sim.simulator import limit_residual
 
     r = np.array([[300.0, 0.0, -400.0, 0.0, 30.0, 40.0], [0.0, 10.0, 50.0, 1.0, 2.0, 3.0]])
     np.testing.assert_allclose(limit_residual(r, down=100.0), [[300.0, 0.0, -100.0, 0.0, 30.0, 40.0], r[1]])
     np.testing.assert_allclose(limit_residual(r, 100.0, 0.0)[0], [60.0, 0.0, 0.0, 0.0, 30.0, 40.0])  # cap, then floor
-    applied = []
-    step = HumanoidSim.step
-
-    def spy(self, target, residual=None):
-        applied.append(np.array(residual))
-        return step(self, target, residual)
-
-    monkeypatch.setattr(HumanoidSim, "step", spy)
+    applied = applied_residuals
     seq = make_sequence(12, seed=4, with_object=False)
     inputs = estimate_sequence_inputs(seq)
     controller = _untrained_controller()

@@ -156,18 +156,10 @@ def test_a_controller_per_kind_of_scene_drives_each_environment_and_the_residual
     assert (out["terms"]["res"] < 1).any()  # some controller pushed the root
 
 
-def test_the_training_loop_limits_the_downward_residual_and_old_configs_keep_the_papers(monkeypatch):
-    from kinpoly.sim.simulator import HumanoidSim
+def test_the_training_loop_limits_the_downward_residual_and_old_configs_keep_the_papers(applied_residuals):
     from kinpoly.uhc.train import PolicyConfig, build_networks
 
-    applied = []
-    step_sim = HumanoidSim.step
-
-    def spy(self, target, residual=None):
-        applied.append(np.array(residual))
-        return step_sim(self, target, residual)
-
-    monkeypatch.setattr(HumanoidSim, "step", spy)
+    applied = applied_residuals
     torch.manual_seed(3)
     learned = build_networks(PolicyConfig(kind="mlp", mlp_hidden=(16,), value_hidden=(16,)))[0]
     _, step = build_policies(TINY)
