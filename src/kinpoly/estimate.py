@@ -101,7 +101,7 @@ class EstimateConfig:
     sim_heading: float | None = None  # ours: degrees the first camera frame heads in the simulation's frame
     start: str = DEFAULT_START  # ours: where the first pose is placed (scene.camera.place_start; "pi_init": the paper)
     residual_cap: float | None = None  # ours: the residual root force's size capped at this (N), its torque's (N m)
-    residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: the most (N) the residual force may push the pelvis down (None: no limit)
+    residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: N the residual may push the pelvis down (None: any)
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:

@@ -712,7 +712,7 @@ SIM_HEADING_HELP = ("ours: simulate in a frame turned about the vertical so that
 
 RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may push the pelvis down, N newtons "
                       "(its upward and horizontal parts are left as they are); 'none': no limit, the paper's "
-                      "residual (default: estimate.DEFAULT_RESIDUAL_DOWN)")
+                      "residual (default: sim.simulator.DEFAULT_RESIDUAL_DOWN, 0)")
 
 
 def _loop_config(args, **fields):
@@ -725,7 +725,7 @@ def _loop_config(args, **fields):
 
 def _residual_down(args) -> float | None:
     """``--residual-down``: newtons, None for 'none', the default where it was not given."""
-    from kinpoly.estimate import DEFAULT_RESIDUAL_DOWN
+    from kinpoly.sim.simulator import DEFAULT_RESIDUAL_DOWN
 
     if args.residual_down is None:
         return DEFAULT_RESIDUAL_DOWN

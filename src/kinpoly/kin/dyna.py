@@ -82,7 +82,8 @@ from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
 from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_from_bodies, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
-from kinpoly.sim.simulator import DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, humanoid_weight_n, limit_residual
+from kinpoly.sim.simulator import (DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, humanoid_weight_n,
+                                   limit_residual)
 from kinpoly.training import TrainingLoop, float_state, open_run, update_weight_average
 from kinpoly.uhc.env import reference_fk
 from kinpoly.uhc.evaluate import control, controller_for, load_controllers, policy_control
@@ -203,7 +204,7 @@ class DynaConfig:
     check_data: str | None = None  # ours: the check's sequences from this folder (a validation split) instead
     sim_heading: float | None = None  # ours: each sequence turned so its first input camera heads this (degrees)
     start: str = DEFAULT_START  # where episodes from pi_init's pose start (scene.camera.place_start), as EstimateConfig.start
-    residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: as EstimateConfig.residual_down, in training and the check
+    residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: EstimateConfig.residual_down, in training and check
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
