@@ -69,4 +69,3 @@ def applied_residuals(monkeypatch) -> list:
 
     monkeypatch.setattr(HumanoidSim, "step", spy)
     return applied
-
