@@ -34,13 +34,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinpoly.cli.main import SHIPPED_UHC_FOR
+from kinpoly.cli.main import SHIPPED_UHC_FOR, _newtons_or_none, _residual_down
 from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
 from kinpoly.evaluation import evaluation_files
 from kinpoly.kin.context import DT
 from kinpoly.kin.supervised import load_policies
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.sim.simulator import DEFAULT_RESIDUAL_DOWN, humanoid_weight_n
+from kinpoly.sim.simulator import humanoid_weight_n
 from kinpoly.uhc.evaluate import controller_for, load_controllers
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,7 +72,7 @@ def main() -> None:
     ap.add_argument("--uhc", default=str(UHC))
     ap.add_argument("--routed", action="store_true", help="the shipped per-scene controllers too (estimate's default)")
     ap.add_argument("--residual-cap", type=float, default=None)
-    ap.add_argument("--residual-down", default=None, help="newtons or 'none' (default: estimate's)")
+    ap.add_argument("--residual-down", type=_newtons_or_none, default=None, help="newtons or 'none' (default: estimate's)")
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -80,8 +80,7 @@ def main() -> None:
     init, step, _ = load_policies(args.kin)
     controller = load_controllers(args.uhc, SHIPPED_UHC_FOR if args.routed else None)
     weight = humanoid_weight_n()
-    down = DEFAULT_RESIDUAL_DOWN if args.residual_down is None else (
-        None if args.residual_down == "none" else float(args.residual_down))
+    down = _residual_down(args)
     config = EstimateConfig(residual_cap=args.residual_cap, residual_down=down)
     rows = []
     for path in evaluation_files(args.data, args.limit):
