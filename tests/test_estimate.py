@@ -159,6 +159,12 @@ def test_the_residual_pushes_the_pelvis_down_by_at_most_residual_down(policies, 
     assert not np.array_equal(held.sim_qpos[2:], free.sim_qpos[2:])
     with pytest.raises(KinpolyError, match="residual_down"):
         EstimateConfig(residual_down=-1.0)
+    # the model-based teacher as the loop's controller plans within the loop's limit
+    for down in (0.0, None):
+        stream = StreamingEstimator(*policies, ComputedTorqueExpert(), config=EstimateConfig(residual_down=down))
+        for t in range(6):
+            stream.push(inputs["camera"][t])
+        assert stream.controller.config.residual_down == down
 
 
 def test_bad_inputs_are_clear_errors(policies):

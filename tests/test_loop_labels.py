@@ -99,3 +99,20 @@ def test_distillation_adds_the_loop_labels_to_its_buffer(kin, tmp_path):
     loop = history[0]["loop_samples"]
     assert loop >= 8 and history[0]["samples"] == 4 * cfg.steps_per_iteration + loop
     assert distiller.buffer.filled == 4 * cfg.steps_per_iteration + loop
+
+
+def test_the_loop_limits_the_residual_as_the_teacher_plans_it(kin, tmp_path):
+    from kinpoly.cli.main import _loop_labeller
+    from kinpoly.scene.sequence import save_sequence
+    from kinpoly.uhc.distill import distill_config_from_dict
+
+    run, seqs = kin
+    save_sequence(seqs[1], tmp_path / "walk.npz")
+    cfg = dataclasses.replace(_tiny(1), loop_frames=8, loop_scenes=str(tmp_path), loop_kin=str(run),
+                              expert=ExpertConfig(residual_down=0.0))
+    saved = dataclasses.asdict(cfg)
+    for down in (0.0, None):
+        if down is None:
+            del saved["expert"]["residual_down"]  # a run saved before the option: the paper's residual
+        labeller = _loop_labeller(distill_config_from_dict(saved))
+        assert labeller.config.residual_down == down and labeller.path.expert.residual_down == down

@@ -15,7 +15,7 @@ from kinpoly.motion.io import load_motion
 from kinpoly.uhc.distill import DistillConfig, Distiller, ReplayBuffer, distill_config_from_dict, failure_weights
 from kinpoly.uhc.env import EnvConfig
 from kinpoly.uhc.evaluate import evaluate_clip, load_policy
-from kinpoly.uhc.expert import ComputedTorqueExpert
+from kinpoly.uhc.expert import ComputedTorqueExpert, ExpertConfig
 from kinpoly.uhc.train import PolicyConfig, export_weights
 
 from conftest import bandai_files
@@ -29,6 +29,24 @@ def test_standing_weight_is_carried_by_the_feet_not_the_residual():
     weight = float(np.sum(default_model().body_mass[1:25])) * 9.81
     assert action.shape == (1, 75)
     assert np.linalg.norm(action[0, 69:72]) < 0.1 * weight  # the planned foot contacts take the rest
+
+
+def test_the_plan_with_residual_down_buys_no_friction_by_pressing_the_body_down():
+    clip = _swaying_clip(2, amplitude=0.0)
+    q, v = clip.qpos[:1], np.zeros((1, 75))
+    ahead = q.copy()
+    ahead[0, 0] += 0.02  # the target 2 cm ahead: a horizontal push only friction (or the residual) gives
+    free = ComputedTorqueExpert().action(q, v, ahead, v)[0, 69:]
+    assert free[2] < -100.0  # unconstrained, the feet are loaded beyond the weight and the residual presses
+    for down in (0.0, 50.0):
+        held = ComputedTorqueExpert(ExpertConfig(residual_down=down)).action(q, v, ahead, v)[0, 69:]
+        assert held[2] == pytest.approx(-down, abs=0.5)  # the limit binds ...
+        assert held[0] > free[0] + 50.0  # ... and the residual gives more of the push instead
+    # where the unconstrained plan does not press down, the limit changes nothing
+    np.testing.assert_allclose(ComputedTorqueExpert(ExpertConfig(residual_down=0.0)).action(q, v, q, v),
+                               ComputedTorqueExpert().action(q, v, q, v), atol=1e-6)
+    with pytest.raises(KinpolyError, match="residual_down"):
+        ExpertConfig(residual_down=-1.0)
 
 
 def _planned_supports(box_mass: float | None) -> int:
@@ -183,11 +201,12 @@ def test_cli_distill_resume_and_eval_with_the_expert(tmp_path, capsys):
               str(tmp_path / "cache"), "--test", "happy", "--json"]
     assert main(common + ["--iterations", "1", "--envs", "2", "--threads", "1", "--policy", "mlp",
                           "--action-noise", "0.05", "--heading-copies", "1", "--mirror",
-                          "--weight-average", "0.9", "--hard-fraction", "0.5"]) == 0
+                          "--weight-average", "0.9", "--hard-fraction", "0.5", "--residual-down", "20"]) == 0
     first = json.loads(capsys.readouterr().out.splitlines()[-1])
     assert first["iteration"] == 1 and first["train_clips"] == 1 and first["test_clips"] == 1
     saved = json.loads((tmp_path / "run" / "config.json").read_text())["distill"]
     assert saved["action_noise"] == 0.05 and saved["heading_copies"] == 1
+    assert saved["expert"]["residual_down"] == 20.0  # the teacher plans within the limit
     assert saved["hard_fraction"] == 0.5
     assert saved["mirror"] and saved["weight_average"] == 0.9 and (tmp_path / "run" / "average.pt").is_file()
     assert main(common + ["--resume", "--iterations", "2"]) == 0

@@ -58,7 +58,7 @@ import copy
 import json
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -353,9 +353,10 @@ class StreamingEstimator:
         objects = ()
         if self.object_class:
             objects = (_scene_object(self.object_class, self._object[0], self.object_size),)
-        if objects and isinstance(self.controller, ComputedTorqueExpert):
-            # plan with the object
-            self.controller = self._controller = ComputedTorqueExpert(self.controller.config, objects)
+        if isinstance(self.controller, ComputedTorqueExpert):  # plan with the object, within the loop's limit
+            plan = replace(self.controller.config, residual_down=self.config.residual_down)
+            if objects or plan != self.controller.config:
+                self.controller = self._controller = ComputedTorqueExpert(plan, objects)
         self.sim = HumanoidSim(objects=objects)
         q_start = start_perturbed(q0, self.config.start_jitter, self.config.seed)
         self.sim.reset(q_start)

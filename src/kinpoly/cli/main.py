@@ -172,7 +172,8 @@ def cmd_uhc_distill(args) -> None:
         if args.hard_fraction is not None:
             config = replace(config, hard_fraction=args.hard_fraction)
         config = replace(config, env=replace(config.env, nthread=args.threads, tip_fraction=args.tip_fraction,
-                                             tip_max_deg=args.tip_deg))
+                                             tip_max_deg=args.tip_deg),
+                         expert=replace(config.expert, residual_down=_residual_down(args)))
         if args.loop_scenes:
             config = replace(config, loop_frames=args.loop_frames, loop_scenes=args.loop_scenes,
                              loop_kin=_shipped(args.loop_kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
@@ -210,11 +211,13 @@ def _loop_labeller(config):
     """The closed loop's labeller of a distillation config (``loop_frames`` > 0), else None."""
     if not config.loop_frames:
         return None
+    from kinpoly.estimate import EstimateConfig
     from kinpoly.loop_labels import LoopLabeller
     from kinpoly.scene.sequence import load_sequences
 
+    # the loop limits the residual as the teacher plans it (a run saved without the limit: the paper's)
     return LoopLabeller(load_sequences(config.loop_scenes), config.loop_kin, config.expert, config.action_noise,
-                        config.seed + 7)
+                        config.seed + 7, EstimateConfig(residual_down=config.expert.residual_down))
 
 
 def cmd_kin_train(args) -> None:
@@ -891,6 +894,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "the rest of the body's orientation kept (humanoid.perturb.tip_pelvis; default 0): the "
                          "student learns the teacher's way back from the tipped pelvis of the closed loop")
     sp.add_argument("--tip-deg", type=float, default=40.0, help="largest tip angle, degrees (default 40)")
+    sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N",
+                    help="ours: the teacher plans its residual root force to push the pelvis down by at most N "
+                         "newtons, and the closed loop of --loop-scenes limits it so; 'none': the paper's "
+                         "unlimited residual (default: sim.simulator.DEFAULT_RESIDUAL_DOWN, 0, as estimate)")
     _add_split_args(sp)
 
     sp = add(uhc, "export", cmd_uhc_export, "write a run's networks as a small fp16 weights file")

@@ -19,6 +19,15 @@ the imitation environment's format (PD-target residuals to ``q_ref`` and a resid
    1 rad from ``q_mid`` and inside the joint range; the residual is clipped per component to
    ``max_force`` / ``max_torque`` (so that the labels a policy learns from stay bounded).
 
+With ``residual_down`` (ours; None by default, the planning above) the plan obeys the closed loop's
+limit on the residual (``sim.simulator.limit_residual``): its vertical force may push the pelvis down by
+at most ``residual_down`` newtons. Unconstrained, the NNLS loads the feet with more normal force than
+the body's weight needs whenever that buys friction for a horizontal push, and the residual presses the
+body down to pay for it; the loop then clips that press away and the plan's friction is not there. The
+constrained plan adds an upward-only vertical force ``s >= 0`` as one more NNLS column and asks the
+vertical row to balance exactly (weight ``_BALANCE_WEIGHT``); the residual's vertical part is then
+``s - residual_down``, weighted in the fit like the other force rows.
+
 A free object lighter than ``min_support_mass`` (the 1 kg push box) is not a support: it is moved by the
 body, not leaned on. Planned as one, the NNLS asked the box's rear face for the force that brakes the
 stooped walker, the hinge torques pressed the hands into it with that force, and the box flew off (in
@@ -49,6 +58,8 @@ from kinpoly.sim.simulator import CONTROL_DT, build_sim_model, make_layout
 
 #: friction pyramid edge directions in the contact frame's tangent plane
 _EDGES = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+#: weight of the vertical balance row of the plan with ``residual_down`` (against 1 for the force rows)
+_BALANCE_WEIGHT = 100.0
 
 
 @dataclass(frozen=True)
@@ -60,6 +71,11 @@ class ExpertConfig:
     max_force: float = 1500.0  # N per component of the residual root force (clipped)
     max_torque: float = 600.0  # N m per component of the residual root torque (clipped)
     min_support_mass: float = 5.0  # kg: lighter free objects are not planned as supports (module docstring)
+    residual_down: float | None = None  # ours: N the planned residual may push the pelvis down (None: any)
+
+    def __post_init__(self):
+        if self.residual_down is not None and not (np.isfinite(self.residual_down) and self.residual_down >= 0):
+            raise KinpolyError(f"residual_down must be a finite number >= 0 or None, got {self.residual_down}")
 
 
 class ComputedTorqueExpert:
@@ -130,8 +146,9 @@ class ComputedTorqueExpert:
         tau = (ma + d.qfrc_bias)[:75]
         columns = self._contact_columns()
         if columns is not None:
-            lam, _ = nnls(columns[:6] * self._row_weight[:, None], tau[:6] * self._row_weight)
-            tau = tau - columns @ lam
+            tau = tau - columns @ self._contact_magnitudes(columns[:6], tau[:6])
+        if cfg.residual_down is not None:
+            tau[2] = max(tau[2], -cfg.residual_down)  # no contact, or the balance row's last millinewtons
         v_mid = v[6:] + a[6:75] * dt / 2
         q_mid = q[7:] + v[6:] * dt / 2 + a[6:75] * dt ** 2 / 8
         # PD targets past 1 rad of error add nothing (the actuators clamp at kp * 1 rad) and targets
@@ -139,6 +156,26 @@ class ComputedTorqueExpert:
         ctrl = q_mid + np.clip((tau[6:] + self.kv * v_mid) / self.kp, -1.0, 1.0)
         ctrl = np.clip(ctrl, self._ctrl_low, self._ctrl_high)
         return ctrl, np.clip(tau[:6], -self._residual_max, self._residual_max)
+
+    def _contact_magnitudes(self, root_columns: np.ndarray, root_tau: np.ndarray) -> np.ndarray:
+        """(4k,) non-negative edge magnitudes whose root wrench ``root_columns @ lam`` (6, 4k) best fits
+        ``root_tau`` (6,), within ``residual_down`` when it is set (module docstring)."""
+        w = self._row_weight
+        down = self.config.residual_down
+        if down is None:
+            return nnls(root_columns * w[:, None], root_tau * w)[0]
+        # unknowns [lam, s]: rows 0-5 fit root_tau + down e_z with the vertical row balanced exactly
+        # (weight _BALANCE_WEIGHT), row 6 fits s to down (weight 1: the residual's vertical part s - down)
+        k = root_columns.shape[1]
+        a = np.zeros((7, k + 1))
+        a[:6, :k] = root_columns
+        a[2, k] = 1.0
+        a[6, k] = 1.0
+        b = np.append(root_tau, down)
+        b[2] += down
+        rows = np.append(w, 1.0)
+        rows[2] = _BALANCE_WEIGHT
+        return nnls(a * rows[:, None], b * rows)[0][:k]
 
     def _contact_columns(self) -> np.ndarray | None:
         """(75, 4k) generalized forces on the humanoid of each friction-pyramid edge of its k support
