@@ -18,7 +18,14 @@ sequences of:
   this is the jump the policy asks of the body each 1/30 s step;
 * ``sim_dv_mps``: the simulated root's own velocity change per frame (m/s), and ``truth_dv_mps`` the
   ground truth's: a walker's root changes its velocity by a few cm/s per frame;
-* ``s_inter``: the share of sequences that met their interaction.
+* ``s_inter``: the share of sequences that met their interaction;
+
+and, in a second table, where the foot sliding comes from (FS as ``metrics.physics.foot_sliding_mm``, on
+the kinematic replay of each motion): ``fs_sim_mm`` of the simulated motion (``kinpoly eval``'s FS),
+``fs_target_mm`` of the kinematic targets the controller was given, ``fs_truth_mm`` of the ground truth;
+``fs_moving``: the share of the simulated FS from feet moving more than 1 cm per frame (a swing foot
+skimming the floor below the 33 mm threshold, not a planted foot sliding); ``toe_*_mm``: the mean height
+of the feet's lowest points.
 
 Run: ``python benchmarks/loop_residual.py --data EGO/val [--kin CKPT] [--uhc CKPT] [--routed]
 [--residual-cap N] [--residual-down N|none] [--limit N] [--json]``.
@@ -39,7 +46,10 @@ from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs,
 from kinpoly.evaluation import evaluation_files
 from kinpoly.kin.context import DT
 from kinpoly.kin.supervised import load_policies
+from kinpoly.metrics.physics import foot_sliding_terms
+from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.sequence import load_sequence
+from kinpoly.sim.replay import kinematic_replay
 from kinpoly.sim.simulator import humanoid_weight_n
 from kinpoly.uhc.evaluate import controller_for, load_controllers
 
@@ -54,11 +64,25 @@ def velocity_changes(root: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(v, axis=0), axis=1)
 
 
+def feet(qpos: np.ndarray, fps: float) -> tuple[float, float, float]:
+    """FS (mm) of a motion (T, 76) by kinematic replay, the share of it from feet moving more than 1 cm per
+    frame, and the feet's mean lowest-point height (mm)."""
+    toes = kinematic_replay(MotionClip(qpos, fps=fps)).toe_pos
+    terms = foot_sliding_terms(toes)
+    moving = np.linalg.norm(np.diff(toes[:, :, :2], axis=0), axis=-1) > 0.01
+    fs = float(terms.sum(axis=1).mean())
+    return 1000 * fs, float(terms[moving].sum() / terms.sum()) if fs > 0 else 0.0, float(1000 * toes[:, :, 2].mean())
+
+
 def sequence_row(seq, result) -> dict:
     sim, kin = result.sim_qpos[:, :3], result.kin_qpos[:, :3]
     ask = (kin[2:] - sim[1:-1]) / DT - (sim[1:-1] - sim[:-2]) / DT  # kin[t + 1]: the target of the step from sim[t]
     metrics = result_metrics(seq, result)
-    return {"action": seq.action, "force_n": metrics["residual_force_n"], "torque_nm": metrics["residual_torque_nm"],
+    fs_sim, moving, toe_sim = feet(result.sim_qpos, seq.fps)
+    fs_target, _, toe_target = feet(result.kin_qpos, seq.fps)
+    fs_truth, _, toe_truth = feet(seq.qpos, seq.fps)
+    return {"action": seq.action, "fs_sim_mm": fs_sim, "fs_target_mm": fs_target, "fs_truth_mm": fs_truth,
+            "fs_moving": moving, "toe_sim_mm": toe_sim, "toe_target_mm": toe_target, "toe_truth_mm": toe_truth, "force_n": metrics["residual_force_n"], "torque_nm": metrics["residual_torque_nm"],
             "vertical_n": metrics["residual_vertical_n"],
             "sag_mm": float(1000 * np.mean(result.kin_qpos[1:, 2] - result.sim_qpos[1:, 2])),
             "ask_mps": float(np.linalg.norm(ask, axis=1).mean()), "sim_dv_mps": float(velocity_changes(sim).mean()),
@@ -91,7 +115,8 @@ def main() -> None:
     for row in rows:
         groups[row["action"]].append(row)
     groups["all"] = rows
-    keys = ("force_n", "torque_nm", "vertical_n", "sag_mm", "ask_mps", "sim_dv_mps", "truth_dv_mps", "s_inter")
+    keys = ("force_n", "torque_nm", "vertical_n", "sag_mm", "ask_mps", "sim_dv_mps", "truth_dv_mps", "s_inter",
+            "fs_sim_mm", "fs_target_mm", "fs_truth_mm", "fs_moving", "toe_sim_mm", "toe_target_mm", "toe_truth_mm")
     table = {a: {"sequences": len(g), **{k: float(np.mean([r[k] for r in g])) for k in keys}} for a, g in groups.items()}
     for entry in table.values():
         entry["weights"] = entry["force_n"] / weight
@@ -108,6 +133,14 @@ def main() -> None:
         print(f"| {action} | {e['sequences']} | {e['force_n']:.0f} ({e['weights']:.2f}) | {e['vertical_n']:.0f} | "
               f"{e['torque_nm']:.0f} | {e['sag_mm']:.0f} | "
               f"{e['ask_mps']:.2f} | {e['sim_dv_mps']:.2f} | {e['truth_dv_mps']:.3f} | {100 * e['s_inter']:.0f}% |")
+    print()
+    print("| action | FS sim mm | of it from moving feet | FS targets mm | FS truth mm | toe height sim / targets / "
+          "truth mm |")
+    print("|---|---|---|---|---|---|")
+    for action in sorted(table, key=lambda a: (a == "all", a)):
+        e = table[action]
+        print(f"| {action} | {e['fs_sim_mm']:.1f} | {100 * e['fs_moving']:.0f}% | {e['fs_target_mm']:.1f} | "
+              f"{e['fs_truth_mm']:.1f} | {e['toe_sim_mm']:.0f} / {e['toe_target_mm']:.0f} / {e['toe_truth_mm']:.0f} |")
 
 
 if __name__ == "__main__":
