@@ -37,6 +37,7 @@ import torch
 
 import kinpoly.estimate as est
 import kinpoly.uhc.evaluate as uhc_evaluate
+from kinpoly.cli.main import SHIPPED_UHC
 from kinpoly.estimate import EstimateConfig, StreamingEstimator, estimate_sequence_inputs, stream
 from kinpoly.kin import fast as kin_fast
 from kinpoly.kin.networks import StepPolicy
@@ -132,7 +133,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sequence", default=str(ROOT / "src" / "kinpoly" / "data" / "demo_avoid.npz"))
     parser.add_argument("--kin", default=str(ROOT / "checkpoints" / "kin" / "kin_dyna.pt"))
-    parser.add_argument("--uhc", default=str(ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"))
+    parser.add_argument("--uhc", default=str(SHIPPED_UHC))
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--breakdown", action="store_true")
     parser.add_argument("--retries", type=int, default=0,

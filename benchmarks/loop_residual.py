@@ -2,7 +2,7 @@
 
 For each sequence of ``--data`` (a split built by ``kinpoly data synth``), the shipped loop with one
 controller for every scene (``kinpoly estimate --uhc-for none``'s defaults: ``kin_dyna.pt`` and
-``uhc_scene.pt``; ``--kin``/``--uhc`` for others; ``--routed``: the shipped per-scene controllers too,
+the shipped default controller, ``cli.main.SHIPPED_UHC``; ``--kin``/``--uhc`` for others; ``--routed``: the shipped per-scene controllers too,
 ``kinpoly estimate``'s default; ``--residual-cap N`` to cap the residual, ``--residual-down N|none`` to
 limit how hard it may press the body down, default ``estimate``'s) runs once. Per action, the means over
 sequences of:
@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinpoly.cli.main import SHIPPED_UHC_FOR, _newtons_or_none, _residual_down
+from kinpoly.cli.main import SHIPPED_UHC, SHIPPED_UHC_FOR, _newtons_or_none, _residual_down
 from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
 from kinpoly.evaluation import evaluation_files
 from kinpoly.kin.context import DT
@@ -55,7 +55,6 @@ from kinpoly.uhc.evaluate import controller_for, load_controllers
 
 ROOT = Path(__file__).resolve().parents[1]
 KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
-UHC = ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"
 
 
 def velocity_changes(root: np.ndarray) -> np.ndarray:
@@ -93,7 +92,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True)
     ap.add_argument("--kin", default=str(KIN))
-    ap.add_argument("--uhc", default=str(UHC))
+    ap.add_argument("--uhc", default=str(SHIPPED_UHC))
     ap.add_argument("--routed", action="store_true", help="the shipped per-scene controllers too (estimate's default)")
     ap.add_argument("--residual-cap", type=float, default=None)
     ap.add_argument("--residual-down", type=_newtons_or_none, default=None, help="newtons or 'none' (default: estimate's)")

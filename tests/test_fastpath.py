@@ -48,7 +48,7 @@ torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "src" / "kinpoly" / "data" / "demo_avoid.npz"
 KIN = ROOT / "checkpoints" / "kin" / "kin_sl.pt"
-UHC = ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"  # the default controller
+UHC = ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"  # a shipped controller (the default until 2026-12-23)
 F64 = dict(rtol=0, atol=1e-12)
 
 

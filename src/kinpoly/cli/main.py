@@ -475,7 +475,7 @@ def cmd_data_stats(args) -> None:
 
 
 #: the controller shipped in this checkout (absent from an installed wheel)
-SHIPPED_UHC = Path(__file__).resolve().parents[3] / "checkpoints" / "uhc" / "uhc_scene.pt"
+SHIPPED_UHC = Path(__file__).resolve().parents[3] / "checkpoints" / "uhc" / "uhc_loop.pt"
 
 
 def cmd_data_validate(args) -> None:
@@ -572,7 +572,7 @@ def _shipped(path: str | None, shipped: Path, what: str, train_hint: str) -> str
 
 
 #: ours: the shipped controllers of particular scenes (object class -> file), used where --uhc is not given
-SHIPPED_UHC_FOR: dict[str, Path] = {"step_box": SHIPPED_UHC.with_name("uhc_step.pt"),
+SHIPPED_UHC_FOR: dict[str, Path] = {"step_box": SHIPPED_UHC.with_name("uhc_loop_step.pt"),
                                      "push_box": SHIPPED_UHC.with_name("uhc_push.pt")}
 
 
@@ -931,7 +931,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "ground truth gives the metrics)")
     sp.add_argument("--out", required=True, help="result .npz (AMASS-style + kinematic motion, object, resets)")
     sp.add_argument("--kin", help="kinematic policy checkpoint (default: the shipped checkpoints/kin/kin_dyna.pt)")
-    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_scene.pt)")
+    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_loop.pt)")
     sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help=UHC_FOR_HELP)
     sp.add_argument("--post", action="store_true", help="the kinematic policy reads its own poses, the controller "
                     "only follows (the paper's 'SL + controller as post-processing' ablation)")
@@ -1039,7 +1039,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default: the shipped checkpoints/kin/kin_sl.pt)")
     sp.add_argument("--posereg", help="posereg weights (default: the shipped checkpoints/baselines/posereg.pt)")
     sp.add_argument("--egopose", help="egopose weights (default: the shipped checkpoints/baselines/egopose.pt)")
-    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_scene.pt)")
+    sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_loop.pt)")
     sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help=UHC_FOR_HELP)
     sp.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most N run")
     sp.add_argument("--repeats", type=int, default=1,
@@ -1085,7 +1085,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add(dat, "validate", cmd_data_validate, "run each sequence through the controller (S_inter)")
     sp.add_argument("dir", help="folder of sequences")
     sp.add_argument("--checkpoint", help="controller checkpoint.pt or its run folder, or 'expert' (the "
-                    "model-based teacher) (default: the shipped checkpoints/uhc/uhc_scene.pt, and the shipped "
+                    "model-based teacher) (default: the shipped checkpoints/uhc/uhc_loop.pt, and the shipped "
                     "per-scene controllers)")
     sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help=UHC_FOR_HELP)
 
