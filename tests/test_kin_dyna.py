@@ -136,6 +136,8 @@ def test_a_controller_per_kind_of_scene_drives_each_environment_and_the_residual
     chair = np.array([envs.tracks[k].seq.object_class == "chair" for k in envs.track])
     assert chair.any() and not chair.all()
     assert all((envs.experts[i] is not None) == chair[i] for i in range(6))  # the teacher plans with the chair
+    # ... and within the training loop's residual limit
+    assert all(envs.experts[i].config.residual_down == envs.cfg.residual_down == 0.0 for i in np.flatnonzero(chair))
     q, v = envs.qpos(), np.array([s.qvel for s in envs.sims])
     q_kin = q.copy()
     q_kin[:, 7:] += 0.05  # targets off the current pose
