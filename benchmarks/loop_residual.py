@@ -124,23 +124,25 @@ def main() -> None:
         return
     print(f"humanoid weight {weight:.0f} N; {args.kin} + {args.uhc}{' (routed)' if args.routed else ''}, residual cap "
           f"{args.residual_cap}, down {down}")
-    print("| action | sequences | force N (weights) | vertical N | torque N m | sim below target mm | target asks dv m/s "
-          "| sim dv m/s | truth dv m/s | S_inter |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for action in sorted(table, key=lambda a: (a == "all", a)):
-        e = table[action]
-        print(f"| {action} | {e['sequences']} | {e['force_n']:.0f} ({e['weights']:.2f}) | {e['vertical_n']:.0f} | "
-              f"{e['torque_nm']:.0f} | {e['sag_mm']:.0f} | "
-              f"{e['ask_mps']:.2f} | {e['sim_dv_mps']:.2f} | {e['truth_dv_mps']:.3f} | {100 * e['s_inter']:.0f}% |")
+    _markdown(table, "sequences | force N (weights) | vertical N | torque N m | sim below target mm | target asks "
+              "dv m/s | sim dv m/s | truth dv m/s | S_inter",
+              lambda e: f"{e['sequences']} | {e['force_n']:.0f} ({e['weights']:.2f}) | {e['vertical_n']:.0f} | "
+                        f"{e['torque_nm']:.0f} | {e['sag_mm']:.0f} | {e['ask_mps']:.2f} | {e['sim_dv_mps']:.2f} | "
+                        f"{e['truth_dv_mps']:.3f} | {100 * e['s_inter']:.0f}%")
     print()
-    print("| action | FS sim mm | of it from moving feet | FS targets mm | FS truth mm | toe height sim / targets / "
-          "truth mm |")
-    print("|---|---|---|---|---|---|")
-    for action in sorted(table, key=lambda a: (a == "all", a)):
-        e = table[action]
-        print(f"| {action} | {e['fs_sim_mm']:.1f} | {100 * e['fs_moving']:.0f}% | {e['fs_target_mm']:.1f} | "
-              f"{e['fs_truth_mm']:.1f} | {e['toe_sim_mm']:.0f} / {e['toe_target_mm']:.0f} / {e['toe_truth_mm']:.0f} |")
+    _markdown(table, "FS sim mm | of it from moving feet | FS targets mm | FS truth mm | toe height sim / targets / "
+              "truth mm",
+              lambda e: f"{e['fs_sim_mm']:.1f} | {100 * e['fs_moving']:.0f}% | {e['fs_target_mm']:.1f} | "
+                        f"{e['fs_truth_mm']:.1f} | {e['toe_sim_mm']:.0f} / {e['toe_target_mm']:.0f} / "
+                        f"{e['toe_truth_mm']:.0f}")
 
+
+def _markdown(table: dict, columns: str, cells) -> None:
+    """One markdown row per action ("all" last): ``columns`` after the action, ``cells(entry)`` filling them."""
+    print(f"| action | {columns} |")
+    print("|---" * (columns.count("|") + 2) + "|")
+    for action in sorted(table, key=lambda a: (a == "all", a)):
+        print(f"| {action} | {cells(table[action])} |")
 
 if __name__ == "__main__":
     main()
