@@ -16,6 +16,7 @@ Run: ``python benchmarks/teacher_labels.py --data EGO/train/loco [--uhc CKPT] [-
 from __future__ import annotations
 
 import argparse
+
 import numpy as np
 import torch
 
@@ -48,7 +49,8 @@ def main() -> None:
     actions = np.array([mean(o) for o in obs], dtype=np.float64)
     print(f"{len(obs)} frames of {stats['loop_episodes']} episodes ({args.data}); controller {args.uhc}; teacher "
           f"residual_down {teacher.residual_down}, loop residual_down {loop.residual_down}")
-    print("| residual force | teacher mean N | teacher median N | controller mean N | controller median N | mean abs difference N |")
+    print("| residual force | teacher mean N | teacher median N | controller mean N | controller median N "
+          "| mean abs difference N |")
     print("|---|---|---|---|---|---|")
     for k, name in enumerate("xyz"):
         t, c = labels[:, NU + k] * RESIDUAL_SCALE[k], actions[:, NU + k] * RESIDUAL_SCALE[k]
