@@ -2,8 +2,8 @@
 
 For each sequence of ``--data`` (a split built by ``kinpoly data synth``), the shipped loop with one
 controller for every scene (``kinpoly estimate --uhc-for none``'s defaults: ``kin_dyna.pt`` and
-the shipped default controller, ``cli.main.SHIPPED_UHC``; ``--kin``/``--uhc`` for others; ``--routed``: the shipped per-scene controllers too,
-``kinpoly estimate``'s default; ``--residual-cap N`` to cap the residual, ``--residual-down N|none`` to
+the shipped default controller, ``cli.main.SHIPPED_UHC``; ``--kin``/``--uhc`` for others; ``--routed``:
+the shipped per-scene controllers too, ``kinpoly estimate``'s default; ``--residual-cap N`` to cap the residual, ``--residual-down N|none`` to
 limit how hard it may press the body down, default ``estimate``'s) runs once. Per action, the means over
 sequences of:
 
@@ -81,7 +81,8 @@ def sequence_row(seq, result) -> dict:
     fs_target, _, toe_target = feet(result.kin_qpos, seq.fps)
     fs_truth, _, toe_truth = feet(seq.qpos, seq.fps)
     return {"action": seq.action, "fs_sim_mm": fs_sim, "fs_target_mm": fs_target, "fs_truth_mm": fs_truth,
-            "fs_moving": moving, "toe_sim_mm": toe_sim, "toe_target_mm": toe_target, "toe_truth_mm": toe_truth, "force_n": metrics["residual_force_n"], "torque_nm": metrics["residual_torque_nm"],
+            "fs_moving": moving, "toe_sim_mm": toe_sim, "toe_target_mm": toe_target, "toe_truth_mm": toe_truth,
+            "force_n": metrics["residual_force_n"], "torque_nm": metrics["residual_torque_nm"],
             "vertical_n": metrics["residual_vertical_n"],
             "sag_mm": float(1000 * np.mean(result.kin_qpos[1:, 2] - result.sim_qpos[1:, 2])),
             "ask_mps": float(np.linalg.norm(ask, axis=1).mean()), "sim_dv_mps": float(velocity_changes(sim).mean()),
