@@ -58,7 +58,7 @@ import copy
 import json
 import time
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -78,7 +78,8 @@ from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_pose, p
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence
 from kinpoly.sim.replay import kinematic_replay
-from kinpoly.sim.simulator import DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, limit_residual
+from kinpoly.sim.simulator import (DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, check_residual_limit,
+                                  limit_residual)
 from kinpoly.uhc import fast as uhc_fast
 from kinpoly.uhc.evaluate import control
 from kinpoly.uhc.expert import ComputedTorqueExpert
@@ -107,10 +108,8 @@ class EstimateConfig:
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
             raise KinpolyError(f"retries must be >= 0, retry_window >= 1 and retry_noise >= 0, got "
                                f"{self.retries}, {self.retry_window} and {self.retry_noise}")
-        if self.residual_cap is not None and not (np.isfinite(self.residual_cap) and self.residual_cap >= 0):
-            raise KinpolyError(f"residual_cap must be a finite number >= 0 or None, got {self.residual_cap}")
-        if self.residual_down is not None and not (np.isfinite(self.residual_down) and self.residual_down >= 0):
-            raise KinpolyError(f"residual_down must be a finite number >= 0 or None, got {self.residual_down}")
+        check_residual_limit(self.residual_cap, "residual_cap")
+        check_residual_limit(self.residual_down, "residual_down")
         if self.sim_heading is not None and not np.isfinite(self.sim_heading):
             raise KinpolyError(f"sim_heading must be a finite number of degrees or None, got {self.sim_heading}")
         check_start(self.start)
@@ -354,9 +353,7 @@ class StreamingEstimator:
         if self.object_class:
             objects = (_scene_object(self.object_class, self._object[0], self.object_size),)
         if isinstance(self.controller, ComputedTorqueExpert):  # plan with the object, within the loop's limit
-            plan = replace(self.controller.config, residual_down=self.config.residual_down)
-            if objects or plan != self.controller.config:
-                self.controller = self._controller = ComputedTorqueExpert(plan, objects)
+            self.controller = self._controller = self.controller.planning(objects, self.config.residual_down)
         self.sim = HumanoidSim(objects=objects)
         q_start = start_perturbed(q0, self.config.start_jitter, self.config.seed)
         self.sim.reset(q_start)

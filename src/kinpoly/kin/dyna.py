@@ -57,7 +57,7 @@ import copy
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -317,9 +317,7 @@ class DynaEnvs:
         self.track[i], self.t[i], self.length[i] = k, t0, 0
         controller = self._controller(i)
         if isinstance(controller, ComputedTorqueExpert):  # the teacher plans with the scene's object,
-            plan = replace(controller.config, residual_down=self.cfg.residual_down)  # within the loop's limit
-            self.experts[i] = ComputedTorqueExpert(plan, objects) if objects or plan != controller.config \
-                else controller
+            self.experts[i] = controller.planning(objects, self.cfg.residual_down)  # within the loop's limit
         self.kin_prev[i] = sim.qpos
         self.hidden[i] = self._warm_hidden(tr, t0)[0]
         self.episode_return[i] = 0.0

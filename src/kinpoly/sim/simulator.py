@@ -270,6 +270,13 @@ def penetration_by_body_from_data(layout: SimLayout, data: mujoco.MjData) -> np.
 DEFAULT_RESIDUAL_DOWN: float | None = 0.0
 
 
+def check_residual_limit(value: float | None, name: str) -> None:
+    """A :func:`limit_residual` limit (``cap`` or ``down``): None or a finite number >= 0, else an error naming
+    it as ``name``."""
+    if value is not None and not (np.isfinite(value) and value >= 0):
+        raise KinpolyError(f"{name} must be a finite number >= 0 or None, got {value}")
+
+
 def limit_residual(residual: np.ndarray, cap: float | None = None, down: float | None = None) -> np.ndarray:
     """The residual (..., 6) - force (first 3, N, world frame), torque (last 3, N m) - with the force and
     the torque each scaled down to a size of at most ``cap`` (their directions kept), then the force's

@@ -44,7 +44,7 @@ network call. Gains were picked on 30 held-out clips (``benchmarks/uhc_expert.py
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import mujoco
@@ -54,7 +54,7 @@ from scipy.optimize import nnls
 from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.mjcf import SceneObject
 from kinpoly.humanoid.skeleton import NQ, NV
-from kinpoly.sim.simulator import CONTROL_DT, build_sim_model, make_layout
+from kinpoly.sim.simulator import CONTROL_DT, build_sim_model, check_residual_limit, make_layout
 
 #: friction pyramid edge directions in the contact frame's tangent plane
 _EDGES = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
@@ -74,8 +74,7 @@ class ExpertConfig:
     residual_down: float | None = None  # ours: N the planned residual may push the pelvis down (None: any)
 
     def __post_init__(self):
-        if self.residual_down is not None and not (np.isfinite(self.residual_down) and self.residual_down >= 0):
-            raise KinpolyError(f"residual_down must be a finite number >= 0 or None, got {self.residual_down}")
+        check_residual_limit(self.residual_down, "residual_down")
 
 
 class ComputedTorqueExpert:
@@ -97,6 +96,14 @@ class ComputedTorqueExpert:
         self._residual_max = np.array([config.max_force] * 3 + [config.max_torque] * 3)
         self._ctrl_low = np.array(self.model.actuator_ctrlrange[:, 0])
         self._ctrl_high = np.array(self.model.actuator_ctrlrange[:, 1])
+
+    def planning(self, objects: Sequence[SceneObject], residual_down: float | None) -> "ComputedTorqueExpert":
+        """This teacher for a closed loop with ``objects`` and that loop's residual limit (``residual_down``):
+        itself where neither changes its plan (no objects and the same limit), else a new one."""
+        plan = replace(self.config, residual_down=residual_down)
+        if not objects and plan == self.config:
+            return self
+        return ComputedTorqueExpert(plan, objects)
 
     def action(self, qpos: np.ndarray, qvel: np.ndarray, target_qpos: np.ndarray,
                target_qvel: np.ndarray, scene_qpos: np.ndarray | None = None) -> np.ndarray:
