@@ -1,7 +1,8 @@
 """Where the pose errors come from: E_root and MPJPE taken apart, per method.
 
 For each sequence of ``--data`` (a split built by ``kinpoly data synth``) the shipped closed loop
-(``kinpoly estimate``'s defaults: ``kin_dyna.pt`` and the shipped per-scene controllers) runs once, and
+(``kinpoly estimate``'s defaults: ``kin_dyna.pt``, or ``--kin``'s, and the shipped per-scene
+controllers) runs once, and
 the kinematic methods ``kin_sl`` (``kin_sl.pt`` alone) and ``posereg`` are run on the same inputs. Rows:
 ``kin_poly`` (the simulated motion), ``kin_poly targets`` (the kinematic poses the controller was given
 in that loop), ``kin_sl`` and ``posereg``. Columns, means over frames and then sequences:
@@ -15,12 +16,13 @@ in that loop), ``kin_sl`` and ``posereg``. Columns, means over frames and then s
   ``heading_deg`` about the vertical, ``tilt_deg`` the rest);
 * ``head_m`` / ``head_deg``: the error of the head camera of the estimate against the true one: the
   input *is* a (noisy) head camera, so this is how far the body strays from what it was told;
+  ``head_dz_mm`` its mean height above the true one (signed);
 * ``mpjpe``: ``kinpoly eval``'s E_mpjpe (mm; root-relative, the root's orientation kept) and
   ``local``: the same with each frame's joints expressed in its own pelvis frame (the root's
   orientation error removed: the body's own pose), then ``local`` by group of joints: ``legs`` (hips to
   toes), ``spine`` (torso to head), ``arms`` (collars to hands).
 
-Run: ``python benchmarks/error_breakdown.py --data EGO/val [--limit N] [--json]``.
+Run: ``python benchmarks/error_breakdown.py --data EGO/val [--kin CKPT] [--limit N] [--json]``.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ GROUPS = {
              "L_Hand", "R_Hand"),
 }
 COLUMNS = ("e_root", "e_root_rot", "e_root_trans", "origin_m", "root_m", "root_dz_mm", "root_deg", "heading_deg",
-           "tilt_deg", "head_m", "head_deg",
+           "tilt_deg", "head_m", "head_dz_mm", "head_deg",
            "mpjpe", "local", "legs", "spine", "arms")
 
 
@@ -89,6 +91,7 @@ def breakdown(pred_qpos: np.ndarray, gt_qpos: np.ndarray) -> dict:
            "root_deg": float(np.mean(whole)), "heading_deg": float(np.mean(heading)),
            "tilt_deg": float(np.mean(tilt)),
            "head_m": float(np.mean(np.linalg.norm(cam_p[:, :3] - cam_g[:, :3], axis=1))),
+           "head_dz_mm": float(np.mean(cam_p[:, 2] - cam_g[:, 2]) * 1000),
            "head_deg": float(np.mean(np.degrees(rot.quat_angle_between(cam_p[:, 3:], cam_g[:, 3:])))),
            "mpjpe": mpjpe_mm(pos_p, pos_g), "local": float(np.mean(local[:, 1:]))}
     for name, joints in GROUPS.items():
@@ -99,12 +102,13 @@ def breakdown(pred_qpos: np.ndarray, gt_qpos: np.ndarray) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True)
+    ap.add_argument("--kin", default=str(SHIPPED_KIN), help="the dynamics-regulated policy of the kin_poly rows")
     ap.add_argument("--limit", type=int)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
     controllers = load_controllers(SHIPPED_UHC, {c: str(p) for c, p in SHIPPED_UHC_FOR.items()})
-    runners = {"kin_poly": method_runner("kin_poly", SHIPPED_KIN, controllers),
+    runners = {"kin_poly": method_runner("kin_poly", args.kin, controllers),
                "kin_sl": method_runner("kin_sl", SHIPPED_KIN.with_name("kin_sl.pt")),
                "posereg": method_runner("posereg", SHIPPED_BASELINES / "posereg.pt")}
     rows = defaultdict(list)
