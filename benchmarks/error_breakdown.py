@@ -2,8 +2,8 @@
 
 For each sequence of ``--data`` (a split built by ``kinpoly data synth``) the shipped closed loop
 (``kinpoly estimate``'s defaults: ``kin_dyna.pt``, or ``--kin``'s, and the shipped per-scene
-controllers) runs once, and
-the kinematic methods ``kin_sl`` (``kin_sl.pt`` alone) and ``posereg`` are run on the same inputs. Rows:
+controllers) runs once, and the kinematic methods ``kin_sl`` (``kin_sl.pt`` alone) and ``posereg`` are
+run on the same inputs. Rows:
 ``kin_poly`` (the simulated motion), ``kin_poly targets`` (the kinematic poses the controller was given
 in that loop), ``kin_sl`` and ``posereg``. Columns, means over frames and then sequences:
 
