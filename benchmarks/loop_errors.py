@@ -17,13 +17,26 @@ targets are compared with the ground truth. Per sequence, then the means over se
 * ``mpjpe_mm`` and ``local_mpjpe_mm``: the root-relative joint error, with the root's orientation kept
   (the paper's) and removed (each pose in its own root frame): the difference is the root's share;
 * ``tracking_mpjpe_mm`` and ``tracking_hinge_deg``: the simulated pose against the target it was given
-  (MPJPE, and the mean error of the 69 joint angles): how closely the controller follows the policy.
+  (MPJPE, and the mean error of the 69 joint angles): how closely the controller follows the policy;
+* ``e_root_rot`` and ``e_root_trans``: E_root's two blocks, ``||R Rhat^T - I||_F`` and ``||p - R Rhat^T
+  phat||`` (the second is where the distance from the origin multiplies an orientation error);
+* ``dz_mm`` and ``head_dz_mm``: how far the pelvis and the head camera are above the truth's on average
+  (signed, mm: a bias, where the input camera itself has none), ``head_m`` the head camera's position error;
+* ``legs_mm``, ``spine_mm``, ``arms_mm``: ``local_mpjpe_mm`` of the hips to the toes, the torso to the head
+  and the collars to the hands.
+
+With ``--baselines`` the kinematic methods ``kin_sl`` (``kin_sl.pt`` alone) and ``posereg`` are scored on
+the same inputs as two more columns (their measures that need a loop are left out).
 
 ``--trace NAME`` also prints, every other frame of the sequence NAME, the pelvis's and the chest's tilt
 (simulated, truth, targets), the root orientation's error of the simulated pose and of the targets, and
 both hips' flexion angles (simulated, truth, targets).
 
-Run: ``python benchmarks/loop_errors.py --data EGO/test [--checkpoint CKPT] [--limit N] [--trace NAME] [--json]``.
+The loop simulates each scene with the shipped controllers (``kinpoly estimate``'s default: per-scene
+ones, ``cli.main.SHIPPED_UHC_FOR``) unless ``--uhc`` names one for every scene.
+
+Run: ``python benchmarks/loop_errors.py --data EGO/test [--checkpoint CKPT] [--uhc CKPT] [--baselines] [--limit N]
+[--trace NAME] [--json]``.
 """
 
 from __future__ import annotations
@@ -36,20 +49,29 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from kinpoly.cli.main import SHIPPED_BASELINES, SHIPPED_UHC, SHIPPED_UHC_FOR
 from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs
-from kinpoly.evaluation import evaluation_files
+from kinpoly.evaluation import evaluation_files, method_runner
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics_np
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.supervised import load_policies
 from kinpoly.metrics import mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
+from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.uhc.evaluate import load_controller
+from kinpoly.uhc.evaluate import controller_for, load_controllers
 
 ROOT = Path(__file__).resolve().parents[1]
 KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
-UHC = ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"
+GROUPS = {
+    "legs": ("L_Hip", "R_Hip", "L_Knee", "R_Knee", "L_Ankle", "R_Ankle", "L_Toe", "R_Toe"),
+    "spine": ("Torso", "Spine", "Chest", "Neck", "Head"),
+    "arms": ("L_Thorax", "R_Thorax", "L_Shoulder", "R_Shoulder", "L_Elbow", "R_Elbow", "L_Wrist", "R_Wrist",
+             "L_Hand", "R_Hand"),
+}
+MEASURES = ("heading_deg", "root_angle_deg", "tilt_deg", "xy_m", "dz_mm", "head_m", "head_dz_mm", "e_root",
+            "e_root_rot", "e_root_trans", "mpjpe_mm", "local_mpjpe_mm", "legs_mm", "spine_mm", "arms_mm")
 
 
 def _yaw(qpos: np.ndarray) -> np.ndarray:
@@ -79,24 +101,44 @@ def _local(qpos: np.ndarray, joints: np.ndarray) -> np.ndarray:
     return rot.quat_apply_inverse(root, j - j[:, :1]).numpy()
 
 
-def sequence_row(seq, result) -> dict:
+def pose_row(qpos: np.ndarray, joints: np.ndarray, gt: np.ndarray, gt_joints: np.ndarray) -> dict:
+    """The measures of one motion (qpos (T, 76), joint positions (T, 24, 3)) against the truth's."""
+    r_err = forward_kinematics_np(qpos)[1][:, 0] @ np.swapaxes(forward_kinematics_np(gt)[1][:, 0], 1, 2)
+    trans = qpos[:, :3] - np.einsum("tij,tj->ti", r_err, gt[:, :3])
+    cam, gt_cam = head_camera_pose(qpos), head_camera_pose(gt)
+    local = np.linalg.norm(_local(qpos, joints) - _local(gt, gt_joints), axis=-1) * 1000.0
+    row = {"heading_deg": float(_angle_deg(_yaw(qpos), _yaw(gt)).mean()),
+           "root_angle_deg": float(_root_angle_deg(qpos, gt).mean()),
+           "tilt_deg": float(np.abs(_tilt_deg(qpos) - _tilt_deg(gt)).mean()),
+           "xy_m": float(np.linalg.norm(qpos[:, :2] - gt[:, :2], axis=-1).mean()),
+           "dz_mm": float(np.mean(qpos[:, 2] - gt[:, 2]) * 1000.0),
+           "head_m": float(np.linalg.norm(cam[:, :3] - gt_cam[:, :3], axis=-1).mean()),
+           "head_dz_mm": float(np.mean(cam[:, 2] - gt_cam[:, 2]) * 1000.0),
+           "e_root": root_error(qpos, gt),
+           "e_root_rot": float(np.linalg.norm(r_err - np.eye(3), axis=(1, 2)).mean()),
+           "e_root_trans": float(np.linalg.norm(trans, axis=-1).mean()),
+           "mpjpe_mm": mpjpe_mm(joints, gt_joints), "local_mpjpe_mm": float(local.mean())}
+    for name, bodies in GROUPS.items():
+        row[f"{name}_mm"] = float(local[:, [MUJOCO_NAMES.index(b) for b in bodies]].mean())
+    return row
+
+
+def sequence_row(seq, result, baselines: dict | None = None) -> dict:
+    """The loop's measures of one run (``sim_*``, ``target_*`` and the loop's own), and ``<name>_*`` of each
+    kinematic baseline's result in ``baselines`` (name -> EstimateResult)."""
     gt, sim, kin = seq.qpos, result.sim_qpos, result.kin_qpos
     gt_joints = seq.clip().joint_positions()
-    gt_local = _local(gt, gt_joints)
     joints = {name: MotionClip(q, fps=seq.fps).joint_positions() for name, q in (("sim", sim), ("target", kin))}
     row = {"resets": len(result.resets), "origin_m": float(np.linalg.norm(gt[:, :2], axis=-1).mean()),
            "lead_deg": float(_angle_deg(_yaw(kin[1:]), _yaw(sim[:-1])).mean()),
            # how far the controller is from what it was asked: the simulated pose against its own target
            "tracking_mpjpe_mm": mpjpe_mm(joints["sim"], joints["target"]),
            "tracking_hinge_deg": float(_angle_deg(sim[:, 7:], kin[:, 7:]).mean())}
-    for name, q in (("sim", sim), ("target", kin)):
-        row[f"{name}_heading_deg"] = float(_angle_deg(_yaw(q), _yaw(gt)).mean())
-        row[f"{name}_root_angle_deg"] = float(_root_angle_deg(q, gt).mean())
-        row[f"{name}_tilt_deg"] = float(np.abs(_tilt_deg(q) - _tilt_deg(gt)).mean())
-        row[f"{name}_xy_m"] = float(np.linalg.norm(q[:, :2] - gt[:, :2], axis=-1).mean())
-        row[f"{name}_e_root"] = root_error(q, gt)
-        row[f"{name}_mpjpe_mm"] = mpjpe_mm(joints[name], gt_joints)
-        row[f"{name}_local_mpjpe_mm"] = float(np.linalg.norm(_local(q, joints[name]) - gt_local, axis=-1).mean() * 1000.0)
+    motions = {"sim": (sim, joints["sim"]), "target": (kin, joints["target"])}
+    for name, other in (baselines or {}).items():
+        motions[name] = (other.sim_qpos, MotionClip(other.sim_qpos, fps=seq.fps).joint_positions())
+    for name, (q, j) in motions.items():
+        row.update({f"{name}_{k}": v for k, v in pose_row(q, j, gt, gt_joints).items()})
     return row
 
 
@@ -124,19 +166,25 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a folder of egocentric sequences (e.g. ego/test)")
     ap.add_argument("--checkpoint", default=str(KIN), help="kinematic policy (default: the shipped kin_dyna.pt)")
-    ap.add_argument("--uhc", default=str(UHC), help="controller (default: the shipped uhc_scene.pt)")
+    ap.add_argument("--uhc", default=None, help="one controller for every scene (default: the shipped ones, per scene)")
+    ap.add_argument("--baselines", action="store_true", help="also score kin_sl and posereg on the same inputs")
     ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
     ap.add_argument("--trace", default=None, help="a sequence name: print its per-frame tilt and root error")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
     init, step, _ = load_policies(args.checkpoint)
-    controller = load_controller(args.uhc)
+    per_class = None if args.uhc else {c: str(p) for c, p in SHIPPED_UHC_FOR.items()}
+    controllers = load_controllers(args.uhc or SHIPPED_UHC, per_class)
+    baselines = {"kin_sl": method_runner("kin_sl", KIN.with_name("kin_sl.pt")),
+                 "posereg": method_runner("posereg", SHIPPED_BASELINES / "posereg.pt")} if args.baselines else {}
     rows = []
     for path in evaluation_files(args.data, args.limit):
         seq = load_sequence(path)
-        result = estimate(init, step, controller, **estimate_sequence_inputs(seq), config=EstimateConfig())
-        rows.append({"sequence": seq.name, "action": seq.action, **sequence_row(seq, result)})
+        result = estimate(init, step, controller_for(controllers, seq.object_class), **estimate_sequence_inputs(seq),
+                          config=EstimateConfig())
+        others = {name: run(seq, 0) for name, run in baselines.items()}
+        rows.append({"sequence": seq.name, "action": seq.action, **sequence_row(seq, result, others)})
         if seq.name == args.trace:
             trace(seq, result)
     keys = [k for k in rows[0] if k not in ("sequence", "action")]
@@ -145,10 +193,11 @@ def main() -> int:
         print(json.dumps({"checkpoint": args.checkpoint, "sequences": len(rows), "mean": mean, "rows": rows}))
         return 0
     print(f"{args.checkpoint}: {len(rows)} sequences of {args.data}, one run each (means)")
-    print("| measure | simulated | targets |")
-    print("|---|---|---|")
-    for k in ("heading_deg", "root_angle_deg", "tilt_deg", "xy_m", "e_root", "mpjpe_mm", "local_mpjpe_mm"):
-        print(f"| {k} | {mean['sim_' + k]} | {mean['target_' + k]} |")
+    columns = ("sim", "target", *baselines)
+    print("| measure | simulated | targets |" + "".join(f" {name} |" for name in baselines))
+    print("|---" * (len(columns) + 1) + "|")
+    for k in MEASURES:
+        print(f"| {k} | " + " | ".join(str(mean[f"{c}_{k}"]) for c in columns) + " |")
     print(f"lead of the targets' heading over the simulated root: {mean['lead_deg']} deg; truth's distance "
           f"from the origin: {mean['origin_m']} m; resets per sequence: {mean['resets']}; the simulated pose "
           f"against its own targets: MPJPE {mean['tracking_mpjpe_mm']} mm, joint angles {mean['tracking_hinge_deg']} deg")
