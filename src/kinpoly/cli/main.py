@@ -573,7 +573,7 @@ def _shipped(path: str | None, shipped: Path, what: str, train_hint: str) -> str
 
 #: ours: the shipped controllers of particular scenes (object class -> file), used where --uhc is not given
 SHIPPED_UHC_FOR: dict[str, Path] = {"step_box": SHIPPED_UHC.with_name("uhc_loop_step.pt"),
-                                     "push_box": SHIPPED_UHC.with_name("uhc_push.pt")}
+                                     "push_box": SHIPPED_UHC.with_name("uhc_loop_push.pt")}
 
 
 def _uhc_for_paths(args, default_given: bool) -> dict[str, str]:
