@@ -101,12 +101,20 @@ def _local(qpos: np.ndarray, joints: np.ndarray) -> np.ndarray:
     return rot.quat_apply_inverse(root, j - j[:, :1]).numpy()
 
 
-def pose_row(qpos: np.ndarray, joints: np.ndarray, gt: np.ndarray, gt_joints: np.ndarray) -> dict:
-    """The measures of one motion (qpos (T, 76), joint positions (T, 24, 3)) against the truth's."""
-    r_err = forward_kinematics_np(qpos)[1][:, 0] @ np.swapaxes(forward_kinematics_np(gt)[1][:, 0], 1, 2)
+def truth_terms(gt: np.ndarray, gt_joints: np.ndarray) -> dict:
+    """What :func:`pose_row` needs of the truth, computed once per sequence."""
+    return {"qpos": gt, "joints": gt_joints, "root_rot": forward_kinematics_np(gt)[1][:, 0],
+            "camera": head_camera_pose(gt), "local": _local(gt, gt_joints)}
+
+
+def pose_row(qpos: np.ndarray, joints: np.ndarray, truth: dict) -> dict:
+    """The measures of one motion (qpos (T, 76), joint positions (T, 24, 3)) against the truth's
+    (:func:`truth_terms`)."""
+    gt, gt_joints, gt_cam = truth["qpos"], truth["joints"], truth["camera"]
+    r_err = forward_kinematics_np(qpos)[1][:, 0] @ np.swapaxes(truth["root_rot"], 1, 2)
     trans = qpos[:, :3] - np.einsum("tij,tj->ti", r_err, gt[:, :3])
-    cam, gt_cam = head_camera_pose(qpos), head_camera_pose(gt)
-    local = np.linalg.norm(_local(qpos, joints) - _local(gt, gt_joints), axis=-1) * 1000.0
+    cam = head_camera_pose(qpos)
+    local = np.linalg.norm(_local(qpos, joints) - truth["local"], axis=-1) * 1000.0
     row = {"heading_deg": float(_angle_deg(_yaw(qpos), _yaw(gt)).mean()),
            "root_angle_deg": float(_root_angle_deg(qpos, gt).mean()),
            "tilt_deg": float(np.abs(_tilt_deg(qpos) - _tilt_deg(gt)).mean()),
@@ -137,8 +145,9 @@ def sequence_row(seq, result, baselines: dict | None = None) -> dict:
     motions = {"sim": (sim, joints["sim"]), "target": (kin, joints["target"])}
     for name, other in (baselines or {}).items():
         motions[name] = (other.sim_qpos, MotionClip(other.sim_qpos, fps=seq.fps).joint_positions())
+    truth = truth_terms(gt, gt_joints)
     for name, (q, j) in motions.items():
-        row.update({f"{name}_{k}": v for k, v in pose_row(q, j, gt, gt_joints).items()})
+        row.update({f"{name}_{k}": v for k, v in pose_row(q, j, truth).items()})
     return row
 
 
