@@ -1,7 +1,8 @@
 """Why the closed loop fails an interaction: each failed run of ``kinpoly eval``'s S_inter, by cause.
 
 For each sequence of ``--data`` (a split built by ``kinpoly data synth``), a method of ``kinpoly eval``
-(default ``kin_poly`` with the shipped files) runs ``--repeats`` times (the later runs from perturbed
+(default ``kin_poly`` with the shipped files: the policy and the per-scene controllers,
+``cli.main.SHIPPED_UHC_FOR``, as ``kinpoly eval`` uses them; ``--uhc`` forces one) runs ``--repeats`` times (the later runs from perturbed
 starts, as ``kinpoly eval --repeats``), and every run that fails S_inter gets one cause from
 ``kinpoly.evaluation.failure_cause`` (``reset``/``fell``; sit: ``hovers``/``one thigh``; step: ``shin on
 the box``/``no rise``; push: ``box still``; avoid: ``hit the obstacle``/``far from the end``). The same
@@ -25,17 +26,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from kinpoly.cli.main import SHIPPED_UHC, SHIPPED_UHC_FOR
 from kinpoly.estimate import result_metrics
 from kinpoly.evaluation import evaluation_files, failure_cause, method_runner
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.uhc.evaluate import load_controller
+from kinpoly.uhc.evaluate import load_controllers
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULTS = {"kin_poly": ROOT / "checkpoints" / "kin" / "kin_dyna.pt",
             "dyna_no_rl": ROOT / "checkpoints" / "kin" / "kin_dyna_no_rl.pt",
             "sl_post": ROOT / "checkpoints" / "kin" / "kin_sl.pt",
             "egopose": ROOT / "checkpoints" / "baselines" / "egopose.pt"}
-UHC = ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"
 MEASURES = ("pelvis_above_truth_m", "targets_above_truth_m", "root_offset_m", "rise_m", "box_moved_m", "end_error_m")
 
 
@@ -44,13 +45,15 @@ def main() -> int:
     ap.add_argument("--data", required=True, help="a folder of egocentric sequences (e.g. ego/test)")
     ap.add_argument("--method", default="kin_poly", choices=sorted(DEFAULTS), help="a simulated method of kinpoly eval")
     ap.add_argument("--checkpoint", default=None, help="its weights (default: the shipped file)")
-    ap.add_argument("--uhc", default=str(UHC), help="controller (default: the shipped uhc_scene.pt)")
+    ap.add_argument("--uhc", default=None, help="one controller for every scene (default: the shipped ones, per scene)")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    run = method_runner(args.method, args.checkpoint or DEFAULTS[args.method], load_controller(args.uhc))
+    per_class = None if args.uhc else {c: str(p) for c, p in SHIPPED_UHC_FOR.items()}
+    run = method_runner(args.method, args.checkpoint or DEFAULTS[args.method],
+                        load_controllers(args.uhc or SHIPPED_UHC, per_class))
     rows = []
     for path in evaluation_files(args.data, args.limit):
         seq = load_sequence(path)
