@@ -17,8 +17,8 @@ from kinpoly.baselines import BaselineConfig, BaselineTrainer
 from kinpoly.cli.main import main
 from kinpoly.errors import KinpolyError
 from kinpoly.estimate import EstimateResult, kinematic_result
-from kinpoly.evaluation import (FAILURE_CAUSES, KINEMATIC, METHODS, ROW_KEYS, evaluation_files, failure_cause,
-                                markdown_table)
+from kinpoly.evaluation import (CI_KEYS, FAILURE_CAUSES, KINEMATIC, METHODS, ROW_KEYS, evaluation_files,
+                                failure_cause, markdown_table, sequence_interval)
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.networks import NetworkConfig
 from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
@@ -27,7 +27,7 @@ from kinpoly.uhc.train import PolicyConfig, TrainConfig, build_networks
 
 torch.set_num_threads(1)
 ENTRY_KEYS = {*ROW_KEYS, "per_action", "resets_per_seq", "retries_per_seq", "residual_force_n", "residual_torque_nm", "residual_vertical_n", "target", "sequences", "repeats", "per_repeat",
-              "failures", "per_sequence"}
+              "failures", "ci95", "per_sequence"}
 
 
 @pytest.fixture(scope="module")
@@ -68,6 +68,10 @@ def test_cli_eval_json_has_every_method_in_the_schema(setup, capsys):
         assert entry["mpjpe_mm"] == pytest.approx(np.mean([r["mpjpe_mm"] for r in rows]))
         assert entry["repeats"] == 1 and {r["repeat"] for r in rows} == {0}
         assert entry["per_repeat"] == {k: [entry[k]] for k in ROW_KEYS}
+        assert set(entry["ci95"]) == set(CI_KEYS)
+        for key, (lo, hi) in entry["ci95"].items():  # two sequences: the interval spans their means
+            values = [float(r[key]) for r in rows]
+            assert min(values) - 1e-9 <= lo <= entry[key] <= hi <= max(values) + 1e-9, (name, key)
         # every failed run has its cause, and the counts add up to the failed runs
         assert all((r["failure"] is None) == r["s_inter"] for r in rows)
         counted = {a: sum(c.values()) for a, c in entry["failures"].items()}
@@ -218,6 +222,28 @@ def test_markdown_table_shows_missing_values_as_dashes():
     failed = row | {"failures": {"sit": {"one thigh": 2, "reset": 1}, "step": {"shin on the box": 1}}}
     table = markdown_table({"methods": {"kin_poly": failed}})
     assert "- Kin_poly (dynamics-regulated): sit: one thigh 2, reset 1; step: shin on the box 1" in table
+    scored = row | {"s_inter": 0.9, "ci95": {"s_inter": [0.84, 0.955]}}
+    assert "| 90.0% [95% CI over sequences 84-96%] |" in markdown_table({"methods": {"kin_poly": scored}})
+
+
+def test_sequence_interval_resamples_sequences_not_runs():
+    # 10 sequences, 3 runs each (7 always succeed, 1 once, 2 never): a sequence and its runs are one draw
+    rows = [{"sequence": f"s{i}", "s_inter": i < 7 or (i == 7 and r == 0), "mpjpe_mm": 10.0 * i, "repeat": r}
+            for i in range(10) for r in range(3)]
+    lo, hi = sequence_interval(rows, "s_inter")
+    mean = np.mean([r["s_inter"] for r in rows])
+    assert lo < mean < hi and 0.0 <= lo and hi <= 1.0
+    assert sequence_interval(rows, "s_inter") == [lo, hi]  # seeded: the same report twice
+    # against a normal approximation over the 10 sequence means (binomial-like spread)
+    means = np.array([1.0] * 7 + [1 / 3] + [0.0] * 2)
+    half = 1.96 * means.std() / np.sqrt(len(means))
+    assert hi - lo == pytest.approx(2 * half, rel=0.25)
+    # runs of the same sequence collapse: tripling every run changes nothing
+    assert sequence_interval(rows * 3, "mpjpe_mm") == pytest.approx(sequence_interval(rows, "mpjpe_mm"))
+    assert sequence_interval(rows[:3], "mpjpe_mm") == [0.0, 0.0]  # one sequence: no spread
+    assert sequence_interval([{"sequence": "a", "e_root": None}], "e_root") is None
+    wider = sequence_interval(rows, "s_inter", level=0.99)
+    assert wider[0] <= lo and wider[1] >= hi
 
 
 def test_evaluation_files_take_every_kth(tmp_path):

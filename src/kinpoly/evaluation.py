@@ -36,11 +36,12 @@ The report (:func:`evaluate`) is ``{"methods": {name: {"s_inter", "e_root", "mpj
 "fs_mm", "pt_mm", "per_action": {action: s_inter}, "resets_per_seq", "retries_per_seq", "residual_force_n",
 "residual_torque_nm", "residual_vertical_n", "target": {"e_root",
 "mpjpe_mm", "e_acc"}, "sequences", "repeats", "per_repeat": {key: [one value per repeat]}, "failures":
-{action: {cause: runs}}, "per_sequence"}}}`` (``target``: the same errors of the kinematic targets the
+{action: {cause: runs}}, "ci95": {key: [low, high]}, "per_sequence"}}}`` (``target``: the same errors of the kinematic targets the
 controller was given, means over the runs, for a kinematic method the row's own; ``residual_*``: the
 mean size of the residual root force (N) and torque (N m) the controller applied per simulated frame
 and the force's mean vertical component (N, up positive), means over the runs, None for a kinematic method (ours: the paper reports neither); ``failures``: the runs
-that failed S_inter, by :func:`failure_cause`; ``per_sequence``: one row per sequence and repeat,
+that failed S_inter, by :func:`failure_cause`; ``ci95``: 95% bootstrap intervals of S_inter, E_root and
+E_mpjpe over the sequences, :func:`sequence_interval` (ours); ``per_sequence``: one row per sequence and repeat,
 ``{"sequence", "action", "repeat", "s_inter", ..., "resets", "retried", "failure"}``, ``failure`` the
 cause or None); S_inter is a fraction (0..1) in the summary and a bool per sequence, positions in mm,
 E_acc in mm/frame^2.
@@ -248,11 +249,36 @@ def _report_row(rows: list[dict]) -> dict:
         if r["failure"] is not None:
             failures.setdefault(r["action"], Counter())[r["failure"]] += 1
     out["failures"] = {action: dict(c.most_common()) for action, c in sorted(failures.items())}
+    out["ci95"] = {key: sequence_interval(rows, key) for key in CI_KEYS}
     out["per_sequence"] = [{"sequence": r["sequence"], "action": r["action"], "repeat": r["repeat"],
                             **{key: r[key] for key in ROW_KEYS}, "resets": r["resets"],
                             "retried": r["retried"], "residual_force_n": r.get("residual_force_n"),
                             "failure": r["failure"]} for r in rows]
     return out
+
+
+#: the row's metrics that get a :func:`sequence_interval` (``ci95`` in the report)
+CI_KEYS = ("s_inter", "e_root", "mpjpe_mm")
+
+
+def sequence_interval(rows: list[dict], key: str, level: float = 0.95, draws: int = 2000,
+                      seed: int = 0) -> list[float] | None:
+    """Bootstrap interval (percentiles, ``level``) of the row's mean of ``key`` over the sequences:
+    each sequence's mean over its runs (repeats), sequences drawn with replacement ``draws`` times
+    (seeded, so a report is reproducible). How far the mean could move on another set of sequences like
+    these, which the repeats' spread (the loop's chaos) does not show. None where no run has ``key``;
+    ``[m, m]`` for a single sequence."""
+    per: dict[str, list[float]] = {}
+    for r in rows:
+        if r.get(key) is not None:
+            per.setdefault(r["sequence"], []).append(float(r[key]))
+    if not per:
+        return None
+    means = np.array([np.mean(v) for v in per.values()])
+    picks = np.random.default_rng(seed).integers(0, len(means), size=(draws, len(means)))
+    tail = 50.0 * (1.0 - level)
+    lo, hi = np.percentile(means[picks].mean(axis=1), [tail, 100.0 - tail])
+    return [float(lo), float(hi)]
 
 
 def clean_inputs(seq: EgoSequence) -> EgoSequence:
@@ -310,6 +336,9 @@ def markdown_table(report: dict) -> str:
         if row["s_inter"] is not None and row["repeats"] > 1:
             runs = row["per_repeat"]["s_inter"]
             s_inter += f" ({100 * min(runs):.0f}-{100 * max(runs):.0f}% over {row['repeats']} repeats)"
+        ci = (row.get("ci95") or {}).get("s_inter")  # reports from before the intervals have none
+        if row["s_inter"] is not None and ci is not None:
+            s_inter += f" [95% CI over sequences {100 * ci[0]:.0f}-{100 * ci[1]:.0f}%]"
         per = ", ".join(f"{a} {100 * v:.0f}%" for a, v in row["per_action"].items() if v is not None)
         resets = f"{row['resets_per_seq']:.2f}"
         if row.get("retries_per_seq"):  # reports from before retries have none
