@@ -226,6 +226,15 @@ def test_markdown_table_shows_missing_values_as_dashes():
     assert "| 90.0% [95% CI over sequences 84-96%] |" in markdown_table({"methods": {"kin_poly": scored}})
 
 
+def test_workers_share_the_sequences_and_give_the_same_report(setup, capsys):
+    args = _args(setup, "sl_post,egopose,kin_sl") + ["--json", "--repeats", "2"]
+    assert main(args) == 0 and main(args + ["--workers", "2"]) == 0
+    one, two = (json.loads(line) for line in capsys.readouterr().out.splitlines())
+    assert two == one  # the same runs in forked processes, gathered in the files' order
+    assert main(args + ["--workers", "0"]) == 2
+    assert "--workers must be at least 1" in capsys.readouterr().err
+
+
 def test_sequence_interval_resamples_sequences_not_runs():
     # 10 sequences, 3 runs each (7 always succeed, 1 once, 2 never): a sequence and its runs are one draw
     rows = [{"sequence": f"s{i}", "s_inter": i < 7 or (i == 7 and r == 0), "mpjpe_mm": 10.0 * i, "repeat": r}

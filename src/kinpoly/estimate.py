@@ -83,6 +83,7 @@ from kinpoly.sim.simulator import (DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, Hu
 from kinpoly.uhc import fast as uhc_fast
 from kinpoly.uhc.evaluate import control
 from kinpoly.uhc.expert import ComputedTorqueExpert
+from kinpoly.threads import one_blas_thread
 from kinpoly.uhc.validate import interaction_outcome
 
 _IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
@@ -287,11 +288,12 @@ class StreamingEstimator:
         self._camera.append(cam)
         self._object.append(obj)
         start = time.perf_counter()
-        if self.sim is None and len(self._camera) >= self.init_policy.frames:
-            self._start()
-        if self.sim is not None:
-            while self.frames_done < len(self._camera):
-                self._step()
+        with one_blas_thread():  # the same rounding on any machine (kinpoly.threads)
+            if self.sim is None and len(self._camera) >= self.init_policy.frames:
+                self._start()
+            if self.sim is not None:
+                while self.frames_done < len(self._camera):
+                    self._step()
         self.seconds += time.perf_counter() - start
         return self.frames_final
 
@@ -301,10 +303,11 @@ class StreamingEstimator:
         if not self._camera:
             raise KinpolyError("no camera frames were given")
         start = time.perf_counter()
-        if self.sim is None:
-            self._start()
-        while self.frames_done < len(self._camera):
-            self._step()
+        with one_blas_thread():
+            if self.sim is None:
+                self._start()
+            while self.frames_done < len(self._camera):
+                self._step()
         self.seconds += time.perf_counter() - start
         has_obj = bool(self.object_class)
         return EstimateResult(self.to_world(self.sim_qpos), self.to_world(self.kin_qpos), self.object_class,

@@ -287,29 +287,61 @@ def clean_inputs(seq: EgoSequence) -> EgoSequence:
     return replace(seq, head_pose_input=seq.head_pose, object_pose_input=seq.object_pose)
 
 
+def _sequence_rows(runners: Mapping[str, Runner], path: Path, clean: bool, repeats: int) -> dict[str, list[dict]]:
+    """Every method's runs of one sequence file: name -> one :func:`run_metrics` row per repeat."""
+    seq = load_sequence(path)
+    if clean:
+        seq = clean_inputs(seq)
+    return {name: [{**run_metrics(seq, run(seq, repeat)), "repeat": repeat}
+                   for repeat in range(1 if name in KINEMATIC else repeats)] for name, run in runners.items()}
+
+
+_WORKER_RUNNERS: Mapping[str, Runner] | None = None  # a forked worker's runners (inherited, never pickled)
+
+
+def _worker_rows(task: tuple[Path, bool, int]) -> dict[str, list[dict]]:
+    return _sequence_rows(_WORKER_RUNNERS, *task)
+
+
 def evaluate(data: str | Path, runners: Mapping[str, Runner], limit: int | None = None,
-             progress: bool = False, clean: bool = False, repeats: int = 1) -> dict:
+             progress: bool = False, clean: bool = False, repeats: int = 1, workers: int = 1) -> dict:
     """Every method of ``runners`` (name -> :func:`method_runner`) on the test sequences of ``data``
     (:func:`evaluation_files`), the simulated ones ``repeats`` times; the report of the module docstring.
     ``clean``: every method reads :func:`clean_inputs` instead of the noisy ones (for the noisy-vs-clean
-    camera comparison)."""
+    camera comparison). ``workers`` > 1 (ours): the sequences are shared out among that many forked
+    processes (each inherits the loaded runners; one torch thread each, as the caller set it); the runs
+    are the same computations, so the report is the one a single process gives."""
+    global _WORKER_RUNNERS
     if not runners:
         raise KinpolyError("no methods to evaluate")
     if repeats < 1:
         raise KinpolyError(f"--repeats must be at least 1, got {repeats}")
+    if workers < 1:
+        raise KinpolyError(f"--workers must be at least 1, got {workers}")
     files = evaluation_files(data, limit)
-    rows: dict[str, list[dict]] = {name: [] for name in runners}
+    tasks = [(path, clean, repeats) for path in files]
+    pool = None
+    if workers > 1 and len(files) > 1:
+        import multiprocessing
+
+        _WORKER_RUNNERS = runners
+        pool = multiprocessing.get_context("fork").Pool(min(workers, len(files)))
+        results = pool.imap(_worker_rows, tasks)  # in the files' order
+    else:
+        results = (_sequence_rows(runners, *task) for task in tasks)
     if progress:
         from tqdm import tqdm
 
-        files = tqdm(files, desc="eval", unit="seq")
-    for path in files:
-        seq = load_sequence(path)
-        if clean:
-            seq = clean_inputs(seq)
-        for name, run in runners.items():
-            for repeat in range(1 if name in KINEMATIC else repeats):
-                rows[name].append({**run_metrics(seq, run(seq, repeat)), "repeat": repeat})
+        results = tqdm(results, total=len(files), desc="eval", unit="seq")
+    rows: dict[str, list[dict]] = {name: [] for name in runners}
+    try:
+        for per_method in results:
+            for name, runs in per_method.items():
+                rows[name].extend(runs)
+    finally:
+        if pool is not None:
+            pool.terminate()
+            _WORKER_RUNNERS = None
     return {"methods": {name: _report_row(r) for name, r in rows.items()}}
 
 

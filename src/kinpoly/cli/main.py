@@ -420,7 +420,7 @@ def cmd_eval(args) -> None:
         raise KinpolyError(f"--retries must be >= 0, got {args.retries}")
     runners = {m: method_runner(m, checkpoints.get(m), controller, jitter, _loop_config(args)) for m in methods}
     report = evaluate(args.data, runners, limit=args.limit, progress=_progress(args), clean=args.clean_inputs,
-                      repeats=args.repeats)
+                      repeats=args.repeats, workers=args.workers)
     print(json.dumps(report) if args.json else markdown_table(report))
 
 
@@ -1055,6 +1055,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--start", default=None, metavar="PLACEMENT", help=START_HELP)
     sp.add_argument("--residual-cap", type=float, default=None, metavar="N", help=RESIDUAL_CAP_HELP)
     sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N", help=RESIDUAL_DOWN_HELP)
+    sp.add_argument("--workers", type=int, default=1, metavar="N",
+                    help="(ours) processes sharing the sequences, one core each; the same report as one "
+                         "(default 1)")
 
     dat = sub.add_parser("data", help="egocentric sequences: import, synthesize, statistics, physics check"
                          ).add_subparsers(dest="sub", required=True)

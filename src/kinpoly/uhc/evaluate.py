@@ -29,6 +29,7 @@ from kinpoly.uhc.expert import ComputedTorqueExpert
 from kinpoly.uhc.fast import control as fast_control
 from kinpoly.uhc.observation import observation
 from kinpoly.training import float_state
+from kinpoly.threads import one_blas_thread
 from kinpoly.uhc.train import build_networks, config_from_dict
 
 FAIL_DEVIATION_M = 0.5
@@ -147,7 +148,14 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     learned Gaussian policy (its mean acts, by the torch modules), the numpy mirror of one
     (``uhc.fast.controller_mean``: the same mean to float32 rounding, about twice as fast per clip:
     ``benchmarks/uhc_throughput.py``) or
-    the model-based ``ComputedTorqueExpert`` (its planning scene is rebuilt with ``objects``)."""
+    the model-based ``ComputedTorqueExpert`` (its planning scene is rebuilt with ``objects``). numpy's
+    BLAS runs on one thread meanwhile (``kinpoly.threads``: the same rounding on any machine)."""
+    with one_blas_thread():
+        return _evaluate_clip(policy, clip, objects, config)
+
+
+def _evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...],
+                   config: HumanoidConfig | None) -> ClipResult:
     if isinstance(policy, ComputedTorqueExpert) and objects:
         policy = ComputedTorqueExpert(policy.config, objects)
     numpy_mean = isinstance(policy, GaussianMean)
