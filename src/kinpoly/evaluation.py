@@ -119,17 +119,19 @@ def method_runner(method: str, checkpoint: str | Path | None, controller=None,
             raise KinpolyError(f"a {cfg.method} checkpoint was given for {method}", checkpoint)
         return lambda seq, repeat=0: run_baseline(model, cfg, controller_for(controller, seq.object_class),
                                                   **estimate_sequence_inputs(seq),
-                                                  config=_repeat_config(config, start_jitter, repeat))
+                                                  config=repeat_config(config, start_jitter, repeat))
     init, step, _ = load_policies(checkpoint)
     if method == "kin_sl":
         return lambda seq, repeat=0: _kinematic(init, step, seq)
     config = replace(config, regulated=method != "sl_post")
     return lambda seq, repeat=0: estimate(init, step, controller_for(controller, seq.object_class),
                                           **estimate_sequence_inputs(seq),
-                                          config=_repeat_config(config, start_jitter, repeat))
+                                          config=repeat_config(config, start_jitter, repeat))
 
 
-def _repeat_config(config: EstimateConfig, start_jitter: float, repeat: int) -> EstimateConfig:
+def repeat_config(config: EstimateConfig, start_jitter: float, repeat: int) -> EstimateConfig:
+    """The loop's config of repeat ``repeat``: ``config`` itself for repeat 0, else its start perturbed
+    by ``start_jitter`` with seed ``repeat``."""
     return replace(config, start_jitter=start_jitter, seed=repeat) if repeat else config
 
 
