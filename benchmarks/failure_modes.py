@@ -26,11 +26,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinpoly.cli.main import SHIPPED_UHC, SHIPPED_UHC_FOR
+from kinpoly.cli.main import shipped_controllers
 from kinpoly.estimate import result_metrics
 from kinpoly.evaluation import evaluation_files, failure_cause, method_runner
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.uhc.evaluate import load_controllers
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULTS = {"kin_poly": ROOT / "checkpoints" / "kin" / "kin_dyna.pt",
@@ -51,9 +50,7 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    per_class = None if args.uhc else {c: str(p) for c, p in SHIPPED_UHC_FOR.items()}
-    run = method_runner(args.method, args.checkpoint or DEFAULTS[args.method],
-                        load_controllers(args.uhc or SHIPPED_UHC, per_class))
+    run = method_runner(args.method, args.checkpoint or DEFAULTS[args.method], shipped_controllers(args.uhc))
     rows = []
     for path in evaluation_files(args.data, args.limit):
         seq = load_sequence(path)

@@ -49,7 +49,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinpoly.cli.main import SHIPPED_BASELINES, SHIPPED_UHC, SHIPPED_UHC_FOR
+from kinpoly.cli.main import SHIPPED_BASELINES, shipped_controllers
 from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs
 from kinpoly.evaluation import evaluation_files, method_runner
 from kinpoly.geometry import rotations as rot
@@ -60,7 +60,7 @@ from kinpoly.metrics import mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.uhc.evaluate import controller_for, load_controllers
+from kinpoly.uhc.evaluate import controller_for
 
 ROOT = Path(__file__).resolve().parents[1]
 KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
@@ -183,8 +183,7 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(1)
     init, step, _ = load_policies(args.checkpoint)
-    per_class = None if args.uhc else {c: str(p) for c, p in SHIPPED_UHC_FOR.items()}
-    controllers = load_controllers(args.uhc or SHIPPED_UHC, per_class)
+    controllers = shipped_controllers(args.uhc)
     baselines = {"kin_sl": method_runner("kin_sl", KIN.with_name("kin_sl.pt")),
                  "posereg": method_runner("posereg", SHIPPED_BASELINES / "posereg.pt")} if args.baselines else {}
     rows = []

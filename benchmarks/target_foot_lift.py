@@ -25,22 +25,22 @@ import json
 import numpy as np
 import torch
 
-from kinpoly.cli.main import SHIPPED_KIN, SHIPPED_UHC, SHIPPED_UHC_FOR
+from kinpoly.cli.main import SHIPPED_KIN, shipped_controllers
 from kinpoly.estimate import EstimateConfig, StreamingEstimator, estimate_sequence_inputs, result_metrics, stream
 from kinpoly.evaluation import START_JITTER, evaluation_files, failure_cause, repeat_config
 from kinpoly.geometry.rotations import quat_to_matrix
 from kinpoly.humanoid.fk import forward_kinematics_np, geom_lowest_z
 from kinpoly.humanoid.hinges import hinge_axis_names
+from kinpoly.humanoid.ik import foot_points, target_point
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.supervised import load_policies
 from kinpoly.scene.objects import STEP_BOX_HALF
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.uhc.evaluate import controller_for, load_controllers
+from kinpoly.uhc.evaluate import controller_for
 
 FPS = 30.0
 LOOK_AHEAD_S = 0.1
 EDGE_MARGIN_M = 0.03  # the box footprint, grown by this
-SIDE_POINT = np.array([0.0, 0.04, 0.0])  # a point on the toe's side (as humanoid.ik.foot_points)
 _HINGES = hinge_axis_names()
 
 
@@ -50,23 +50,21 @@ def _columns(side: str) -> list[int]:
     return [7 + _HINGES.index(n) for n in names]
 
 
-def _foot_points(pos: np.ndarray, mats: np.ndarray, ankle: int, toe: int) -> np.ndarray:
-    """(..., 9): the ankle, the toe and the toe's side point, world."""
-    side = pos[..., toe, :] + mats[..., toe, :, :] @ SIDE_POINT
-    return np.concatenate([pos[..., ankle, :], pos[..., toe, :], side], axis=-1)
+def _foot_points(pos: np.ndarray, mats: np.ndarray, side: str) -> np.ndarray:
+    """(..., 9): the world positions of the three points that fix that foot (``humanoid.ik.foot_points``)."""
+    points = [target_point(key) for key in foot_points(side)]
+    return np.concatenate([pos[..., b, :] + mats[..., b, :, :] @ offset for b, offset in points], axis=-1)
 
 
 def lift_foot(q: np.ndarray, side: str, lift: float, eps: float = 1e-4) -> np.ndarray:
     """``q`` (76,) with that leg's foot raised by ``lift`` m, orientation kept (two damped GN steps)."""
-    ankle, toe = MUJOCO_NAMES.index(f"{side}_Ankle"), MUJOCO_NAMES.index(f"{side}_Toe")
     cols = _columns(side)
-    pos, mats = forward_kinematics_np(q)
-    goal = _foot_points(pos, mats, ankle, toe) + np.tile([0.0, 0.0, lift], 3)
+    goal = _foot_points(*forward_kinematics_np(q), side) + np.tile([0.0, 0.0, lift], 3)
     x = q.copy()
     for _ in range(2):
         batch = np.repeat(x[None], len(cols) + 1, axis=0)
         batch[np.arange(1, len(cols) + 1), cols] += eps
-        f = _foot_points(*forward_kinematics_np(batch), ankle, toe)
+        f = _foot_points(*forward_kinematics_np(batch), side)
         jac = (f[1:] - f[0]).T / eps  # (9, 7)
         x[cols] += jac.T @ np.linalg.solve(jac @ jac.T + 1e-3 * np.eye(9), goal - f[0])
     return x
@@ -121,7 +119,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     init, step, _ = load_policies(SHIPPED_KIN)
-    controllers = load_controllers(SHIPPED_UHC, {c: str(p) for c, p in SHIPPED_UHC_FOR.items()})
+    controllers = shipped_controllers()
     rows = []
     for path in evaluation_files(args.data):
         seq = load_sequence(path)

@@ -595,6 +595,14 @@ def _uhc_for_paths(args, default_given: bool) -> dict[str, str]:
     return entries
 
 
+def shipped_controllers(uhc: str | None = None):
+    """``uhc``'s controller for every scene or, without one, the shipped ones per scene (:data:`SHIPPED_UHC`,
+    :data:`SHIPPED_UHC_FOR`), as ``kinpoly eval`` loads them by default (for the benchmarks)."""
+    from kinpoly.uhc.evaluate import load_controllers
+
+    return load_controllers(uhc or SHIPPED_UHC, None if uhc else {c: str(p) for c, p in SHIPPED_UHC_FOR.items()})
+
+
 def _controllers(args):
     """The controller of ``--uhc`` (default: the shipped one), or, with ``--uhc-for CLASS=CKPT`` entries
     (and, without ``--uhc``, the shipped :data:`SHIPPED_UHC_FOR`), a dict of object class -> controller
