@@ -329,7 +329,10 @@ def test_failure_causes_follow_the_interaction_rules():
     edge = failure_cause(stepping, _failed(stepping))["ankle_at_edge_m"]
     assert edge == {k: pytest.approx(ankle.max(), abs=1e-3) for k in ("truth", "targets", "sim")}
     push = replace(seq, action="push")
-    assert failure_cause(push, _failed(push, box_moved=0.04)) == {"cause": "box still", "box_moved_m": 0.04}
+    hands = [("R_Hand", [0])]  # touched at frame 0: it moved 4 cm since
+    assert failure_cause(push, _failed(push, touching=hands, box_moved=0.04)) == {"cause": "box still", "box_moved_m": 0.04}
+    late = failure_cause(push, _failed(push, touching=[("R_Hand", [10])], box_moved=0.04))  # half of it before the touch
+    assert late == {"cause": "box still", "box_moved_m": pytest.approx(0.02, abs=1.5e-3)}
     avoid = replace(seq, action="avoid", meta={**seq.meta, "end_pos": list(seq.qpos[-1, :3] + [0.7, 0.0, 0.0])})
     assert failure_cause(avoid, _failed(avoid, touching=[("L_Hand", [3])])) == {"cause": "hit the obstacle"}
     assert failure_cause(avoid, _failed(avoid)) == {"cause": "far from the end", "end_error_m": pytest.approx(0.7)}

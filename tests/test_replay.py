@@ -99,5 +99,10 @@ def test_replay_puts_a_moving_object_at_each_frames_pose():
     assert not moved.object_contact[box.name][2:].any()
     with pytest.raises(KinpolyError, match=r"shape \(4, 7\)"):
         kinematic_replay(clip, (box,), {box.name: poses[:3]})
-    with pytest.raises(KinpolyError, match="static"):
-        kinematic_replay(clip, (obstacle(),), {"obstacle": poses})
+    # a static object (welded to the world) moves too: the post around the legs, then 3 m away
+    post = obstacle()
+    post_poses = np.tile([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], (4, 1))
+    post_poses[2:, 0] = 3.0
+    placed = kinematic_replay(clip, (post,), {post.name: post_poses})
+    assert placed.object_contact[post.name][:2].any(axis=1).all()
+    assert not placed.object_contact[post.name][2:].any()

@@ -5,7 +5,10 @@ The closed loop, one frame at a time and causal:
 
 1. ``pi_init`` reads the first ``K`` input frames (camera pose, detected object pose; ``K`` = the
    policy's ``init_frames``, 1 s by default) and estimates the first pose; the simulated humanoid starts
-   there at rest, the object at its first detected pose. Ours, on by default (``EstimateConfig.start``,
+   there at rest, the object at its first detected pose (``object_placement="first"``) or, ours and the
+   default, at the distance-weighted average of the detections so far (``scene.tracking``), where it is
+   put again every frame, the average updated, until a humanoid body first touches it: the first
+   detection, taken farthest away, is 7-13 cm off on the validation splits, the average 3-5 cm. Ours, on by default (``EstimateConfig.start``,
    ``scene.camera.place_start``): that pose is first moved, keeping its joints and orientation, so that its
    head camera is above the first input camera and its lowest geom on the floor. The shipped ``pi_init``s
    put their head camera 6-25 cm from the input camera and sit-downs' feet 12-17 cm in the air (medians
@@ -14,6 +17,9 @@ The closed loop, one frame at a time and causal:
 2. For each next frame, ``pi_step`` reads ``T_AC`` of the *simulated* pose (dynamics-regulated; with
    ``regulated=False`` its own kinematic pose - the ablation "SL + controller as post-processing"), the
    next camera and object pose, and ``T_finite`` turns its mean action into the next kinematic pose.
+   The object pose it reads is the detection (``object_input="detection"``, the paper's) or, ours and the
+   default, for a chair, step box or obstacle the same running average (a push box's detection as it is:
+   it moves).
 3. The controller (the learned UHC, or the model-based teacher) drives the simulated humanoid towards
    that pose for one 1/30 s control step; the object moves as the physics says. Ours, on by default
    (``EstimateConfig.residual_down``, ``sim.simulator.DEFAULT_RESIDUAL_DOWN``): the controller's residual
@@ -77,6 +83,8 @@ from kinpoly.motion.fileio import atomic_save_npz
 from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_pose, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence
+from kinpoly.scene.tracking import (DEFAULT_OBJECT_INPUT, DEFAULT_OBJECT_PLACEMENT, OBJECT_INPUTS, OBJECT_PLACEMENTS,
+                                    STAYS_PUT, DetectionAverage)
 from kinpoly.sim.replay import kinematic_replay
 from kinpoly.sim.simulator import (DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, check_residual_limit,
                                   limit_residual)
@@ -104,6 +112,8 @@ class EstimateConfig:
     start: str = DEFAULT_START  # ours: where the first pose is placed (scene.camera.place_start; "pi_init": the paper)
     residual_cap: float | None = None  # ours: the residual root force's size capped at this (N), its torque's (N m)
     residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: N the residual may push the pelvis down (None: any)
+    object_placement: str = DEFAULT_OBJECT_PLACEMENT  # ours: the simulated object until first touched (scene.tracking)
+    object_input: str = DEFAULT_OBJECT_INPUT  # ours: the object pose pi_step reads (scene.tracking)
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
@@ -113,6 +123,10 @@ class EstimateConfig:
         check_residual_limit(self.residual_down, "residual_down")
         if self.sim_heading is not None and not np.isfinite(self.sim_heading):
             raise KinpolyError(f"sim_heading must be a finite number of degrees or None, got {self.sim_heading}")
+        for name, value, choices in (("object_placement", self.object_placement, OBJECT_PLACEMENTS),
+                                     ("object_input", self.object_input, OBJECT_INPUTS)):
+            if value not in choices:
+                raise KinpolyError(f"{name} must be one of {', '.join(choices)}, got {value!r}")
         check_start(self.start)
 
 
@@ -244,6 +258,9 @@ class StreamingEstimator:
         self._step_mean = kin_fast.StepPolicyMean(self.step_policy) if fast_step else None
         self._camera: list[np.ndarray] = []
         self._object: list[np.ndarray] = []
+        self._average = DetectionAverage()
+        self._object_average: list[np.ndarray] = []  # per frame: the average of the detections up to it
+        self._touched: int | None = None  # the first frame a humanoid body touched the object
         self.sim: HumanoidSim | None = None
         self._hidden = None
         self.sim_qpos: list[np.ndarray] = []
@@ -287,6 +304,9 @@ class StreamingEstimator:
             obj = obj if object_pose is None else self.frame.to_frame(obj)
         self._camera.append(cam)
         self._object.append(obj)
+        if self.object_class:
+            self._average.add(obj, cam)
+            self._object_average.append(self._average.pose)
         start = time.perf_counter()
         with one_blas_thread():  # the same rounding on any machine (kinpoly.threads)
             if self.sim is None and len(self._camera) >= self.init_policy.frames:
@@ -339,12 +359,13 @@ class StreamingEstimator:
         """``T_finite`` of ``pi_step``'s mean action on ``T_AC`` of the pose ``q_in`` (76,) at frame ``t``."""
         if self._step_mean is not None:
             q = q_in.astype(np.float32).astype(np.float64)  # the pose pi_step reads, as on the torch path
-            c = kin_fast.context(q, self._camera[t], self._camera[t + 1], self._object[t + 1], self._object_static, DT)
+            c = kin_fast.context(q, self._camera[t], self._camera[t + 1], self._object_input(t + 1),
+                                 self._object_static, DT)
             action, self._hidden = self._step_mean(c, self._hidden)
             return kin_fast.t_finite(q, action, DT)
         q = torch.as_tensor(q_in[None], dtype=torch.float32)
         cam = torch.as_tensor(np.array(self._camera[t:t + 2]), dtype=torch.float32)
-        obj = torch.as_tensor(self._object[t + 1][None], dtype=torch.float32)
+        obj = torch.as_tensor(self._object_input(t + 1)[None], dtype=torch.float32)
         c = context(q, cam[:1], cam[1:], obj, self._static, DT)
         action, self._hidden = self.step_policy.mean(c, self._hidden)
         return t_finite(q.double(), action.double(), DT)[0].numpy()
@@ -353,8 +374,9 @@ class StreamingEstimator:
     def _start(self) -> None:
         q0 = place_start(self._first_pose(), self._camera[0], self.config.start)
         objects = ()
+        self._placed_from = len(self._camera) - 1  # the detections the start may use (pi_init's)
         if self.object_class:
-            objects = (_scene_object(self.object_class, self._object[0], self.object_size),)
+            objects = (_scene_object(self.object_class, self._object_placement(0), self.object_size),)
         if isinstance(self.controller, ComputedTorqueExpert):  # plan with the object, within the loop's limit
             self.controller = self._controller = self.controller.planning(objects, self.config.residual_down)
         self.sim = HumanoidSim(objects=objects)
@@ -371,6 +393,8 @@ class StreamingEstimator:
         if self.config.retries:
             self._snapshots.append((self.frames_done, self.sim.get_state(), copy.deepcopy(self._hidden)))
         path, sim = self._path, self.sim
+        if self.object_class and self.config.object_placement == "average" and self._touched is None:
+            sim.place_object(0, self._object_placement(t + 1))
         q_sim, q_kin_prev = sim.qpos, self.kin_qpos[-1]
         q_kin = self._retry_noise(self._next_target(t), t + 1)
         target_vel = path.velocity(q_kin_prev, q_kin)
@@ -415,7 +439,24 @@ class StreamingEstimator:
         self._hidden = hidden
         for frames in (self.sim_qpos, self.kin_qpos, self.object_pose, self.object_contact, self.residual):
             del frames[done:]  # (no reset among them: a reset clears the snapshots)
+        if self._touched is not None and self._touched >= done:
+            self._touched = None
         return True
+
+    def _object_input(self, frame: int) -> np.ndarray:
+        """The object pose the policy reads for ``frame`` (config ``object_input``): its detection, or
+        for an object that stays put (``scene.tracking.STAYS_PUT``) the average of the detections up to
+        it (never fewer than the start used)."""
+        if self.config.object_input == "average" and self.object_class in STAYS_PUT:
+            return self._object_average[max(frame, self._placed_from)]
+        return self._object[frame]
+
+    def _object_placement(self, frame: int) -> np.ndarray:
+        """Where the simulated object goes at ``frame`` (config ``object_placement``): the first detection,
+        or the average of the detections up to this frame (never fewer than the start used)."""
+        if self.config.object_placement == "first":
+            return self._object[0]
+        return self._object_average[max(frame, self._placed_from)]
 
     def _retry_noise(self, q_kin: np.ndarray, frame: int) -> np.ndarray:
         """The kinematic target of ``frame``, with N(0, ``retry_noise``) on its joint angles when the
@@ -440,6 +481,8 @@ class StreamingEstimator:
             name = self.sim.layout.object_names[0]
             self.object_pose.append(np.concatenate([self.sim.object_positions()[0], self.sim.object_quaternions()[0]]))
             self.object_contact.append(self.sim.contacts().objects[name])
+            if self._touched is None and self.object_contact[-1].any():
+                self._touched = len(self.object_contact) - 1
 
 
 def start_perturbed(qpos: np.ndarray, sigma: float, seed: int) -> np.ndarray:
@@ -550,8 +593,7 @@ def result_metrics(seq: EgoSequence, result: EstimateResult) -> dict:
     success, _ = interaction_outcome(seq, result.sim_qpos, result.object_pose[:, :3] if has_obj else None,
                                      result.object_contact if has_obj else None, fell)
     obj = result.scene_object()
-    replay = kinematic_replay(sim, () if obj is None else (obj,),
-                              {obj.name: result.object_pose} if obj is not None and obj.free else None)
+    replay = kinematic_replay(sim, () if obj is None else (obj,), None if obj is None else {obj.name: result.object_pose})
     gt_joints = seq.clip().joint_positions()
     row = sequence_metrics(result.sim_qpos, seq.qpos, sim.joint_positions(), gt_joints,
                            foot_pos=replay.toe_pos, depths=replay.penetration, action=seq.action,

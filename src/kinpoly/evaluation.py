@@ -68,7 +68,7 @@ from kinpoly.metrics import summary
 from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT
 from kinpoly.uhc.evaluate import controller_for
-from kinpoly.uhc.validate import FOOT_BODIES, RULE_BODIES
+from kinpoly.uhc.validate import FOOT_BODIES, RULE_BODIES, moved_since_touch
 
 __all__ = ["FAILURE_CAUSES", "KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "clean_inputs", "failure_cause",
            "markdown_table", "method_runner", "evaluation_files", "run_metrics"]
@@ -168,7 +168,7 @@ def failure_cause(seq: EgoSequence, result: EstimateResult) -> dict:
     or ``no rise`` (a foot was on it, the root rose less than 10 cm), with ``rise_m`` and
     ``ankle_at_edge_m`` {truth, targets, sim}: the leading foot's ankle height (``meta["first_foot"]``)
     at the frame where the truth's is highest before it lands on the box (``meta["step_frame"]``), i.e.
-    as it passes over the edge; push: ``box still`` with ``box_moved_m``; avoid: ``hit the obstacle`` or ``far from the
+    as it passes over the edge; push: ``box still`` with ``box_moved_m`` (since the first touch); avoid: ``hit the obstacle`` or ``far from the
     end`` with ``end_error_m``; ``other`` where the action has no rule for it (a walk fails only by a
     reset or a fall)."""
     sim, kin, touch = result.sim_qpos, result.kin_qpos, result.object_contact
@@ -198,7 +198,8 @@ def failure_cause(seq: EgoSequence, result: EstimateResult) -> dict:
             out["ankle_at_edge_m"] = {name: round(float(h[edge]), 3) for name, h in heights.items()}
         return out
     if seq.action == "push":
-        moved = np.linalg.norm(result.object_pose[:, :3] - result.object_pose[0, :3], axis=1).max()
+        pos = moved_since_touch(result.object_pose[:, :3], touch)
+        moved = np.linalg.norm(pos - pos[0], axis=1).max()
         return {"cause": "box still", "box_moved_m": round(float(moved), 3)}
     if seq.action == "avoid":
         if touch.any():

@@ -100,7 +100,7 @@ class EgoPoseEstimator(StreamingEstimator):
     def _next_target(self, t: int) -> np.ndarray:
         q = torch.as_tensor(self.sim.qpos[None], dtype=torch.float32)
         cam = torch.as_tensor(np.array(self._camera[t:t + 2]), dtype=torch.float32)
-        obj = torch.as_tensor(self._object[t + 1][None], dtype=torch.float32)
+        obj = torch.as_tensor(self._object_input(t + 1)[None], dtype=torch.float32)
         out, self._hidden = self.step_policy(context(q, cam[:1], cam[1:], obj, self._static, DT)[:, None], self._hidden)
         return self.step_policy.target(q.double(), out[:, 0].double())[0].numpy()
 

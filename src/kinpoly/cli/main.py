@@ -293,6 +293,7 @@ def _kin_train_dyna(args) -> None:
                             sl_correction=args.sl_correction, weight_average=args.weight_average,
                             validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
                             start=_start(args), check_data=args.check_data, residual_down=_residual_down(args),
+                            object_input=args.object_input or "detection",
                             reward_weights=_named_weights(args.reward, "reward", REWARD_TERMS, DynaRewardWeights),
                             validate_every=DynaConfig().validate_every if args.check_every is None else args.check_every)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=_progress(args),
@@ -519,8 +520,8 @@ def cmd_render(args) -> None:
 
 
 def _moving(poses: np.ndarray) -> np.ndarray | None:
-    """An object's per-frame poses (T, 7) for rendering, or None when it never moves (static objects
-    keep their model pose)."""
+    """An object's per-frame poses (T, 7) for rendering, or None when it never moves (it stays at its
+    model pose)."""
     return poses if np.ptp(poses, axis=0).max() > 1e-9 else None
 
 
@@ -721,6 +722,12 @@ SIM_HEADING_HELP = ("ours: simulate in a frame turned about the vertical so that
                     "loop (default: %(default)s)")
 
 
+OBJECT_PLACEMENT_HELP = ("ours: where the simulated object is until the humanoid first touches it: 'average', the "
+                         "distance-weighted average of the detections so far, updated every frame "
+                         "(scene.tracking); 'first': the first detected pose (default: average)")
+OBJECT_INPUT_HELP = ("ours: the object pose the kinematic policy reads each frame: 'average', for a chair, step box "
+                     "or obstacle (objects that stay put) the same average, for a push box its detection; "
+                     "'detection': each frame's detection, the paper's input (default: average)")
 RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may push the pelvis down, N newtons "
                       "(its upward and horizontal parts are left as they are); 'none': no limit, the paper's "
                       "residual (default: sim.simulator.DEFAULT_RESIDUAL_DOWN, 0)")
@@ -729,9 +736,12 @@ RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may p
 def _loop_config(args, **fields):
     """The closed loop's ``EstimateConfig`` from the estimate/eval options (and ``fields``)."""
     from kinpoly.estimate import EstimateConfig
+    from kinpoly.scene.tracking import DEFAULT_OBJECT_INPUT, DEFAULT_OBJECT_PLACEMENT
 
     return EstimateConfig(retries=args.retries, sim_heading=args.sim_heading, start=_start(args),
-                          residual_cap=args.residual_cap, residual_down=_residual_down(args), **fields)
+                          residual_cap=args.residual_cap, residual_down=_residual_down(args),
+                          object_placement=args.object_placement or DEFAULT_OBJECT_PLACEMENT,
+                          object_input=args.object_input or DEFAULT_OBJECT_INPUT, **fields)
 
 
 def _residual_down(args) -> float | None:
@@ -948,6 +958,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--start", default=None, metavar="PLACEMENT", help=START_HELP)
     sp.add_argument("--residual-cap", type=float, default=None, metavar="N", help=RESIDUAL_CAP_HELP)
     sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N", help=RESIDUAL_DOWN_HELP)
+    sp.add_argument("--object-placement", default=None, metavar="PLACEMENT", help=OBJECT_PLACEMENT_HELP)
+    sp.add_argument("--object-input", default=None, metavar="INPUT", help=OBJECT_INPUT_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -997,6 +1009,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "scene.camera.DEFAULT_START)")
     sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N",
                     help="dyna: " + RESIDUAL_DOWN_HELP + "; in training and in its check")
+    sp.add_argument("--object-input", default=None, metavar="INPUT",
+                    help="dyna (ours): the object pose pi_step reads in training, as estimate --object-input "
+                         "(default: detection, the paper's; the check runs with estimate's default)")
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG",
                     help="dyna (ours): each training sequence turned so that its first input camera heads DEG "
                          "degrees, the frame estimate --sim-heading simulates in (default: as recorded)")
@@ -1063,6 +1078,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--start", default=None, metavar="PLACEMENT", help=START_HELP)
     sp.add_argument("--residual-cap", type=float, default=None, metavar="N", help=RESIDUAL_CAP_HELP)
     sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N", help=RESIDUAL_DOWN_HELP)
+    sp.add_argument("--object-placement", default=None, metavar="PLACEMENT", help=OBJECT_PLACEMENT_HELP)
+    sp.add_argument("--object-input", default=None, metavar="INPUT", help=OBJECT_INPUT_HELP)
     sp.add_argument("--workers", type=int, default=1, metavar="N",
                     help="(ours) processes sharing the sequences, one core each; the same report as one "
                          "(default 1)")

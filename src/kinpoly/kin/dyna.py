@@ -82,6 +82,7 @@ from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
 from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_from_bodies, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
+from kinpoly.scene.tracking import OBJECT_INPUTS, averaged_detections
 from kinpoly.sim.simulator import (DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, humanoid_weight_n,
                                    limit_residual)
 from kinpoly.training import TrainingLoop, float_state, open_run, update_weight_average
@@ -205,6 +206,7 @@ class DynaConfig:
     sim_heading: float | None = None  # ours: each sequence turned so its first input camera heads this (degrees)
     start: str = DEFAULT_START  # where episodes from pi_init's pose start (scene.camera.place_start), as EstimateConfig.start
     residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: EstimateConfig.residual_down, in training and check
+    object_input: str = "detection"  # ours: the object pose pi_step reads in training (EstimateConfig.object_input)
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
@@ -250,7 +252,7 @@ def _load(data, sim_heading: float | None, empty: str) -> list[EgoSequence]:
 class _Track:
     """One training sequence as the environments read it (float64 numpy, torch FK cached)."""
 
-    def __init__(self, seq: EgoSequence, first_pose: np.ndarray | None = None):
+    def __init__(self, seq: EgoSequence, first_pose: np.ndarray | None = None, object_input: str = "detection"):
         self.seq = seq
         self.first_pose = first_pose  # pi_init's estimate of frame 0 (76,), where test time starts
         self.qpos = seq.qpos
@@ -259,6 +261,8 @@ class _Track:
         rest = np.tile([0.0, 0, 0, 1, 0, 0, 0], (seq.num_frames, 1))
         self.camera = seq.head_pose_input
         self.object_input = rest if seq.object_pose_input is None else seq.object_pose_input
+        if object_input == "average" and seq.object_class:  # what test time's pi_step reads (EstimateConfig)
+            self.object_input = averaged_detections(self.object_input, self.camera, seq.object_class)
         self.object_true = rest if seq.object_pose is None else seq.object_pose
         self.static = object_static(seq.object_class, seq.object_size if seq.object_class else None)
 
@@ -502,7 +506,7 @@ class DynaWorker:
         _, self.step_policy = build_policies(config.network)
         self.value = _Value(self.step_policy, config.value_hidden)
         self.config = config
-        self.envs = DynaEnvs([_Track(s, q) for s, q in zip(sequences, first_poses)], self.step_policy,
+        self.envs = DynaEnvs([_Track(s, q, config.object_input) for s, q in zip(sequences, first_poses)], self.step_policy,
                              load_controllers(config.uhc, config.uhc_for), config, np.random.default_rng(seed))
 
     def ready(self) -> bool:
@@ -609,6 +613,8 @@ class DynaTrainer:
         if ray_address is not None:
             cfg.ray_address = ray_address
         check_start(cfg.start)
+        if cfg.object_input not in OBJECT_INPUTS:
+            raise KinpolyError(f"object_input must be one of {', '.join(OBJECT_INPUTS)}, got {cfg.object_input!r}")
         if not 0.0 <= cfg.weight_average < 1.0:
             raise KinpolyError(f"weight_average must be in [0, 1), got {cfg.weight_average}", self.run_dir)
         if cfg.sl_epochs < 0 or (cfg.sl_epochs == 0 and not cfg.rl):
@@ -694,7 +700,7 @@ class DynaTrainer:
                                                   cfg.ray_address)
             return self.collector.collect(self.step_policy, self.value)
         if self.envs is None:
-            tracks = [_Track(s, q) for s, q in zip(self.sequences, self._first_poses())]
+            tracks = [_Track(s, q, cfg.object_input) for s, q in zip(self.sequences, self._first_poses())]
             self.envs = DynaEnvs(tracks, self.step_policy, self.controller, cfg, self.rng)
         return collect(self.envs, self.step_policy, self.value, cfg.steps, cfg.ppo.gamma, cfg.ppo.gae_lambda)
 

@@ -47,22 +47,20 @@ def toe_positions(clip: MotionClip) -> np.ndarray:
 
 def kinematic_replay(clip: MotionClip, objects: tuple[SceneObject, ...] = (),
                      object_poses: Mapping[str, np.ndarray] | None = None) -> ReplayResult:
-    """Replay ``clip`` pose by pose in a scene with ``objects``: each kept at its placed pose, or, for a
-    free object named in ``object_poses`` (name -> (T, 7) position + wxyz quaternion per frame), put at
-    that frame's pose (a pushed box where it was pushed to)."""
+    """Replay ``clip`` pose by pose in a scene with ``objects``: each kept at its placed pose, or, for an
+    object named in ``object_poses`` (name -> (T, 7) position + wxyz quaternion per frame), put at that
+    frame's pose (a pushed box where it was pushed to; a static one where the closed loop had placed it,
+    ``estimate.EstimateConfig.object_placement``)."""
     sim = HumanoidSim(objects=objects)
     moving = []
     for name, poses in (object_poses or {}).items():
         if name not in sim.layout.object_names:
             raise KinpolyError(f"object_poses names {name!r}, not one of the objects "
                                f"{list(sim.layout.object_names)}")
-        adr = sim.layout.object_qpos_adr[sim.layout.object_names.index(name)]
-        if adr is None:
-            raise KinpolyError(f"object {name!r} is static: it cannot move over the clip")
         poses = np.asarray(poses, dtype=np.float64)
         if poses.shape != (clip.num_frames, 7):
             raise KinpolyError(f"object_poses[{name!r}] must have shape ({clip.num_frames}, 7), got {poses.shape}")
-        moving.append((adr, poses))
+        moving.append((sim.layout.object_names.index(name), poses))
     model, data, layout = sim.model, sim.data, sim.layout
     T = clip.num_frames
     depth = np.zeros(T)
@@ -70,8 +68,8 @@ def kinematic_replay(clip: MotionClip, objects: tuple[SceneObject, ...] = (),
     touched = {name: np.zeros((T, NUM_BODIES), dtype=bool) for name in layout.object_names}
     for t in range(T):
         data.qpos[:NQ] = clip.qpos[t]
-        for adr, poses in moving:
-            data.qpos[adr:adr + 7] = poses[t]
+        for index, poses in moving:
+            sim.place_object(index, poses[t])
         mujoco.mj_fwdPosition(model, data)
         depth[t] = penetration_by_body_from_data(layout, data).max()
         contacts = contacts_from_data(layout, data)

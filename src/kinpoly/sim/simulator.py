@@ -496,6 +496,24 @@ class HumanoidSim:
         p, q = self.object_positions(), self.object_quaternions()
         return {n: np.concatenate([p[i], q[i]]) for i, n in enumerate(self.layout.object_names)}
 
+    def place_object(self, index: int, pose) -> None:
+        """Move scene object ``index`` to ``pose`` (7,) (position + wxyz quaternion), at rest; a free
+        object through its joint, a static one (welded to the world) in the model. Its displacement
+        (``object_displacement``) counts from here."""
+        p = _as_array(pose, (7,), "object pose")
+        q = _normalize_quat_rows(p[None, 3:])[0]
+        adr, dof = self.layout.object_qpos_adr[index], self.layout.object_dof_adr[index]
+        if adr is None:
+            body = self.layout.object_body_ids[index]
+            self.model.body_pos[body] = p[:3]
+            self.model.body_quat[body] = q
+        else:
+            self.data.qpos[adr:adr + 3] = p[:3]
+            self.data.qpos[adr + 3:adr + 7] = q
+            self.data.qvel[dof:dof + 6] = 0.0
+        self._synced = False
+        self._object_start[index] = p[:3]
+
     def object_displacement(self) -> dict[str, float]:
         """name -> distance (m) each object's frame moved since the last ``reset``."""
         d = np.linalg.norm(self.object_positions() - self._object_start, axis=-1)

@@ -30,19 +30,30 @@ def interaction_outcome(seq: EgoSequence, sim_qpos: np.ndarray, object_pos: np.n
                         object_contact: np.ndarray | None, fell: bool) -> tuple[bool, float]:
     """S_inter (the paper's rules, ``metrics.interaction``) of a simulated performance of ``seq``: its
     humanoid qpos (T, 76), its object's positions (T, 3) and contacts with the humanoid's bodies (T, 24)
-    (None without an object), and whether it fell. Also returns the object's largest displacement (m)."""
+    (None without an object), and whether it fell. Also returns the object's largest displacement (m)
+    since the humanoid first touched it (:func:`moved_since_touch`)."""
     measured: dict = {"fell": fell}
     displacement = 0.0
     if object_pos is not None:
         touch = object_contact
+        moved = moved_since_touch(object_pos, touch)
         measured.update(
             pelvis_contact=touch[:, RULE_BODIES["Pelvis"]], left_hip_contact=touch[:, RULE_BODIES["L_Hip"]],
-            right_hip_contact=touch[:, RULE_BODIES["R_Hip"]], object_pos=object_pos,
+            right_hip_contact=touch[:, RULE_BODIES["R_Hip"]], object_pos=moved,
             root_z=sim_qpos[:, 2], foot_on_box=touch[:, FOOT_BODIES].any(axis=1),
             obstacle_contact=touch.any(axis=1), end_pos=sim_qpos[-1, :3],
             gt_end_pos=np.asarray(seq.meta.get("end_pos", seq.qpos[-1, :3]), dtype=np.float64))
-        displacement = float(np.linalg.norm(object_pos - object_pos[0], axis=1).max())
+        displacement = float(np.linalg.norm(moved - moved[0], axis=1).max())
     return interaction_success(seq.action, **measured), displacement
+
+
+def moved_since_touch(object_pos: np.ndarray, object_contact: np.ndarray) -> np.ndarray:
+    """The object's positions (T', 3) from the first frame a humanoid body touches it (``object_contact``
+    (T, 24)) on; the last one alone where none ever does. Push's rule (the box moved > 10 cm) reads these:
+    before the first touch only the closed loop's placement can have moved it
+    (``estimate.EstimateConfig.object_placement``), and the humanoid cannot push what it never touched."""
+    touched = np.flatnonzero(np.asarray(object_contact).any(axis=1))
+    return object_pos[int(touched[0]) if len(touched) else len(object_pos) - 1:]
 
 
 def validate_sequence(policy, seq: EgoSequence) -> dict:

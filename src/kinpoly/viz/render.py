@@ -52,19 +52,27 @@ def _add_placement_marker(scene: mujoco.MjvScene, meta: dict) -> None:
         scene.ngeom += 1
 
 
-def _object_qpos_addresses(model: mujoco.MjModel, objects, object_poses) -> list[tuple[int, np.ndarray]]:
-    """(qpos address, poses (T, 7)) of each object given per-frame poses (free objects only)."""
+def _moving_objects(model: mujoco.MjModel, objects, object_poses) -> list[tuple[int, int | None, np.ndarray]]:
+    """(body id, free-joint qpos address or None for a static object, poses (T, 7)) of each object
+    given per-frame poses."""
     out = []
     for obj, poses in zip(objects, object_poses):
         if poses is None:
             continue
         body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, obj.name)
         poses = np.asarray(poses, dtype=np.float64)
-        if not obj.free or poses.ndim != 2 or poses.shape[1] != 7:
-            raise KinpolyError(f"per-frame poses of {obj.name!r} need a free object and shape (T, 7), "
-                               f"got {poses.shape}")
-        out.append((int(model.jnt_qposadr[model.body_jntadr[body]]), poses))
+        if poses.ndim != 2 or poses.shape[1] != 7:
+            raise KinpolyError(f"per-frame poses of {obj.name!r} need shape (T, 7), got {poses.shape}")
+        out.append((body, int(model.jnt_qposadr[model.body_jntadr[body]]) if obj.free else None, poses))
     return out
+
+
+def _place(model: mujoco.MjModel, data: mujoco.MjData, body: int, adr: int | None, pose: np.ndarray) -> None:
+    """An object at ``pose`` (7,): a free one through its joint, a static one in the model."""
+    if adr is None:
+        model.body_pos[body], model.body_quat[body] = pose[:3], pose[3:]
+    else:
+        data.qpos[adr:adr + 7] = pose
 
 
 def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
@@ -73,11 +81,11 @@ def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
                   object_poses: tuple[np.ndarray | None, ...] = ()):
     """Yield RGB frames (height, width * len(clips), 3) uint8 of the clips side by side, in a scene with
     ``objects`` (shown at their placed poses, or at ``object_poses[i][t]`` (T, 7), pivot position + quat
-    wxyz, in frame t when given for object i: a box being pushed)."""
+    wxyz, in frame t when given for object i: a box being pushed, an object the closed loop placed)."""
     if not 1 <= len(clips) <= 2:
         raise KinpolyError(f"render one or two clips, got {len(clips)}")
     model = build_model(HumanoidConfig(objects=tuple(objects)))
-    moving = _object_qpos_addresses(model, objects, object_poses)
+    moving = _moving_objects(model, objects, object_poses)
     renderer = mujoco.Renderer(model, height=height, width=width)
     datas = [mujoco.MjData(model) for _ in clips]
     cam = mujoco.MjvCamera()
@@ -90,8 +98,8 @@ def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
             panels = []
             for clip, data in zip(clips, datas):
                 data.qpos[:NQ] = clip.qpos[min(t, clip.num_frames - 1)]
-                for adr, poses in moving:
-                    data.qpos[adr:adr + 7] = poses[min(t, len(poses) - 1)]
+                for body, adr, poses in moving:
+                    _place(model, data, body, adr, poses[min(t, len(poses) - 1)])
                 mujoco.mj_forward(model, data)
                 if egocentric:
                     renderer.update_scene(data, camera="egocentric")
