@@ -8,7 +8,8 @@ The closed loop, one frame at a time and causal:
    there at rest, the object at its first detected pose (``object_placement="first"``) or, ours and the
    default, at the distance-weighted average of the detections so far (``scene.tracking``), where it is
    put again every frame, the average updated, until a humanoid body first touches it: the first
-   detection, taken farthest away, is 7-13 cm off on the validation splits, the average 3-5 cm. Ours, on by default (``EstimateConfig.start``,
+   detection, taken farthest away, is 6.8-13.0 cm off on EGO12/val (medians by action), the average
+   3.0-5.6 cm when the wearer arrives (``benchmarks/object_placement.py``). Ours, on by default (``EstimateConfig.start``,
    ``scene.camera.place_start``): that pose is first moved, keeping its joints and orientation, so that its
    head camera is above the first input camera and its lowest geom on the floor. The shipped ``pi_init``s
    put their head camera 6-25 cm from the input camera and sit-downs' feet 12-17 cm in the air (medians

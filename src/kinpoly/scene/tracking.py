@@ -7,9 +7,9 @@ the best causal estimate of its pose after frames ``0..t`` is not the newest det
 expected variance: ``w_t = 1 / (1 + d_t / distance_scale)^2`` with ``d_t`` the camera-object distance
 of frame ``t`` (a detection at ``distance_scale`` metres counts a quarter of one at the camera). The
 closed loop (``estimate.EstimateConfig.object_placement``) puts the simulated object there until the
-humanoid first touches it. On the validation splits the first detection is 7-13 cm from the true
-position (median by action) and this average 3-5 cm when the wearer arrives
-(``benchmarks/object_placement.py``).
+humanoid first touches it. On EGO12/val the first detection is 6.8-13.0 cm from the true position
+(medians by action) and this average 3.0-5.6 cm when the wearer arrives (sit-downs, which start next
+to the chair, gain least) (``benchmarks/object_placement.py``).
 
 Positions average componentwise; orientations as the normalized weighted sum of the unit quaternions,
 each flipped into the first one's hemisphere (for the few degrees detections scatter, the rotation
@@ -78,16 +78,20 @@ class DetectionAverage:
         return np.concatenate([self._pos / self._weight, q])
 
 
-def averaged_detections(detections: np.ndarray, cameras: np.ndarray, object_class: str | None) -> np.ndarray:
-    """The object poses (T, 7) the kinematic policy reads with ``object_input="average"``: for a class
-    in :data:`STAYS_PUT`, frame t's :class:`DetectionAverage` of ``detections[:t + 1]`` (T, 7) seen from
-    ``cameras`` (T, 7); for any other class the detections themselves. (Training's inputs; the closed
-    loop computes the same frame by frame.)"""
-    detections = np.asarray(detections, dtype=np.float64)
-    if object_class not in STAYS_PUT:
-        return detections.copy()
-    average, out = DetectionAverage(), np.empty_like(detections)
-    for t, (det, cam) in enumerate(zip(detections, np.asarray(cameras, dtype=np.float64))):
+def running_average(detections: np.ndarray, cameras: np.ndarray) -> np.ndarray:
+    """Frame t's :class:`DetectionAverage` of ``detections[:t + 1]`` (T, 7) seen from ``cameras`` (T, 7),
+    for every frame (T, 7): where the closed loop places the object at frame t while it is untouched."""
+    average, out = DetectionAverage(), np.empty((len(detections), 7))
+    for t, (det, cam) in enumerate(zip(np.asarray(detections, dtype=np.float64), np.asarray(cameras, dtype=np.float64))):
         average.add(det, cam)
         out[t] = average.pose
     return out
+
+
+def averaged_detections(detections: np.ndarray, cameras: np.ndarray, object_class: str | None) -> np.ndarray:
+    """The object poses (T, 7) the kinematic policy reads with ``object_input="average"``: for a class
+    in :data:`STAYS_PUT` the :func:`running_average`, for any other class the detections themselves.
+    (Training's inputs; the closed loop computes the same frame by frame.)"""
+    if object_class not in STAYS_PUT:
+        return np.array(detections, dtype=np.float64)
+    return running_average(detections, cameras)
