@@ -159,3 +159,17 @@ def test_push_counts_the_boxs_motion_from_the_first_touch():
     pos[8:, 0] = 0.35  # pushed 15 cm after the touch
     ok, moved = interaction_outcome(seq, seq.qpos, pos, touch, fell=False)
     assert ok and moved == pytest.approx(0.15)
+
+
+def test_the_cli_rejects_an_unknown_placement_or_input_before_writing(tmp_path, capsys):
+    from pathlib import Path
+
+    from kinpoly.cli.main import main
+
+    demo = Path(__file__).resolve().parents[1] / "src" / "kinpoly" / "data" / "demo_avoid.npz"
+    out = tmp_path / "x.npz"
+    assert main(["estimate", "--sequence", str(demo), "--out", str(out), "--object-placement", "last"]) == 2
+    assert main(["estimate", "--sequence", str(demo), "--out", str(out), "--object-input", "truth"]) == 2
+    err = capsys.readouterr().err
+    assert "object_placement must be one of first, average" in err and "object_input must be one of" in err
+    assert not out.exists()
