@@ -12,7 +12,7 @@ object position to:
   never before the start; the loop keeps placing the object there until first touched.
 
 Medians per action over sequences. Run: ``python benchmarks/object_placement.py --data EGO/val
-[--near 0.8] [--init-frames 30] [--json]``.
+[--near 0.8] [--init-frames 30] [--distance-scale 2] [--json]``.
 """
 
 from __future__ import annotations
@@ -24,15 +24,15 @@ import sys
 import numpy as np
 
 from kinpoly.scene.sequence import load_sequence, sequence_files
-from kinpoly.scene.tracking import running_average
+from kinpoly.scene.tracking import DISTANCE_SCALE, running_average
 
 COLUMNS = ("first", "average at start", "average on arrival", "latest on arrival")
 
 
-def placement_errors(seq, near: float, init_frames: int) -> dict:
+def placement_errors(seq, near: float, init_frames: int, distance_scale: float) -> dict:
     """The four distances (cm) of one sequence (module doc) and the arrival frame."""
     det, truth, cam = seq.object_pose_input, seq.object_pose, seq.head_pose_input
-    average = running_average(det, cam)
+    average = running_average(det, cam, distance_scale)
     start = min(init_frames, seq.num_frames) - 1
     close = np.flatnonzero(np.linalg.norm(seq.qpos[:, :2] - truth[:, :2], axis=1) < near)
     arrive = max(start, int(close[0]) if len(close) else seq.num_frames - 1)
@@ -47,13 +47,15 @@ def main() -> int:
     ap.add_argument("--data", required=True, help="a folder of egocentric sequences (e.g. ego/val)")
     ap.add_argument("--near", type=float, default=0.8, help="arrival: the truth's pelvis this close (m)")
     ap.add_argument("--init-frames", type=int, default=30, help="the frames pi_init reads before the start")
+    ap.add_argument("--distance-scale", type=float, default=DISTANCE_SCALE,
+                    help="the average's distance weights, as estimate --object-distance-scale (inf: uniform)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rows: dict[str, list[dict]] = {}
     for path in sequence_files(args.data):
         seq = load_sequence(path)
         if seq.object_class:
-            rows.setdefault(seq.action, []).append(placement_errors(seq, args.near, args.init_frames))
+            rows.setdefault(seq.action, []).append(placement_errors(seq, args.near, args.init_frames, args.distance_scale))
     out = {action: {"sequences": len(r), **{c: round(float(np.median([x[c] for x in r])), 1) for c in COLUMNS},
                     "arrival_frame": int(np.median([x["arrival_frame"] for x in r]))}
            for action, r in sorted(rows.items())}

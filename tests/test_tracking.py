@@ -50,8 +50,14 @@ def test_the_average_weights_each_detection_by_its_distance_and_ignores_quaterni
     same.add(_pose(0.0, 1.0, 20.0), _pose(0.0, 0.0))
     same.add(_pose(0.0, 1.1, -20.0, flip=True), _pose(0.0, 0.1))
     np.testing.assert_allclose(same.pose, _pose(0.0, 1.05), atol=1e-12)
-    with pytest.raises(KinpolyError, match="distance_scale"):
+    uniform = DetectionAverage(float("inf"))  # all detections alike
+    uniform.add(_pose(1.0, 0.0), _pose(0.0, 0.0))
+    uniform.add(_pose(1.2, 0.0), _pose(-2.0, 0.0))
+    np.testing.assert_allclose(uniform.pose, _pose(1.1, 0.0), atol=1e-12)
+    with pytest.raises(KinpolyError, match="distance scale"):
         DetectionAverage(0.0)
+    with pytest.raises(KinpolyError, match="distance scale"):
+        EstimateConfig(object_distance_scale=float("nan"))
 
 
 def test_averaged_detections_per_frame_for_objects_that_stay_put_only():

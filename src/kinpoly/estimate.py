@@ -84,8 +84,8 @@ from kinpoly.motion.fileio import atomic_save_npz
 from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_pose, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence
-from kinpoly.scene.tracking import (DEFAULT_OBJECT_INPUT, DEFAULT_OBJECT_PLACEMENT, OBJECT_INPUTS, OBJECT_PLACEMENTS,
-                                    STAYS_PUT, DetectionAverage)
+from kinpoly.scene.tracking import (DEFAULT_OBJECT_INPUT, DEFAULT_OBJECT_PLACEMENT, DISTANCE_SCALE, OBJECT_INPUTS,
+                                    OBJECT_PLACEMENTS, STAYS_PUT, DetectionAverage)
 from kinpoly.sim.replay import kinematic_replay
 from kinpoly.sim.simulator import (DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, check_residual_limit,
                                   limit_residual)
@@ -115,6 +115,7 @@ class EstimateConfig:
     residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: N the residual may push the pelvis down (None: any)
     object_placement: str = DEFAULT_OBJECT_PLACEMENT  # ours: the simulated object until first touched (scene.tracking)
     object_input: str = DEFAULT_OBJECT_INPUT  # ours: the object pose pi_step reads (scene.tracking)
+    object_distance_scale: float = DISTANCE_SCALE  # ours: the average's distance weights (m; inf: uniform)
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
@@ -128,6 +129,7 @@ class EstimateConfig:
                                      ("object_input", self.object_input, OBJECT_INPUTS)):
             if value not in choices:
                 raise KinpolyError(f"{name} must be one of {', '.join(choices)}, got {value!r}")
+        DetectionAverage(self.object_distance_scale)  # (a clear error for a scale that is not > 0)
         check_start(self.start)
 
 
@@ -259,7 +261,7 @@ class StreamingEstimator:
         self._step_mean = kin_fast.StepPolicyMean(self.step_policy) if fast_step else None
         self._camera: list[np.ndarray] = []
         self._object: list[np.ndarray] = []
-        self._average = DetectionAverage()
+        self._average = DetectionAverage(config.object_distance_scale)
         self._object_average: list[np.ndarray] = []  # per frame: the average of the detections up to it
         self._touched: int | None = None  # the first frame a humanoid body touched the object
         self.sim: HumanoidSim | None = None

@@ -728,6 +728,8 @@ OBJECT_PLACEMENT_HELP = ("ours: where the simulated object is until the humanoid
 OBJECT_INPUT_HELP = ("ours: the object pose the kinematic policy reads each frame: 'average', for a chair, step box "
                      "or obstacle (objects that stay put) the same average, for a push box its detection; "
                      "'detection': each frame's detection, the paper's input (default: average)")
+OBJECT_SCALE_HELP = ("ours: the average's weights 1 / (1 + d / M)^2 for a detection d metres from the camera; "
+                     "'inf' weights all alike (default 2, the noise model's)")
 RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may push the pelvis down, N newtons "
                       "(its upward and horizontal parts are left as they are); 'none': no limit, the paper's "
                       "residual (default: sim.simulator.DEFAULT_RESIDUAL_DOWN, 0)")
@@ -736,12 +738,14 @@ RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may p
 def _loop_config(args, **fields):
     """The closed loop's ``EstimateConfig`` from the estimate/eval options (and ``fields``)."""
     from kinpoly.estimate import EstimateConfig
-    from kinpoly.scene.tracking import DEFAULT_OBJECT_INPUT, DEFAULT_OBJECT_PLACEMENT
+    from kinpoly.scene.tracking import DEFAULT_OBJECT_INPUT, DEFAULT_OBJECT_PLACEMENT, DISTANCE_SCALE
 
     return EstimateConfig(retries=args.retries, sim_heading=args.sim_heading, start=_start(args),
                           residual_cap=args.residual_cap, residual_down=_residual_down(args),
                           object_placement=args.object_placement or DEFAULT_OBJECT_PLACEMENT,
-                          object_input=args.object_input or DEFAULT_OBJECT_INPUT, **fields)
+                          object_input=args.object_input or DEFAULT_OBJECT_INPUT,
+                          object_distance_scale=DISTANCE_SCALE if args.object_distance_scale is None
+                          else args.object_distance_scale, **fields)
 
 
 def _residual_down(args) -> float | None:
@@ -960,6 +964,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N", help=RESIDUAL_DOWN_HELP)
     sp.add_argument("--object-placement", default=None, metavar="PLACEMENT", help=OBJECT_PLACEMENT_HELP)
     sp.add_argument("--object-input", default=None, metavar="INPUT", help=OBJECT_INPUT_HELP)
+    sp.add_argument("--object-distance-scale", type=float, default=None, metavar="M", help=OBJECT_SCALE_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -1080,6 +1085,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N", help=RESIDUAL_DOWN_HELP)
     sp.add_argument("--object-placement", default=None, metavar="PLACEMENT", help=OBJECT_PLACEMENT_HELP)
     sp.add_argument("--object-input", default=None, metavar="INPUT", help=OBJECT_INPUT_HELP)
+    sp.add_argument("--object-distance-scale", type=float, default=None, metavar="M", help=OBJECT_SCALE_HELP)
     sp.add_argument("--workers", type=int, default=1, metavar="N",
                     help="(ours) processes sharing the sequences, one core each; the same report as one "
                          "(default 1)")

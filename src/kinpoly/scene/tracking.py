@@ -5,7 +5,8 @@ detection model of ``scene.noise``); the object itself stays where it is until s
 the best causal estimate of its pose after frames ``0..t`` is not the newest detection, nor the first
 (taken farthest away), but a weighted average of all of them, each weighted by the inverse of its
 expected variance: ``w_t = 1 / (1 + d_t / distance_scale)^2`` with ``d_t`` the camera-object distance
-of frame ``t`` (a detection at ``distance_scale`` metres counts a quarter of one at the camera). The
+of frame ``t`` (a detection at ``distance_scale`` metres counts a quarter of one at the camera; an
+infinite scale weights all alike, and on EGO12/val the loop does as well with that). The
 closed loop (``estimate.EstimateConfig.object_placement``) puts the simulated object there until the
 humanoid first touches it. On EGO12/val the first detection is 6.8-13.0 cm from the true position
 (medians by action) and this average 3.0-5.6 cm when the wearer arrives (sit-downs, which start next
@@ -45,7 +46,8 @@ class DetectionAverage:
 
     def __init__(self, distance_scale: float = DISTANCE_SCALE):
         if not distance_scale > 0:
-            raise KinpolyError(f"distance_scale must be positive, got {distance_scale}")
+            raise KinpolyError(f"the detection average's distance scale must be positive (inf: uniform weights), "
+                               f"got {distance_scale}")
         self.distance_scale = float(distance_scale)
         self._pos = np.zeros(3)
         self._quat = np.zeros(4)
@@ -78,10 +80,10 @@ class DetectionAverage:
         return np.concatenate([self._pos / self._weight, q])
 
 
-def running_average(detections: np.ndarray, cameras: np.ndarray) -> np.ndarray:
+def running_average(detections: np.ndarray, cameras: np.ndarray, distance_scale: float = DISTANCE_SCALE) -> np.ndarray:
     """Frame t's :class:`DetectionAverage` of ``detections[:t + 1]`` (T, 7) seen from ``cameras`` (T, 7),
     for every frame (T, 7): where the closed loop places the object at frame t while it is untouched."""
-    average, out = DetectionAverage(), np.empty((len(detections), 7))
+    average, out = DetectionAverage(distance_scale), np.empty((len(detections), 7))
     for t, (det, cam) in enumerate(zip(np.asarray(detections, dtype=np.float64), np.asarray(cameras, dtype=np.float64))):
         average.add(det, cam)
         out[t] = average.pose
