@@ -5,30 +5,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from kinpoly.errors import KinpolyError
 from kinpoly.estimate import EstimateConfig, StreamingEstimator, estimate, estimate_sequence_inputs
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import rest_qpos
 from kinpoly.kin.dyna import _Track
-from kinpoly.kin.networks import NetworkConfig, build_policies
 from kinpoly.scene.objects import chair, obstacle
 from kinpoly.scene.tracking import DetectionAverage, averaged_detections
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc.expert import ComputedTorqueExpert
 from kinpoly.uhc.validate import interaction_outcome, moved_since_touch
 
+from test_estimate import TINY, policies  # noqa: F401  (the tiny untrained policies, a fixture)
 from test_kin_context import make_sequence
-
-TINY = NetworkConfig(step_hidden=16, step_mlp=(16,), init_hidden=16, init_mlp=(16,), init_frames=5)
-
-
-@pytest.fixture(scope="module")
-def policies():
-    torch.manual_seed(0)
-    torch.set_num_threads(1)
-    return build_policies(TINY)
 
 
 def _pose(x, y, yaw_deg=0.0, flip=False):
