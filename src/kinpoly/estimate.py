@@ -85,7 +85,7 @@ from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_pose, p
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence
 from kinpoly.scene.tracking import (DEFAULT_OBJECT_INPUT, DEFAULT_OBJECT_PLACEMENT, DISTANCE_SCALE, OBJECT_INPUTS,
-                                    OBJECT_PLACEMENTS, STAYS_PUT, DetectionAverage)
+                                    OBJECT_PLACEMENTS, STAYS_PUT, DetectionAverage, check_choice)
 from kinpoly.sim.replay import kinematic_replay
 from kinpoly.sim.simulator import (DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, check_residual_limit,
                                   limit_residual)
@@ -125,10 +125,8 @@ class EstimateConfig:
         check_residual_limit(self.residual_down, "residual_down")
         if self.sim_heading is not None and not np.isfinite(self.sim_heading):
             raise KinpolyError(f"sim_heading must be a finite number of degrees or None, got {self.sim_heading}")
-        for name, value, choices in (("object_placement", self.object_placement, OBJECT_PLACEMENTS),
-                                     ("object_input", self.object_input, OBJECT_INPUTS)):
-            if value not in choices:
-                raise KinpolyError(f"{name} must be one of {', '.join(choices)}, got {value!r}")
+        check_choice("object_placement", self.object_placement, OBJECT_PLACEMENTS)
+        check_choice("object_input", self.object_input, OBJECT_INPUTS)
         DetectionAverage(self.object_distance_scale)  # (a clear error for a scale that is not > 0)
         check_start(self.start)
 
@@ -264,6 +262,7 @@ class StreamingEstimator:
         self._average = DetectionAverage(config.object_distance_scale)
         self._object_average: list[np.ndarray] = []  # per frame: the average of the detections up to it
         self._touched: int | None = None  # the first frame a humanoid body touched the object
+        self._placed_from = 0  # the newest detection the start could use (set by _start: pi_init's frames)
         self.sim: HumanoidSim | None = None
         self._hidden = None
         self.sim_qpos: list[np.ndarray] = []
@@ -451,7 +450,7 @@ class StreamingEstimator:
         for an object that stays put (``scene.tracking.STAYS_PUT``) the average of the detections up to
         it (never fewer than the start used)."""
         if self.config.object_input == "average" and self.object_class in STAYS_PUT:
-            return self._object_average[max(frame, self._placed_from)]
+            return self._average_at(frame)
         return self._object[frame]
 
     def _object_placement(self, frame: int) -> np.ndarray:
@@ -459,6 +458,10 @@ class StreamingEstimator:
         or the average of the detections up to this frame (never fewer than the start used)."""
         if self.config.object_placement == "first":
             return self._object[0]
+        return self._average_at(frame)
+
+    def _average_at(self, frame: int) -> np.ndarray:
+        """The average of the detections up to ``frame``, never of fewer than the start used."""
         return self._object_average[max(frame, self._placed_from)]
 
     def _retry_noise(self, q_kin: np.ndarray, frame: int) -> np.ndarray:

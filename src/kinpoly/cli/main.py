@@ -293,7 +293,7 @@ def _kin_train_dyna(args) -> None:
                             sl_correction=args.sl_correction, weight_average=args.weight_average,
                             validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
                             start=_start(args), check_data=args.check_data, residual_down=_residual_down(args),
-                            object_input=args.object_input or "detection",
+                            object_input=args.object_input or DynaConfig().object_input,
                             reward_weights=_named_weights(args.reward, "reward", REWARD_TERMS, DynaRewardWeights),
                             validate_every=DynaConfig().validate_every if args.check_every is None else args.check_every)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=_progress(args),

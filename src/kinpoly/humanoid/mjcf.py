@@ -235,6 +235,17 @@ def build_model(cfg: HumanoidConfig = HumanoidConfig()) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(build_mjcf(cfg))
 
 
+def set_object_pose(model: mujoco.MjModel, data: mujoco.MjData, body: int, pose: np.ndarray) -> None:
+    """Put the scene object of body id ``body`` at ``pose`` (7,) (position + wxyz quaternion): a free object
+    (``SceneObject.free``: its one joint is free) through that joint's qpos in ``data``, a static one
+    (welded to the world, no joint) through its ``body_pos``/``body_quat`` in ``model``."""
+    if model.body_jntnum[body] > 0:
+        adr = int(model.jnt_qposadr[model.body_jntadr[body]])
+        data.qpos[adr:adr + 7] = pose
+    else:
+        model.body_pos[body], model.body_quat[body] = pose[:3], pose[3:]
+
+
 @functools.lru_cache(maxsize=1)
 def default_model() -> mujoco.MjModel:
     """The humanoid alone with default settings, compiled once per process (treat as read-only)."""

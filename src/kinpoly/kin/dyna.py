@@ -82,7 +82,7 @@ from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
 from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_from_bodies, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
-from kinpoly.scene.tracking import OBJECT_INPUTS, averaged_detections
+from kinpoly.scene.tracking import OBJECT_INPUTS, averaged_detections, check_choice
 from kinpoly.sim.simulator import (DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, humanoid_weight_n,
                                    limit_residual)
 from kinpoly.training import TrainingLoop, float_state, open_run, update_weight_average
@@ -613,8 +613,7 @@ class DynaTrainer:
         if ray_address is not None:
             cfg.ray_address = ray_address
         check_start(cfg.start)
-        if cfg.object_input not in OBJECT_INPUTS:
-            raise KinpolyError(f"object_input must be one of {', '.join(OBJECT_INPUTS)}, got {cfg.object_input!r}")
+        check_choice("object_input", cfg.object_input, OBJECT_INPUTS)
         if not 0.0 <= cfg.weight_average < 1.0:
             raise KinpolyError(f"weight_average must be in [0, 1), got {cfg.weight_average}", self.run_dir)
         if cfg.sl_epochs < 0 or (cfg.sl_epochs == 0 and not cfg.rl):

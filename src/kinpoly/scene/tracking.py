@@ -41,6 +41,12 @@ DEFAULT_OBJECT_INPUT = "average"
 STAYS_PUT = ("chair", "step_box", "obstacle")
 
 
+def check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    """A clear error unless ``value`` (of the option ``name``) is one of ``choices``."""
+    if value not in choices:
+        raise KinpolyError(f"{name} must be one of {', '.join(choices)}, got {value!r}")
+
+
 class DetectionAverage:
     """The running, distance-weighted average of one object's detected poses (module doc)."""
 

@@ -33,7 +33,7 @@ import torch
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics, rest_qpos
-from kinpoly.humanoid.mjcf import TIMESTEP, HumanoidConfig, SceneObject, build_model
+from kinpoly.humanoid.mjcf import TIMESTEP, HumanoidConfig, SceneObject, build_model, set_object_pose
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES, NQ, NUM_BODIES, NV
 
 CONTROL_SUBSTEPS = 15
@@ -500,16 +500,11 @@ class HumanoidSim:
         """Move scene object ``index`` to ``pose`` (7,) (position + wxyz quaternion), at rest; a free
         object through its joint, a static one (welded to the world) in the model. Its displacement
         (``object_displacement``) counts from here."""
-        p = _as_array(pose, (7,), "object pose")
-        q = _normalize_quat_rows(p[None, 3:])[0]
-        adr, dof = self.layout.object_qpos_adr[index], self.layout.object_dof_adr[index]
-        if adr is None:
-            body = self.layout.object_body_ids[index]
-            self.model.body_pos[body] = p[:3]
-            self.model.body_quat[body] = q
-        else:
-            self.data.qpos[adr:adr + 3] = p[:3]
-            self.data.qpos[adr + 3:adr + 7] = q
+        p = np.array(_as_array(pose, (7,), "object pose"))
+        p[3:] = _normalize_quat_rows(p[None, 3:])[0]
+        set_object_pose(self.model, self.data, int(self.layout.object_body_ids[index]), p)
+        dof = self.layout.object_dof_adr[index]
+        if dof is not None:
             self.data.qvel[dof:dof + 6] = 0.0
         self._synced = False
         self._object_start[index] = p[:3]

@@ -16,7 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from kinpoly.errors import KinpolyError
-from kinpoly.humanoid.mjcf import HumanoidConfig, SceneObject, build_model
+from kinpoly.humanoid.mjcf import HumanoidConfig, SceneObject, build_model, set_object_pose
 from kinpoly.humanoid.skeleton import NQ
 from kinpoly.motion.clip import MotionClip
 from kinpoly.motion.fileio import atomic_path
@@ -52,9 +52,8 @@ def _add_placement_marker(scene: mujoco.MjvScene, meta: dict) -> None:
         scene.ngeom += 1
 
 
-def _moving_objects(model: mujoco.MjModel, objects, object_poses) -> list[tuple[int, int | None, np.ndarray]]:
-    """(body id, free-joint qpos address or None for a static object, poses (T, 7)) of each object
-    given per-frame poses."""
+def _moving_objects(model: mujoco.MjModel, objects, object_poses) -> list[tuple[int, np.ndarray]]:
+    """(body id, poses (T, 7)) of each object given per-frame poses."""
     out = []
     for obj, poses in zip(objects, object_poses):
         if poses is None:
@@ -63,16 +62,8 @@ def _moving_objects(model: mujoco.MjModel, objects, object_poses) -> list[tuple[
         poses = np.asarray(poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape[1] != 7:
             raise KinpolyError(f"per-frame poses of {obj.name!r} need shape (T, 7), got {poses.shape}")
-        out.append((body, int(model.jnt_qposadr[model.body_jntadr[body]]) if obj.free else None, poses))
+        out.append((body, poses))
     return out
-
-
-def _place(model: mujoco.MjModel, data: mujoco.MjData, body: int, adr: int | None, pose: np.ndarray) -> None:
-    """An object at ``pose`` (7,): a free one through its joint, a static one in the model."""
-    if adr is None:
-        model.body_pos[body], model.body_quat[body] = pose[:3], pose[3:]
-    else:
-        data.qpos[adr:adr + 7] = pose
 
 
 def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
@@ -98,8 +89,8 @@ def render_frames(clips: list[MotionClip], width: int = 640, height: int = 480,
             panels = []
             for clip, data in zip(clips, datas):
                 data.qpos[:NQ] = clip.qpos[min(t, clip.num_frames - 1)]
-                for body, adr, poses in moving:
-                    _place(model, data, body, adr, poses[min(t, len(poses) - 1)])
+                for body, poses in moving:
+                    set_object_pose(model, data, body, poses[min(t, len(poses) - 1)])
                 mujoco.mj_forward(model, data)
                 if egocentric:
                     renderer.update_scene(data, camera="egocentric")
