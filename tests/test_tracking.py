@@ -140,6 +140,34 @@ def test_the_policy_reads_the_average_of_an_object_that_stays_put_and_a_boxs_det
     np.testing.assert_array_equal(_Track(seq, None).object_input, seq.object_pose_input)
 
 
+def test_training_places_the_object_at_the_average_until_touched(policies):
+    from kinpoly.kin.dyna import DynaConfig, DynaEnvs
+
+    seq = _noisy_chair(24, seed=3)
+    average = averaged_detections(seq.object_pose_input, seq.head_pose_input, "chair")
+    truth = _Track(seq)  # the paper's: the simulated chair at the truth
+    assert truth.placement is None and truth.objects(5)[0].pos == pytest.approx(seq.object_pose[5, :3])
+    far = _Track(seq, None, "detection", "average")
+    near = _Track(seq, None, "detection", "average")
+    near.placement = near.placement.copy()
+    near.placement[:, :2] = seq.qpos[:, :2]  # "detected" under the walker: touched in the first step
+    cfg = DynaConfig(num_envs=2, network=TINY, uhc="expert", warmup_frames=2, object_placement="average")
+    for track, touched in ((far, False), (near, True)):
+        envs = DynaEnvs([track], policies[1], ComputedTorqueExpert(), cfg, np.random.default_rng(0))
+        for _ in range(3):
+            mean, h = policies[1].mean(envs.contexts(), envs.hidden)
+            envs.step(mean, h)
+            for i in range(2):
+                if envs.length[i] == 0:  # just restarted: placed at its start frame's average
+                    assert not envs.touched[i]
+                    continue
+                assert envs.touched[i] == touched
+                if not touched:  # 2 m ahead, never reached: it follows the average
+                    np.testing.assert_allclose(envs.sims[i].object_positions()[0, :2], average[envs.t[i], :2],
+                                               atol=2e-3)
+    assert np.abs(np.diff(average[:, :2], axis=0)).max() > 5e-3  # (the average does move)
+
+
 def test_push_counts_the_boxs_motion_from_the_first_touch():
     pos = np.zeros((10, 3))
     pos[:5, 0] = np.linspace(0.0, 0.2, 5)  # the loop's placement moved it 20 cm before anyone touched it

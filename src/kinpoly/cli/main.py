@@ -294,6 +294,7 @@ def _kin_train_dyna(args) -> None:
                             validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
                             start=_start(args), check_data=args.check_data, residual_down=_residual_down(args),
                             object_input=args.object_input or DynaConfig().object_input,
+                            object_placement=args.object_placement or DynaConfig().object_placement,
                             reward_weights=_named_weights(args.reward, "reward", REWARD_TERMS, DynaRewardWeights),
                             validate_every=DynaConfig().validate_every if args.check_every is None else args.check_every)
     trainer = DynaTrainer(args.data, args.run, config, resume=args.resume, progress=_progress(args),
@@ -1017,6 +1018,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--object-input", default=None, metavar="INPUT",
                     help="dyna (ours): the object pose pi_step reads in training, as estimate --object-input "
                          "(default: detection, the paper's; the check runs with estimate's default)")
+    sp.add_argument("--object-placement", default=None, metavar="PLACEMENT",
+                    help="dyna (ours): where the simulated object stands in training: truth (default, the "
+                         "paper's) or average (as estimate's default: a chair, step box or obstacle at the "
+                         "average of the detections so far, until the humanoid touches it)")
     sp.add_argument("--sim-heading", type=_heading, default=None, metavar="DEG",
                     help="dyna (ours): each training sequence turned so that its first input camera heads DEG "
                          "degrees, the frame estimate --sim-heading simulates in (default: as recorded)")

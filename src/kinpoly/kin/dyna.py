@@ -82,7 +82,7 @@ from kinpoly.rl.ppo import PPO, PPOConfig, compute_gae
 from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_from_bodies, place_start
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
-from kinpoly.scene.tracking import OBJECT_INPUTS, averaged_detections, check_choice
+from kinpoly.scene.tracking import OBJECT_INPUTS, STAYS_PUT, averaged_detections, check_choice
 from kinpoly.sim.simulator import (DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, humanoid_weight_n,
                                    limit_residual)
 from kinpoly.training import TrainingLoop, float_state, open_run, update_weight_average
@@ -95,6 +95,11 @@ __all__ = ["DYNA_FORMAT", "DynaConfig", "DynaEnvs", "DynaRewardScales", "DynaRew
            "REWARD_TERMS", "dyna_reward"]
 
 NUM_BODIES = 24
+#: where training's simulated object stands (``DynaConfig.object_placement``): ``truth``, the true pose
+#: (the paper's); ``average`` (ours), as test time's ``EstimateConfig.object_placement="average"``: an
+#: object that stays put (``scene.tracking.STAYS_PUT``) at the average of the detections up to the
+#: frame, moved there every frame until a humanoid body first touches it
+TRAIN_PLACEMENTS = ("truth", "average")
 
 
 @dataclass
@@ -207,6 +212,7 @@ class DynaConfig:
     start: str = DEFAULT_START  # where episodes from pi_init's pose start (scene.camera.place_start), as EstimateConfig.start
     residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: EstimateConfig.residual_down, in training and check
     object_input: str = "detection"  # ours: the object pose pi_step reads in training (EstimateConfig.object_input)
+    object_placement: str = "truth"  # ours: TRAIN_PLACEMENTS, where the simulated object stands in training
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
@@ -252,7 +258,8 @@ def _load(data, sim_heading: float | None, empty: str) -> list[EgoSequence]:
 class _Track:
     """One training sequence as the environments read it (float64 numpy, torch FK cached)."""
 
-    def __init__(self, seq: EgoSequence, first_pose: np.ndarray | None = None, object_input: str = "detection"):
+    def __init__(self, seq: EgoSequence, first_pose: np.ndarray | None = None, object_input: str = "detection",
+                 object_placement: str = "truth"):
         self.seq = seq
         self.first_pose = first_pose  # pi_init's estimate of frame 0 (76,), where test time starts
         self.qpos = seq.qpos
@@ -260,10 +267,12 @@ class _Track:
         self.fk = reference_fk(seq.qpos)
         rest = np.tile([0.0, 0, 0, 1, 0, 0, 0], (seq.num_frames, 1))
         self.camera = seq.head_pose_input
-        self.object_input = rest if seq.object_pose_input is None else seq.object_pose_input
-        if object_input == "average" and seq.object_class:  # what test time's pi_step reads (EstimateConfig)
-            self.object_input = averaged_detections(self.object_input, self.camera, seq.object_class)
+        detections = rest if seq.object_pose_input is None else seq.object_pose_input
+        average = averaged_detections(detections, self.camera, seq.object_class) if seq.object_class else detections
+        self.object_input = average if object_input == "average" else detections  # EstimateConfig.object_input
         self.object_true = rest if seq.object_pose is None else seq.object_pose
+        # where the simulated object stands (DynaConfig.object_placement); None: at the truth, never moved
+        self.placement = average if object_placement == "average" and seq.object_class in STAYS_PUT else None
         self.static = object_static(seq.object_class, seq.object_size if seq.object_class else None)
 
     def __len__(self) -> int:
@@ -272,7 +281,7 @@ class _Track:
     def objects(self, frame: int) -> tuple:
         if not self.seq.object_class:
             return ()
-        pose = self.object_true[frame]
+        pose = (self.object_true if self.placement is None else self.placement)[frame]
         return (make_object(self.seq.object_class, pos=pose[:3], quat=pose[3:], size=self.seq.object_size),)
 
 
@@ -299,6 +308,7 @@ class DynaEnvs:
         self.t = np.zeros(n, dtype=int)
         self.length = np.zeros(n, dtype=int)
         self.kin_prev = np.zeros((n, NQ))
+        self.touched = np.zeros(n, dtype=bool)  # the humanoid has touched the object (object_placement)
         self.hidden = step_policy.initial_hidden(n)
         self.episode_return = np.zeros(n)
         self.finished: list[dict] = []  # episodes ended since the last call to ``pop_finished``
@@ -318,7 +328,7 @@ class DynaEnvs:
         else:
             sim.reset(tr.qpos[t0], tr.qvel[t0])
         self.sims[i] = sim
-        self.track[i], self.t[i], self.length[i] = k, t0, 0
+        self.track[i], self.t[i], self.length[i], self.touched[i] = k, t0, 0, False
         controller = self._controller(i)
         if isinstance(controller, ComputedTorqueExpert):  # the teacher plans with the scene's object,
             self.experts[i] = controller.planning(objects, self.cfg.residual_down)  # within the loop's limit
@@ -392,9 +402,14 @@ class DynaEnvs:
         q_kin_np = q_kin.numpy()
         pd, residual = self._control(q_sim, v_sim, q_kin_np, self._sim_fk(), kin_fk)
         residual = limit_residual(residual, down=cfg.residual_down)
+        nxt = self.t + 1
+        placing = [i for i, k in enumerate(self.track) if self.tracks[k].placement is not None and not self.touched[i]]
+        for i in placing:
+            self.sims[i].place_object(0, self.tracks[self.track[i]].placement[nxt[i]])
         for i, sim in enumerate(self.sims):
             sim.step(pd[i], residual[i])
-        nxt = self.t + 1
+        for i in placing:
+            self.touched[i] = self.sims[i].contacts().any_object().any()
         q_next = torch.as_tensor(self.qpos())
         v_next = torch.as_tensor(np.array([s.qvel for s in self.sims]))
         sim_fk = self._sim_fk()
@@ -506,7 +521,7 @@ class DynaWorker:
         _, self.step_policy = build_policies(config.network)
         self.value = _Value(self.step_policy, config.value_hidden)
         self.config = config
-        self.envs = DynaEnvs([_Track(s, q, config.object_input) for s, q in zip(sequences, first_poses)], self.step_policy,
+        self.envs = DynaEnvs([_Track(s, q, config.object_input, config.object_placement) for s, q in zip(sequences, first_poses)], self.step_policy,
                              load_controllers(config.uhc, config.uhc_for), config, np.random.default_rng(seed))
 
     def ready(self) -> bool:
@@ -614,6 +629,7 @@ class DynaTrainer:
             cfg.ray_address = ray_address
         check_start(cfg.start)
         check_choice("object_input", cfg.object_input, OBJECT_INPUTS)
+        check_choice("object_placement", cfg.object_placement, TRAIN_PLACEMENTS)
         if not 0.0 <= cfg.weight_average < 1.0:
             raise KinpolyError(f"weight_average must be in [0, 1), got {cfg.weight_average}", self.run_dir)
         if cfg.sl_epochs < 0 or (cfg.sl_epochs == 0 and not cfg.rl):
@@ -699,7 +715,7 @@ class DynaTrainer:
                                                   cfg.ray_address)
             return self.collector.collect(self.step_policy, self.value)
         if self.envs is None:
-            tracks = [_Track(s, q, cfg.object_input) for s, q in zip(self.sequences, self._first_poses())]
+            tracks = [_Track(s, q, cfg.object_input, cfg.object_placement) for s, q in zip(self.sequences, self._first_poses())]
             self.envs = DynaEnvs(tracks, self.step_policy, self.controller, cfg, self.rng)
         return collect(self.envs, self.step_policy, self.value, cfg.steps, cfg.ppo.gamma, cfg.ppo.gae_lambda)
 
