@@ -6,7 +6,7 @@ the *simulated* one: a target that is always one frame ahead of wherever the hum
 pulls it towards the camera. The two differ most where the body must rise onto a step box: on the
 val split with the shipped policy (3 repeats), the model-based teacher as the loop's controller stepped
 up 88% of the time, the learned controllers 64% (``uhc_scene.pt``) and 27-42% (``uhc_scene2.pt``),
-most failures with a foot on the box and the root never up (README, "Controller labels from the
+most failures with a foot on the box and the root never up (docs/RESULTS.md, "Controller labels from the
 closed loop").
 
 :class:`LoopLabeller` runs that loop (``estimate.StreamingEstimator``: a given kinematic policy, the

@@ -16,7 +16,7 @@ The model (MuJoCo 4.0.1):
   time constant, critical damping). With it a foot landing sinks about 1 cm into the floor and a
   controller imitating a walk keeps its feet ~6 mm in it (the PT of the closed loop); 5 ms keeps it under
   1 mm (``benchmarks/contact_stiffness.py``), but the shipped controllers were trained with 20 ms and
-  lose accuracy under 5 ms until retrained (README, *Contact stiffness and PT*).
+  lose accuracy under 5 ms until retrained (docs/RESULTS.md, *Contact stiffness and PT*).
 * Cameras: ``track`` (follows the humanoid's centre of mass) and ``egocentric`` (mounted on the head).
 
 Scene objects are added through ``SceneObject`` (a list of box/capsule/... geoms, a pose, free or fixed);

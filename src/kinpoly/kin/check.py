@@ -6,7 +6,7 @@ on a fixed set of *training* sequences, spread over the actions, and
 scores it by S_inter first and MPJPE second. Dynamics-regulated runs check by default. An SL run's
 loss says nothing about how well the controller can follow its estimate, so SL runs can check too
 (``SLConfig.validate_every``, off by default): two checkpoints of one SL run differed by 14 points in
-that loop on the test split, but on 48 training sequences they scored the same (README, "The
+that loop on the test split, but on 48 training sequences they scored the same (docs/RESULTS.md, "The
 closed-loop check of SL runs"), so whether this check picks the more trackable one is not shown yet.
 """
 

@@ -167,14 +167,14 @@ def foot_pos_loss(x: LossInputs) -> torch.Tensor:
     """``|f~pos - f^pos|^2`` (N,): world positions of the ankles and toes, summed (m^2). Not a term of
     the paper's L_SL (its weight is 0 by default): ours, aimed at estimates whose feet sink into or
     float above the floor, which the controller tracks badly (``benchmarks/trackability.py``). At
-    weight 5 it brought the lowest point nearer the truth's but the estimate tracked worse (README)."""
+    weight 5 it brought the lowest point nearer the truth's but the estimate tracked worse (docs/RESULTS.md)."""
     return (x.pred_jpos[:, FOOT_INDICES] - x.true_jpos[:, FOOT_INDICES]).square().sum((-1, -2))
 
 
 def foot_sink_loss(x: LossInputs) -> torch.Tensor:
     """``sum max(0, f^z - f~z)^2`` (N,): how far the ankles and toes are *below* the truth's (m^2); a
     foot above them costs nothing. Ours, off by default: the one-sided variant of :func:`foot_pos_loss`,
-    since an estimate whose feet float tracked better than one whose feet sink (README)."""
+    since an estimate whose feet float tracked better than one whose feet sink (docs/RESULTS.md)."""
     sink = x.true_jpos[:, FOOT_INDICES, 2] - x.pred_jpos[:, FOOT_INDICES, 2]
     return sink.clamp_min(0.0).square().sum(-1)
 

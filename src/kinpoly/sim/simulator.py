@@ -265,7 +265,7 @@ def penetration_by_body_from_data(layout: SimLayout, data: mujoco.MjData) -> np.
 #: :func:`limit_residual`). In those loops the learned controllers and the model-based teacher press the
 #: body down (a mean vertical residual of -185 to -411 N per action on EGO12/val) - a push that also gives
 #: the feet friction no real body has - and the simulated pelvis sags below its targets; with 0 the
-#: residual may hold the body up or push it sideways, never down (README: *A residual that holds up but
+#: residual may hold the body up or push it sideways, never down (docs/RESULTS.md: *A residual that holds up but
 #: never presses down*). The controllers' own imitation (``uhc eval``, ``data validate``) is unlimited.
 DEFAULT_RESIDUAL_DOWN: float | None = 0.0
 

@@ -10,7 +10,7 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
   every visited state is labelled with the expert's action (DAgger: the states come more and more from
   the learner's own mistakes, the labels always from the teacher). ``action_noise`` widens those states:
   without it a student that tracks its training clips to 8 mm never sees a stumble and cannot recover
-  from one on a held-out walk (0.1 took held-out locomotion from 61.7-74.5% to 89.4%: the README).
+  from one on a held-out walk (0.1 took held-out locomotion from 61.7-74.5% to 89.4%: docs/RESULTS.md).
 - Start frames are drawn more often where the reference moves fast (``speed_weight``): locomotion is
   where a policy that mimics the teacher goes wrong (it leans on the residual force instead of the
   feet), and standing clips dominate the data.
@@ -22,14 +22,14 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
   ``avg = d avg + (1 - d) policy``; the normaliser copied) is kept beside the trained policy and written to
   ``average.pt`` with every checkpoint, in the checkpoint's format (``uhc eval`` and ``uhc export`` read
   it); the executed actions stay the trained policy's. Measured on 75-min fine-tunes of the shipped
-  controller, neither option changed its success on training walks beyond the noise (README).
+  controller, neither option changed its success on training walks beyond the noise (docs/RESULTS.md).
 - ``hard_fraction`` h > 0 (ours): start frames come with probability h from just before where the student
   recently failed (``failure_weights``: each student early termination counts at its reference frame,
   counts decay by ``hard_decay`` per iteration, and a start frame's weight is the count in the
   ``hard_window`` frames after it, within its clip, times its speed weight) and with 1 - h by the speed
   weights. Four of the shipped controller's six held-out failures are falls late in a turn after 80-110
   frames of good tracking, states a start drawn anywhere in a long clip rarely reaches. Measured on
-  93-min fine-tunes of the shipped controller: better on training walks, worse on held-out ones (README).
+  93-min fine-tunes of the shipped controller: better on training walks, worse on held-out ones (docs/RESULTS.md).
 - With egocentric sequences (``scenes``), ``scene_envs`` more environments imitate their ground truth
   in their scenes (``kinpoly.uhc.scene_env``: the chair, the pushed box, the step box, the obstacle are
   simulated, and the teacher plans with them). Without them the controller never meets an object and
