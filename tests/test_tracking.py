@@ -197,3 +197,8 @@ def test_the_cli_rejects_an_unknown_placement_or_input_before_writing(tmp_path, 
     err = capsys.readouterr().err
     assert "object_placement must be one of first, average" in err and "object_input must be one of" in err
     assert not out.exists()
+    run = tmp_path / "run"
+    assert main(["kin", "train", "--mode", "dyna", "--data", str(tmp_path), "--run", str(run), "--init",
+                 str(demo.parents[3] / "checkpoints" / "kin" / "kin_dyna.pt"), "--object-placement", "first"]) == 2
+    assert "object_placement must be one of truth, average" in capsys.readouterr().err
+    assert not run.exists()
