@@ -5,11 +5,12 @@ For each sequence of ``--data`` (a split built by ``kinpoly data synth``), a met
 ``cli.main.SHIPPED_UHC_FOR``, as ``kinpoly eval`` uses them; ``--uhc`` forces one) runs ``--repeats`` times (the later runs from perturbed
 starts, as ``kinpoly eval --repeats``), and every run that fails S_inter gets one cause from
 ``kinpoly.evaluation.failure_cause`` (``reset``/``fell``; sit: ``hovers``/``one thigh``; step: ``shin on
-the box``/``no rise``; push: ``box still``; avoid: ``hit the obstacle``/``far from the end``). The same
+the box``/``no rise``/``still rising``; push: ``box still``; avoid: ``hit the obstacle``/``far from the end``). The same
 causes are in ``kinpoly eval --json`` (``failures``); this script adds, for the failed runs without a
 reset, the medians of the measurements behind them: how high above the truth's pelvis the simulated
-sitter and its targets sat and how far from it, how far the stepper rose and how high its leading ankle
-was (truth, targets, simulated) where the truth's passes over the box edge.
+sitter and its targets sat and how far from it, how far the stepper rose, how fast it still climbed at
+the end and how many frames the sequence ran on after the truth stood 10 cm up, and how high its leading
+ankle was (truth, targets, simulated) where the truth's passes over the box edge.
 
 Run: ``python benchmarks/failure_modes.py --data EGO/test [--method kin_poly] [--checkpoint CKPT]
 [--repeats 3] [--limit N] [--json]``.
@@ -36,7 +37,8 @@ DEFAULTS = {"kin_poly": ROOT / "checkpoints" / "kin" / "kin_dyna.pt",
             "dyna_no_rl": ROOT / "checkpoints" / "kin" / "kin_dyna_no_rl.pt",
             "sl_post": ROOT / "checkpoints" / "kin" / "kin_sl.pt",
             "egopose": ROOT / "checkpoints" / "baselines" / "egopose.pt"}
-MEASURES = ("pelvis_above_truth_m", "targets_above_truth_m", "root_offset_m", "rise_m", "box_moved_m", "end_error_m")
+MEASURES = ("pelvis_above_truth_m", "targets_above_truth_m", "root_offset_m", "rise_m", "rising_m_per_s",
+            "frames_after_truth_rose", "box_moved_m", "end_error_m")
 
 
 def main() -> int:
@@ -74,7 +76,7 @@ def main() -> int:
     for action in sorted(table):
         failed = [r for r in rows if r["action"] == action and not r["s_inter"] and r["cause"] != "reset"]
         for key in MEASURES:
-            values = [r[key] for r in failed if key in r]
+            values = [r[key] for r in failed if r.get(key) is not None]
             if values:
                 print(f"{action}, failed runs without a reset: median {key} {np.median(values):.3f} ({len(values)} runs)")
         edges = [r["ankle_at_edge_m"] for r in failed if "ankle_at_edge_m" in r]

@@ -321,7 +321,14 @@ def test_failure_causes_follow_the_interaction_rules():
     step = replace(seq, action="step")
     shin = failure_cause(step, _failed(step, touching=[("R_Knee", [4]), ("R_Toe", [9])]))
     assert shin["cause"] == "shin on the box" and shin["rise_m"] >= 0.0
-    assert failure_cause(step, _failed(step, touching=[("R_Toe", [4]), ("R_Knee", [9])]))["cause"] == "no rise"
+    flat = failure_cause(step, _failed(step, sim_z=0.9, touching=[("R_Toe", [4]), ("R_Knee", [9])]))
+    assert flat["cause"] == "no rise" and flat["rising_m_per_s"] == 0.0
+    climbing = 0.9 + np.clip(np.arange(20) - 14, 0, None) * 0.2 / 30  # climbing at 0.2 m/s from frame 14 on
+    late = failure_cause(step, _failed(step, sim_z=climbing, touching=[("R_Toe", [16])]))
+    assert late["cause"] == "still rising" and late["rising_m_per_s"] == pytest.approx(0.2)
+    truth_up = replace(step, qpos=step.qpos.copy())
+    truth_up.qpos[12:, 2] += 0.3  # the truth stands 30 cm up from frame 12: the loop had 8 frames more
+    assert failure_cause(truth_up, _failed(truth_up, sim_z=step.qpos[:, 2]))["frames_after_truth_rose"] == 8
     assert failure_cause(step, _failed(step))["cause"] == "shin on the box"  # no foot ever on the box
     # the leading ankle's height where the truth's is highest before it lands on the box
     stepping = replace(step, meta={**step.meta, "first_foot": "L", "step_frame": 10})

@@ -145,10 +145,12 @@ def _kinematic(init, step, seq: EgoSequence) -> EstimateResult:
 
 
 #: what :func:`failure_cause` can give, by action (any action: ``reset``, ``fell``)
-FAILURE_CAUSES = {"sit": ("hovers", "one thigh"), "step": ("shin on the box", "no rise"), "push": ("box still",),
+FAILURE_CAUSES = {"sit": ("hovers", "one thigh"), "step": ("shin on the box", "no rise", "still rising"),
+                  "push": ("box still",),
                   "avoid": ("hit the obstacle", "far from the end"), "loco": ()}
 _THIGHS = [RULE_BODIES["L_Hip"], RULE_BODIES["R_Hip"]]
 _SHANKS = [MUJOCO_NAMES.index("L_Knee"), MUJOCO_NAMES.index("R_Knee")]
+RISING_SPEED = 0.1  # m/s: a step-up whose root climbs faster than this over its last 0.1 s is "still rising"
 
 
 def _first(mask: np.ndarray) -> int | None:
@@ -165,7 +167,10 @@ def failure_cause(seq: EgoSequence, result: EstimateResult) -> dict:
     (medians over the truth's still, seated frames ``meta["sit_frames"]``: the simulated and the target
     pelvis's height above the truth's, the simulated root's horizontal distance from it); step: ``shin on
     the box`` (a shank - the ``*_Knee`` bodies - touched the box before any foot did, or no foot ever did)
-    or ``no rise`` (a foot was on it, the root rose less than 10 cm), with ``rise_m`` and
+    or, a foot on it and the root less than 10 cm up, ``still rising`` (the root climbing faster than
+    :data:`RISING_SPEED` over the last 0.1 s: the sequence ended mid-climb) or ``no rise``, with
+    ``rise_m``, ``rising_m_per_s`` (that last climb), ``frames_after_truth_rose`` (how many frames the
+    sequence ran on after the truth's root first stood 10 cm up: the loop's slack) and
     ``ankle_at_edge_m`` {truth, targets, sim}: the leading foot's ankle height (``meta["first_foot"]``)
     at the frame where the truth's is highest before it lands on the box (``meta["step_frame"]``), i.e.
     as it passes over the edge; push: ``box still`` with ``box_moved_m`` (since the first touch); avoid: ``hit the obstacle`` or ``far from the
@@ -189,7 +194,12 @@ def failure_cause(seq: EgoSequence, result: EstimateResult) -> dict:
         foot = _first(touch[:, FOOT_BODIES].any(axis=1))
         shin = _first(touch[:, _SHANKS].any(axis=1))
         hit = foot is None or (shin is not None and shin < foot)
-        out = {"cause": "shin on the box" if hit else "no rise", "rise_m": round(float((sim[:, 2] - sim[0, 2]).max()), 3)}
+        k = max(len(sim) - 1 - int(round(0.1 * seq.fps)), 0)
+        rising = float((sim[-1, 2] - sim[k, 2]) / max((len(sim) - 1 - k) / seq.fps, 1e-9))
+        risen = _first(seq.qpos[:, 2] - seq.qpos[0, 2] >= 0.10)
+        out = {"cause": "shin on the box" if hit else "still rising" if rising > RISING_SPEED else "no rise",
+               "rise_m": round(float((sim[:, 2] - sim[0, 2]).max()), 3), "rising_m_per_s": round(rising, 3),
+               "frames_after_truth_rose": None if risen is None else len(sim) - risen}
         if "first_foot" in seq.meta and "step_frame" in seq.meta:
             ankle = MUJOCO_NAMES.index(f"{seq.meta['first_foot']}_Ankle")
             heights = {name: MotionClip(q, fps=seq.fps).joint_positions()[:, ankle, 2]
