@@ -66,20 +66,21 @@ def main() -> int:
     summary = {"runs": len(rows), "rose": len(risen), "never_rose": len(never),
                "never_rose_still_climbing": sum(r["rising_m_per_s"] > RISING_SPEED for r in never),
                "lag_frames_median": float(np.median(lag)) if lag else None,
-               "lag_frames_p90": float(np.percentile(lag, 90)) if lag else None,
+               "lag_frames_p90": round(float(np.percentile(lag, 90)), 1) if lag else None,
                "slack_frames_median": float(np.median(slack)), "slack_frames_min": int(min(slack)),
                "slack_frames_max": int(max(slack)),
-               "never_rose_rise_at_end_m_median": float(np.median([r["rise_at_end_m"] for r in never])) if never else None}
+               "never_rose_rise_at_end_m_median": round(float(np.median([r["rise_at_end_m"] for r in never])), 3) if never else None}
     if args.json:
         print(json.dumps({"summary": summary, "rows": rows}))
         return 0
     print(f"kin_poly on the step-ups of {args.data}: {len(rows)} runs ({args.repeats} per sequence)")
     print(f"the loop's 10-cm rise after the truth's (runs that rose, {len(risen)}): median {summary['lag_frames_median']} "
-          f"frames, 90th percentile {summary['lag_frames_p90']:.1f}")
+          f"frames, 90th percentile {summary['lag_frames_p90']}")
     print(f"frames each sequence runs on after the truth rose: median {summary['slack_frames_median']} "
           f"(min {summary['slack_frames_min']}, max {summary['slack_frames_max']})")
     print(f"never rose: {len(never)}, of them still climbing at the end (> {RISING_SPEED} m/s): "
-          f"{summary['never_rose_still_climbing']}, median rise at the end {summary['never_rose_rise_at_end_m_median']} m")
+          f"{summary['never_rose_still_climbing']}, median rise at the end "
+          f"{summary['never_rose_rise_at_end_m_median']} m")
     return 0
 
 
