@@ -15,7 +15,8 @@ Choices where the paper leaves room (ours):
 
 * Episodes start either as test time (and Alg. 2) does - frame 0 of a random training sequence, the
   humanoid at rest in ``pi_init``'s pose, fraction ``init_start_prob`` - or at a random frame in the
-  ground-truth state (pose, finite-difference velocity, the object at its true pose there), with
+  ground-truth state (pose, finite-difference velocity, the object at its true pose there, or with
+  ``object_placement="average"`` where test time puts it, :data:`TRAIN_PLACEMENTS`), with
   ``pi_step``'s GRU state warmed up on the ground-truth contexts of the up to
   :attr:`DynaConfig.warmup_frames` frames before it. They end
   (terminal) when the simulated pose drifts from the ground truth (mean joint distance >
