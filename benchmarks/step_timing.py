@@ -22,16 +22,10 @@ import numpy as np
 import torch
 
 from kinpoly.cli.main import shipped_controllers
-from kinpoly.evaluation import RISING_SPEED, evaluation_files, method_runner
+from kinpoly.evaluation import RISING_SPEED, end_climb, evaluation_files, method_runner, rise_frame
 from kinpoly.scene.sequence import load_sequence
 
 ROOT = Path(__file__).resolve().parents[1]
-RISE = 0.10  # m: the step rule's
-
-
-def _first(mask: np.ndarray) -> int | None:
-    hits = np.flatnonzero(mask)
-    return int(hits[0]) if len(hits) else None
 
 
 def main() -> int:
@@ -48,14 +42,12 @@ def main() -> int:
         seq = load_sequence(path)
         if seq.action != "step":
             continue
-        truth = _first(seq.qpos[:, 2] - seq.qpos[0, 2] >= RISE)
-        back = int(round(0.1 * seq.fps))
+        truth = rise_frame(seq.qpos[:, 2])
         for repeat in range(args.repeats):
             sim = run(seq, repeat).sim_qpos[:, 2]
-            rise = sim - sim[0]
             rows.append({"sequence": seq.name, "repeat": repeat, "frames": seq.num_frames, "truth_rose": truth,
-                         "sim_rose": _first(rise >= RISE), "rise_at_end_m": round(float(rise[-1]), 3),
-                         "rising_m_per_s": round(float((sim[-1] - sim[-1 - back]) * seq.fps / back), 3)})
+                         "sim_rose": rise_frame(sim), "rise_at_end_m": round(float(sim[-1] - sim[0]), 3),
+                         "rising_m_per_s": round(end_climb(sim, seq.fps), 3)})
     if not rows:
         print(f"{args.data}: no step-up sequences", file=sys.stderr)
         return 2

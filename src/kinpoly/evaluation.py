@@ -71,7 +71,7 @@ from kinpoly.uhc.evaluate import controller_for
 from kinpoly.uhc.validate import FOOT_BODIES, RULE_BODIES, moved_since_touch
 
 __all__ = ["FAILURE_CAUSES", "KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "clean_inputs", "failure_cause",
-           "markdown_table", "method_runner", "evaluation_files", "run_metrics"]
+           "markdown_table", "method_runner", "evaluation_files", "run_metrics", "end_climb", "rise_frame"]
 
 #: method name -> its Table row label
 METHODS: dict[str, str] = {
@@ -158,6 +158,18 @@ def _first(mask: np.ndarray) -> int | None:
     return int(hits[0]) if len(hits) else None
 
 
+def rise_frame(root_z: np.ndarray, min_rise: float = 0.10) -> int | None:
+    """The first frame the root (``root_z`` (T,), m) stands ``min_rise`` above its first height (step's
+    rule), None if it never does."""
+    return _first(root_z - root_z[0] >= min_rise)
+
+
+def end_climb(root_z: np.ndarray, fps: float) -> float:
+    """How fast (m/s) the root (``root_z`` (T,)) climbs over the last 0.1 s (0 for a single frame)."""
+    k = max(len(root_z) - 1 - int(round(0.1 * fps)), 0)
+    return float((root_z[-1] - root_z[k]) * fps / (len(root_z) - 1 - k)) if k < len(root_z) - 1 else 0.0
+
+
 def failure_cause(seq: EgoSequence, result: EstimateResult) -> dict:
     """Why a run that failed S_inter failed (S_inter's rules, ``metrics.interaction``), as
     ``{"cause", ...measurements}``: ``reset`` (a fail-safe reset; ``first_reset`` its frame) or ``fell``
@@ -194,9 +206,8 @@ def failure_cause(seq: EgoSequence, result: EstimateResult) -> dict:
         foot = _first(touch[:, FOOT_BODIES].any(axis=1))
         shin = _first(touch[:, _SHANKS].any(axis=1))
         hit = foot is None or (shin is not None and shin < foot)
-        k = max(len(sim) - 1 - int(round(0.1 * seq.fps)), 0)
-        rising = float((sim[-1, 2] - sim[k, 2]) / max((len(sim) - 1 - k) / seq.fps, 1e-9))
-        risen = _first(seq.qpos[:, 2] - seq.qpos[0, 2] >= 0.10)
+        rising = end_climb(sim[:, 2], seq.fps)
+        risen = rise_frame(seq.qpos[:, 2])
         out = {"cause": "shin on the box" if hit else "still rising" if rising > RISING_SPEED else "no rise",
                "rise_m": round(float((sim[:, 2] - sim[0, 2]).max()), 3), "rising_m_per_s": round(rising, 3),
                "frames_after_truth_rose": None if risen is None else len(sim) - risen}

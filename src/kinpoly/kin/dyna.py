@@ -269,7 +269,8 @@ class _Track:
         rest = np.tile([0.0, 0, 0, 1, 0, 0, 0], (seq.num_frames, 1))
         self.camera = seq.head_pose_input
         detections = rest if seq.object_pose_input is None else seq.object_pose_input
-        average = averaged_detections(detections, self.camera, seq.object_class) if seq.object_class else detections
+        wanted = bool(seq.object_class) and "average" in (object_input, object_placement)
+        average = averaged_detections(detections, self.camera, seq.object_class) if wanted else detections
         self.object_input = average if object_input == "average" else detections  # EstimateConfig.object_input
         self.object_true = rest if seq.object_pose is None else seq.object_pose
         # where the simulated object stands (DynaConfig.object_placement); None: at the truth, never moved
