@@ -67,6 +67,18 @@ def test_round_trip(tmp_path, with_object):
     assert [p.name for p in sequence_files(tmp_path)] == ["s1.npz"]
 
 
+def test_sequence_files_follow_linked_folders_once(tmp_path):
+    save_sequence(make(True), tmp_path / "data" / "sit" / "s1.npz")
+    (tmp_path / "data" / ".hidden.npz").write_bytes(b"")
+    split = tmp_path / "split"
+    split.mkdir()
+    (split / "sit").symlink_to(tmp_path / "data" / "sit", target_is_directory=True)
+    (split / "again").symlink_to(tmp_path / "data" / "sit", target_is_directory=True)  # the same folder twice
+    (split / "sit" / "up").symlink_to(split, target_is_directory=True)  # a loop
+    assert [p.relative_to(split).as_posix() for p in sequence_files(split)] in (["again/s1.npz"], ["sit/s1.npz"])
+    assert [p.name for p in sequence_files(tmp_path / "data")] == ["s1.npz"]
+
+
 def test_defaults_and_trim():
     seq = make(frames=10)
     plain = EgoSequence(name="x", action="sit", qpos=seq.qpos, head_pose=seq.head_pose, object_class="chair",

@@ -29,6 +29,7 @@ Everything is Z-up, metres, quaternions wxyz; the world is the ground-truth worl
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -214,13 +215,22 @@ def load_sequences(data) -> list[EgoSequence]:
 
 
 def sequence_files(folder: str | Path) -> list[Path]:
-    """The sequence files of a folder (recursively, sorted); an empty or missing folder is an error."""
+    """The sequence files of a folder (recursively, through linked folders too, each real folder once;
+    sorted); an empty or missing folder is an error."""
     folder = Path(folder)
     if folder.is_file():
         return [folder]
     if not folder.is_dir():
         raise KinpolyError("no such folder", folder)
-    files = sorted(p for p in folder.rglob("*.npz") if not p.name.startswith("."))
+    files, seen = [], set()
+    for root, dirs, names in os.walk(folder, followlinks=True):
+        real = os.path.realpath(root)
+        if real in seen:  # a link back up the tree, or a second link to the same folder
+            dirs.clear()
+            continue
+        seen.add(real)
+        files += [Path(root) / n for n in names if n.endswith(".npz") and not n.startswith(".")]
+    files.sort()
     if not files:
         raise KinpolyError("no sequence files (*.npz) in the folder", folder)
     return files
