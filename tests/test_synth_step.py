@@ -17,7 +17,7 @@ from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.synth.common import SynthSkip, max_joint_accel
 from kinpoly.humanoid.ik import LEGS, hinge_limits
 from kinpoly.synth.mirror import mirror_clip
-from kinpoly.synth.step import TOP, StepParams, footfalls, held_still, synth_step
+from kinpoly.synth.step import TOP, footfalls, synth_step
 
 CLIPS = ("dataset-2_walk_normal_001", "dataset-1_walk_giant_002")
 FEET = {side: [MUJOCO_NAMES.index(f"{side}_{b}") for b in ("Ankle", "Toe")] for side in "LR"}
@@ -112,7 +112,7 @@ def test_plausibility_and_smoothness_against_the_source(stepped):
     c = seq.meta["checks"]
     assert c["fs_mm"] <= 1.2 * c["source_fs_mm"] + 1.0
     assert c["pt_mm"] <= c["source_pt_mm"] + 1.0
-    source_accel = max_joint_accel(clip.qpos[:seq.meta["stand_from"]], clip.fps)
+    source_accel = max_joint_accel(clip.qpos[:seq.num_frames], clip.fps)
     assert c["source_max_accel"] == pytest.approx(source_accel, abs=0.01)
     assert c["max_accel"] <= MAX_ACCEL_RATIO * source_accel
     assert c["max_accel_ratio"] <= MAX_ACCEL_RATIO
@@ -120,47 +120,14 @@ def test_plausibility_and_smoothness_against_the_source(stepped):
 
 def test_leg_hinges_stay_inside_the_joint_limits(stepped):
     clip, seq = stepped
-    real = seq.meta["stand_from"]  # the walk's frames; the held stand after them
     for body in LEGS:
         k = 7 + 3 * (MUJOCO_NAMES.index(body) - 1)
         lim = hinge_limits(body)
-        h = seq.qpos[:real, k:k + 3]
-        edited = np.abs(h - clip.qpos[:real, k:k + 3]).max(axis=1) > 1e-12
+        h = seq.qpos[:, k:k + 3]
+        edited = np.abs(h - clip.qpos[:seq.num_frames, k:k + 3]).max(axis=1) > 1e-12
         assert np.all(h[edited] >= lim[:, 0] - 1e-9) and np.all(h[edited] <= lim[:, 1] + 1e-9), body
     upper = np.arange(7 + 3 * (MUJOCO_NAMES.index("Torso") - 1), NQ)  # torso, head and arms are the walk's
-    np.testing.assert_array_equal(seq.qpos[:real, upper], clip.qpos[:real, upper])
-
-
-def test_the_walker_stands_still_on_the_box_at_the_end(stepped):
-    _, seq = stepped
-    real, fps = seq.meta["stand_from"], seq.fps
-    assert seq.num_frames == real + round(StepParams().hold_s * fps)
-    assert real > seq.meta["second_step_frame"]
-    speed = np.abs(np.diff(seq.qpos[real - 1:], axis=0)) * fps  # (root position, quaternion, hinges) per s
-    assert np.all(speed[-10:] < 1e-3)  # at rest well before the end
-    np.testing.assert_array_equal(seq.qpos[real:, 3:7], seq.qpos[real - 1:real, 3:7].repeat(seq.num_frames - real, 0))
-    np.testing.assert_allclose(seq.head_pose[-1], seq.head_pose[-10], atol=1e-4)  # the camera is still too
-    stance, low = _stance_frames(seq)
-    for side, frames in stance.items():
-        assert frames[-1] == seq.num_frames - 1  # both feet stay on the top to the end
-        assert np.all(np.abs(low[real:, FEET[side]].min(axis=1) - TOP) < 0.02)
-
-
-def test_held_still_coasts_to_rest_without_a_velocity_jump():
-    q = np.zeros((3, NQ))
-    q[:, 3] = 1.0
-    q[:, 7] = q[:, -1] = q[:, 0] = [0.0, 0.1, 0.2]  # a hinge at 3 rad/s (0.1 rad per frame at 30 fps)
-    out = held_still(q, 30, 30.0, 0.05, coast=slice(7, None))
-    assert out.shape == (33, NQ)
-    np.testing.assert_array_equal(out[:3], q)
-    np.testing.assert_array_equal(out[3:, :7], q[-1:, :7].repeat(30, 0))  # the root is held
-    np.testing.assert_array_equal(held_still(q, 30, 30.0, 0.05)[3:, 7], 0.2)  # by default a leg hinge too
-    assert held_still(q, 30, 30.0, 0.05)[-1, -1] == pytest.approx(0.35, abs=1e-6)  # and the last arm's coasts
-    step = np.diff(out[:, 7])
-    assert step[2] < 0.1 and step[2] > 0.1 * 0.3  # the first held step slows the motion, it does not stop it
-    assert np.all(np.diff(step[2:]) < 0)  # ever slower
-    assert out[-1, 7] == pytest.approx(0.2 + 3.0 * 0.05, abs=1e-6)  # stops velocity x fade further on
-    assert held_still(q, 0, 30.0, 0.05) is q
+    np.testing.assert_array_equal(seq.qpos[:, upper], clip.qpos[:seq.num_frames, upper])
 
 
 def test_footfalls_alternate_and_last_like_steps(data_dir):

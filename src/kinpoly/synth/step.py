@@ -29,13 +29,7 @@ onto the box.
   keeps the footing it pushes off from (its toe stays on the top), so both feet are on the box. The
   pelvis follows B's shortened stride (pulled back with it) and comes to rest over that time, its real
   velocity fading out: the walker stops on the box. Where A's footing gets out of the leg's reach
-  (``hold_tol``) the walk's frames end earlier, but at least ``min_stand_s`` after B lands.
-* **the stand** (ours, since 2026-12-24): the real walk walks on, so no real frames of standing on the
-  box follow; the sequence goes on ``hold_s`` longer with the last pose held (``held_still``: the upper
-  body's joints coast to rest, their last velocity fading with time constant ``hold_fade_s``; the root
-  and the legs, feet on the box, stay as they are) so that S_inter's rule judges whether the climb happens, not whether it is done
-  within the 0.4-0.5 s that the walk's frames leave after the truth's root has risen 10 cm (``meta["stand_from"]``: the
-  first held frame).
+  (``hold_tol``) the sequence ends earlier, but at least ``min_stand_s`` after B lands.
 * **checks**: each candidate footfall is tried in turn (random order) until one gives a step whose
   feet rest on the top (``max_gap_mm``) and whose largest joint acceleration is at most
   ``max_accel_ratio`` times the real walk's over the same frames.
@@ -93,8 +87,6 @@ class StepParams:
     stand_s: float = 0.4  #: the sequence ends this long after B lands (A stays on its last footing) ...
     hold_tol: float = 0.01  #: ... or earlier, where A's footing is farther than this (m) out of reach ...
     min_stand_s: float = 0.1  #: ... but not sooner than this after B lands
-    hold_s: float = 1.0  #: then the last pose is held this long (s; 0: the sequence ends with the walk's frames)
-    hold_fade_s: float = 0.05  #: time constant (s) of the held pose's velocity fading out
     max_accel_ratio: float = 1.5  #: a step whose largest joint acceleration exceeds the walk's by more: skip
     max_gap_mm: float = 20.0  #: a stance foot farther than this from the top (either way): skip
 
@@ -228,7 +220,7 @@ def synth_step(clip: MotionClip, rng: np.random.Generator, params: StepParams = 
     """A ``step`` sequence from a real walking ``clip`` (module doc); ``SynthSkip`` if it cannot serve.
 
     ``meta``: ``synthetic`` True, ``step_frame`` (A lands on the box), ``second_step_frame`` (B lands),
-    ``first_foot`` (A: "L" or "R"), ``stand_from`` (the first held frame of the stand), ``stance_on_box`` {"L": [first, last], "R": [first, last]} frames
+    ``first_foot`` (A: "L" or "R"), ``stance_on_box`` {"L": [first, last], "R": [first, last]} frames
     of each foot on the box, ``stride_shortening_m``,
     ``root_rise_m`` (median pelvis height once it has risen, to the end, minus the median before A's
     landing), ``checks`` = ``physics_checks`` against the source (same frames) plus
@@ -274,26 +266,6 @@ def _step(clip: MotionClip, rng: np.random.Generator, params: StepParams) -> Ego
             reasons.append(str(exc))
     why = "; ".join(sorted(set(reasons))) or "no four alternating footfalls after the approach"
     raise SynthSkip(f"no footfalls to step up with ({why})")
-
-
-#: the qpos entries of the upper body's hinges (torso, spine, chest, neck, head, arms: every body after the legs)
-UPPER_BODY = slice(7 + 3 * (MUJOCO_NAMES.index("Torso") - 1), None)
-
-
-def held_still(qpos: np.ndarray, frames: int, fps: float, fade_s: float, coast=UPPER_BODY) -> np.ndarray:
-    """``qpos`` (T, 76) followed by ``frames`` more in which its last pose comes to rest: the entries
-    ``coast`` (default the upper body's hinges, which keep the walk's swing to the last frame) go on
-    with their last velocity (the last two frames' difference) fading as ``exp(-t / fade_s)``, so they
-    stop ``velocity * fade_s`` further on with no jump in velocity; the rest (the root, whose velocity
-    the step-up has already faded out, and the legs, whose feet stand on the box) stays as it is.
-    Returns (T + frames, 76)."""
-    if frames <= 0:
-        return qpos
-    t = np.arange(1, frames + 1)[:, None] / fps
-    out = np.repeat(qpos[-1:], frames, axis=0)
-    velocity = (qpos[-1, coast] - qpos[-2, coast]) * fps
-    out[:, coast] += velocity * fade_s * (1.0 - np.exp(-t / fade_s))
-    return np.concatenate([qpos, out])
 
 
 def _step_up(clip: MotionClip, plan: _Plan, pos: np.ndarray, mats: np.ndarray, low: np.ndarray,
@@ -355,11 +327,8 @@ def _step_up(clip: MotionClip, plan: _Plan, pos: np.ndarray, mats: np.ndarray, l
     if max_joint_accel(edited, fps) > params.max_accel_ratio * max_joint_accel(clip.qpos[:end], fps):
         raise SynthSkip(f"the step-up accelerates the joints more than {params.max_accel_ratio} x the real walk")
     source = clip.trimmed(0, end)
-    stand_from = end
-    edited = held_still(edited, int(round(params.hold_s * fps)), fps, params.hold_fade_s)
-    end = len(edited)
     seq = make_sequence(f"step-{clip.name}", "step", edited, source, object_pose=plan.box_pose(),
-                        step_frame=a.down, second_step_frame=b.down, stand_from=stand_from,
+                        step_frame=a.down, second_step_frame=b.down,
                         first_foot=a.side, stance_on_box={a.side: [a.down, end - 1], b.side: [b.down, end - 1]},
                         stride_shortening_m=round(plan.pull, 4))
 
