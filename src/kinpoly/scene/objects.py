@@ -9,7 +9,7 @@ Sizes are MuJoCo half-sizes in metres, the original release's numbers (``shared/
 =========  ===================================================  ========  ==========
 class      geoms (half-sizes, object frame)                     mass      joint
 =========  ===================================================  ========  ==========
-chair      seat box 0.209 x 0.165 x 0.2 (top at 0.4 m);         40 kg     free
+chair      seat box 0.209 x 0.165 x 0.2 (top at 0.4 m);         10 kg     free
            back box 0.209 x 0.021 x 0.33 on the seat's -y edge,
            its top tilted 14 degrees backward (towards -y)
 push_box   box 0.15 x 0.19 x 0.12                               1 kg      free
@@ -19,13 +19,13 @@ obstacle   cylinder radius 0.25, half-height 0.9 (1.8 m tall)   static    none (
 
 The chair's frame follows the release's numbers: the seat is 0.418 m wide along x and 0.33 m deep
 along y, the back stands on the -y edge, so the chair *faces +y* (someone sitting on it looks along
-+y); rotate it with ``quat`` to face elsewhere. REFERENCE does not give the chair's mass; 40 kg is our
-choice (10 kg until 2026-12-24): every seat, the SAMP sofas, armchairs and table edges too, is a solid
-box down to the floor, where real furniture has legs and room beneath for the feet, so the simulated
-feet and shins bump it as the sitter comes close and tucks the feet in; a 10 kg box slid and turned
-away from under the sitter (in the closed loop on the training split's sofas and table edges, by a
-median of 10 cm and 12 degrees, up to 0.7 m and 67 degrees), where the captured furniture never moves.
-See docs/RESULTS.md, *A chair that stays put*. The obstacle's size is ours too (a tall post, about a
++y); rotate it with ``quat`` to face elsewhere. REFERENCE does not give the chair's mass; 10 kg is our
+choice. Every seat (the SAMP sofas, armchairs and table edges too) is such a solid box down to the floor,
+so the simulated feet bump it on the way in and a 10 kg box can slide away from under the sitter; 40 kg
+halved that and the resets, but the ground truth, imitated by the controllers, then no longer met the
+sit rule on 2 of the 27 test sit-downs (the fitted seats rely on the box giving a little under a rolled
+sitter), and the closed loop did no better on test: docs/RESULTS.md, *A chair that stays put (tried)*,
+``benchmarks/chair_motion.py``. The obstacle's size is ours too (a tall post, about a
 person's height). Masses are spread over the geoms by volume (uniform density).
 """
 
@@ -41,7 +41,7 @@ from kinpoly.humanoid.mjcf import GeomSpec, SceneObject
 CHAIR_SEAT_HALF = (0.209, 0.165, 0.2)
 CHAIR_BACK_HALF = (0.209, 0.021, 0.33)
 CHAIR_BACK_TILT_DEG = 14.0
-CHAIR_MASS = 40.0
+CHAIR_MASS = 10.0
 CHAIR_SEAT_TOP = 2.0 * CHAIR_SEAT_HALF[2]
 PUSH_BOX_HALF = (0.15, 0.19, 0.12)
 PUSH_BOX_MASS = 1.0
@@ -74,13 +74,15 @@ def _pose(pos, quat) -> tuple[Vec3, Quat]:
 
 
 def chair(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "chair",
-          mass: float = CHAIR_MASS, seat_half=CHAIR_SEAT_HALF,
+          mass: float | None = None, seat_half=CHAIR_SEAT_HALF,
           back_half_height: float = CHAIR_BACK_HALF[2]) -> SceneObject:
     """A chair: seat box on the floor plus a back box tilted 14 degrees backward; free joint.
 
     ``seat_half`` (hx, hy, hz) sizes the seat (its top at ``2 hz``); ``back_half_height`` 0 leaves the
-    back out (a stool, a step, a table edge). Defaults: the original release's chair.
+    back out (a stool, a step, a table edge). Defaults: the original release's chair; ``mass`` None is
+    this module's ``CHAIR_MASS`` as it is when called (``benchmarks/chair_motion.py`` varies it).
     """
+    mass = CHAIR_MASS if mass is None else mass
     p, q = _pose(pos, quat)
     sx, sy, sz = (float(v) for v in seat_half)
     bx, by, bz = sx, CHAIR_BACK_HALF[1], float(back_half_height)

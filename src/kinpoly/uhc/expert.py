@@ -33,7 +33,7 @@ body, not leaned on. Planned as one, the NNLS asked the box's rear face for the 
 stooped walker, the hinge torques pressed the hands into it with that force, and the box flew off (in
 ``push-dataset-1_walk_feminine_001``, 3.9 m ahead of its ground truth 2 s after first contact; the
 residual root force -640, -629, -511 N that frame): labels that taught the learned controller to fall
-there (``benchmarks/push_feasibility.py``). The chair and the step box (40 kg each) carry a sitter's or
+there (``benchmarks/push_feasibility.py``). The chair (10 kg) and the step box (40 kg) carry a sitter's or
 a stepper's weight down to the floor, so they stay.
 
 It is a teacher, not the product: it needs the full simulator state and the reference's next velocity,
