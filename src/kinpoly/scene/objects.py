@@ -20,14 +20,14 @@ obstacle   cylinder radius 0.25, half-height 0.9 (1.8 m tall)   static    none (
 The chair's frame follows the release's numbers: the seat is 0.418 m wide along x and 0.33 m deep
 along y, the back stands on the -y edge, so the chair *faces +y* (someone sitting on it looks along
 +y); rotate it with ``quat`` to face elsewhere. REFERENCE does not give the chair's mass; 10 kg is our
-choice. Every seat (the SAMP sofas, armchairs and table edges too) is such a solid box down to the floor,
-so the simulated feet bump it on the way in, the sitter pushes it sitting down, and a 10 kg box can
-slide away from under the sitter; 40 kg
-halved that and the resets, but the ground truth, imitated by the controllers, then no longer met the
-sit rule on 2 of the 27 test sit-downs (the fitted seats presumably rely on the box giving a little
-under a rolled sitter), and the closed loop did no better on test: docs/RESULTS.md, *A chair that stays put*,
-``benchmarks/chair_motion.py``. The obstacle's size is ours too (a tall post, about a
-person's height). Masses are spread over the geoms by volume (uniform density).
+choice. Every seat (the SAMP sofas, armchairs and table edges too) is such a solid box down to the
+floor, so the simulated feet bump it on the way in, the sitter pushes it sitting down, and a 10 kg box
+can slide away from under the sitter. 40 kg halved that and the resets, but then the ground truth,
+imitated by the controllers, no longer met the sit rule on 2 of the 27 test sit-downs (the fitted seats
+presumably rely on the box giving a little under a rolled sitter) and the closed loop did no better on
+test (docs/RESULTS.md, *A chair that stays put*; ``benchmarks/chair_motion.py``). The obstacle's size
+is ours too (a tall post, about a person's height). Masses are spread over the geoms by volume (uniform
+density).
 """
 
 from __future__ import annotations
