@@ -1,7 +1,8 @@
 """How far the closed loop pushes the chair, and how often it sits, for chair masses: the check behind
 ``scene.objects.CHAIR_MASS`` (docs/RESULTS.md, *A chair that stays put*).
 
-For each mass of ``--masses`` (``scene.objects.CHAIR_MASS`` set to it for the run) and each sit-down
+For each mass of ``--masses`` (``scene.objects.CHAIR_MASS`` set to it for the run; with ``--contact-time
+S`` also ``CHAIR_CONTACT_TIME``: the chair's contacts softer, a seat that gives) and each sit-down
 sequence of ``--data`` (other actions are skipped), the shipped loop (``kinpoly eval``'s ``kin_poly``, or
 ``--checkpoint``) runs ``--repeats`` times (the later runs from perturbed starts, as ``kinpoly eval
 --repeats``). Per run: S_inter and, when it failed, its cause (``evaluation.failure_cause``); from the
@@ -9,8 +10,8 @@ first frame a humanoid body touches the chair, the chair's largest horizontal mo
 (degrees, the whole rotation) in the simulation, and the bodies touching it in its first 30 frames. The
 captured furniture never moves, so every centimetre here is the simulation's.
 
-Run: ``python benchmarks/chair_motion.py --data EGO12/val/sit [--masses 10,40] [--repeats 1]
-[--checkpoint CKPT] [--limit N] [--json]``.
+Run: ``python benchmarks/chair_motion.py --data EGO12/val/sit [--masses 10,40] [--contact-time S]
+[--repeats 1] [--checkpoint CKPT] [--limit N] [--json]``.
 """
 
 from __future__ import annotations
@@ -55,6 +56,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a folder of egocentric sequences (its sit-downs are used)")
     ap.add_argument("--masses", default="10,40", help="chair masses (kg), comma-separated (default 10,40)")
+    ap.add_argument("--contact-time", type=float, default=None, metavar="S",
+                    help="the chair's contact time constant (s; default: the model's, 0.02)")
     ap.add_argument("--checkpoint", default=None, help="the kinematic policy (default: the shipped file)")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
@@ -67,7 +70,8 @@ def main() -> int:
     if not seqs:
         print(f"error: {args.data}: no sit-down sequences", file=sys.stderr)
         return 2
-    default, rows = objects.CHAIR_MASS, []
+    default, default_time, rows = objects.CHAIR_MASS, objects.CHAIR_CONTACT_TIME, []
+    objects.CHAIR_CONTACT_TIME = args.contact_time
     try:
         for mass in masses:
             objects.CHAIR_MASS = mass
@@ -78,7 +82,7 @@ def main() -> int:
                     rows.append({"mass_kg": mass, "sequence": seq.name, "repeat": repeat, "s_inter": ok,
                                  "cause": None if ok else failure_cause(seq, result)["cause"], **chair_motion(result)})
     finally:
-        objects.CHAIR_MASS = default
+        objects.CHAIR_MASS, objects.CHAIR_CONTACT_TIME = default, default_time
     summary = {}
     for mass in masses:
         mine = [r for r in rows if r["mass_kg"] == mass]
@@ -89,9 +93,11 @@ def main() -> int:
                                      "max": float(moved.max())},
                          "turned_deg": {"median": float(np.median(turned)), "max": float(turned.max())}}
     if args.json:
-        print(json.dumps({"data": args.data, "repeats": args.repeats, "summary": summary, "rows": rows}))
+        print(json.dumps({"data": args.data, "repeats": args.repeats, "contact_time": args.contact_time,
+                          "summary": summary, "rows": rows}))
         return 0
-    print(f"{len(seqs)} sit-down sequences of {args.data}, {args.repeats} run(s) each")
+    print(f"{len(seqs)} sit-down sequences of {args.data}, {args.repeats} run(s) each, chair contact time "
+          f"{args.contact_time or 'the default'}")
     print("| chair kg | runs | S_inter | failed, by cause | moved after the first touch: median / p90 / max cm "
           "| turned: median / max deg |")
     print("|---|---|---|---|---|---|")

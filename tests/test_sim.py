@@ -3,6 +3,7 @@ single, contacts and penetration, fall detection."""
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -214,6 +215,18 @@ def test_standing_contacts_and_penetration():
     assert 0.0 <= sim.penetration() < 0.02
     pen = sim.penetration_by_body()
     assert pen.shape == (24,) and pen[BODY["Head"]] == 0.0
+
+
+def test_a_softer_seat_has_its_own_contact_time(monkeypatch):
+    from kinpoly.scene import objects
+
+    assert objects.CHAIR_CONTACT_TIME is None  # the default chair is as rigid as everything else
+    monkeypatch.setattr(objects, "CHAIR_CONTACT_TIME", 0.06)
+    sim = HumanoidSim(objects=(objects.make_object("chair"), objects.make_object("step_box", pos=(2.0, 0.0, 0.0))))
+    names = [mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(sim.model.ngeom)]
+    soft = {n for n, r in zip(names, sim.model.geom_solref) if r[0] == 0.06}
+    assert soft == {"chair_0", "chair_1"}  # the seat and its back; the box, floor and body keep 20 ms
+    assert np.all(sim.model.geom_solref[[names.index("step_box_0"), names.index("floor")]] == [0.02, 1.0])
 
 
 def test_contact_stiffness_sets_how_deep_a_landing_sinks():

@@ -89,6 +89,9 @@ class GeomSpec:
     pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
     quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     rgba: tuple[float, float, float, float] = (0.42, 0.55, 0.72, 1.0)
+    #: its contacts' (time constant s, damping ratio), MuJoCo's ``solref``; None: ``contact_solref``.
+    #: MuJoCo mixes the two geoms' values of a contact (the mean, with the default ``solmix``)
+    solref: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -176,11 +179,13 @@ def _add_object(worldbody: ET.Element, obj: SceneObject) -> None:
     volumes = [_geom_volume(g) for g in obj.geoms]
     density = obj.mass / max(sum(volumes), 1e-9)
     for i, g in enumerate(obj.geoms):
-        ET.SubElement(
+        geom = ET.SubElement(
             body, "geom", name=f"{obj.name}_{i}", type=g.type, size=_fmt(g.size), pos=_fmt(g.pos),
             quat=_fmt(g.quat), rgba=_fmt(g.rgba), density=_fmt(density), contype="1",
             conaffinity="1", condim="3",
         )
+        if g.solref is not None:
+            geom.set("solref", _fmt(g.solref))
 
 
 def _geom_volume(g: GeomSpec) -> float:

@@ -43,6 +43,9 @@ CHAIR_SEAT_HALF = (0.209, 0.165, 0.2)
 CHAIR_BACK_HALF = (0.209, 0.021, 0.33)
 CHAIR_BACK_TILT_DEG = 14.0
 CHAIR_MASS = 10.0
+#: the chair's contact time constant (s; MuJoCo's solref, damping ratio 1), softer than the default 20 ms
+#: for a seat that gives like upholstery; None: the model's ``contact_solref`` (rigid, the default)
+CHAIR_CONTACT_TIME: float | None = None
 CHAIR_SEAT_TOP = 2.0 * CHAIR_SEAT_HALF[2]
 PUSH_BOX_HALF = (0.15, 0.19, 0.12)
 PUSH_BOX_MASS = 1.0
@@ -84,6 +87,7 @@ def chair(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "chair",
     this module's ``CHAIR_MASS`` as it is when called (``benchmarks/chair_motion.py`` varies it).
     """
     mass = CHAIR_MASS if mass is None else mass
+    solref = None if CHAIR_CONTACT_TIME is None else (float(CHAIR_CONTACT_TIME), 1.0)
     p, q = _pose(pos, quat)
     sx, sy, sz = (float(v) for v in seat_half)
     bx, by, bz = sx, CHAIR_BACK_HALF[1], float(back_half_height)
@@ -94,9 +98,9 @@ def chair(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "chair",
     pivot_y, pivot_z = -sy + by, 2.0 * sz
     back_pos = (0.0, pivot_y - bz * math.sin(tilt), pivot_z + bz * math.cos(tilt))
     back_quat = (math.cos(tilt / 2.0), math.sin(tilt / 2.0), 0.0, 0.0)
-    geoms = [GeomSpec("box", (sx, sy, sz), pos=(0.0, 0.0, sz), rgba=_WOOD)]
+    geoms = [GeomSpec("box", (sx, sy, sz), pos=(0.0, 0.0, sz), rgba=_WOOD, solref=solref)]
     if bz > 0:
-        geoms.append(GeomSpec("box", (bx, by, bz), pos=back_pos, quat=back_quat, rgba=_WOOD))
+        geoms.append(GeomSpec("box", (bx, by, bz), pos=back_pos, quat=back_quat, rgba=_WOOD, solref=solref))
     return SceneObject(name=name, geoms=tuple(geoms), pos=p, quat=q, mass=float(mass), free=True)
 
 
