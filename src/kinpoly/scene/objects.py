@@ -25,7 +25,8 @@ floor, so the simulated feet bump it on the way in, the sitter pushes it sitting
 can slide away from under the sitter. 40 kg halved that and the resets, but then the ground truth,
 imitated by the controllers, no longer met the sit rule on 2 of the 27 test sit-downs (the fitted seats
 presumably rely on the box giving a little under a rolled sitter) and the closed loop did no better on
-test (docs/RESULTS.md, *A chair that stays put*; ``benchmarks/chair_motion.py``). The obstacle's size
+test; nor did a 40 kg seat that gives (``CHAIR_CONTACT_TIME`` 60 ms, off by default) (docs/RESULTS.md,
+*A chair that stays put*; ``benchmarks/chair_motion.py``). The obstacle's size
 is ours too (a tall post, about a person's height). Masses are spread over the geoms by volume (uniform
 density).
 """
