@@ -2,7 +2,8 @@
 ``scene.objects.CHAIR_MASS`` (docs/RESULTS.md, *A chair that stays put*).
 
 For each mass of ``--masses`` (``scene.objects.CHAIR_MASS`` set to it for the run; with ``--contact-time
-S`` also ``CHAIR_CONTACT_TIME``: the chair's contacts softer, a seat that gives) and each sit-down
+S`` also ``CHAIR_CONTACT_TIME``: the chair's contacts softer, a seat that gives; with ``--legs T,W``
+``CHAIR_LEGS``: the seat a slab on legs, room for the feet) and each sit-down
 sequence of ``--data`` (other actions are skipped), the shipped loop (``kinpoly eval``'s ``kin_poly``, or
 ``--checkpoint``) runs ``--repeats`` times (the later runs from perturbed starts, as ``kinpoly eval
 --repeats``). Per run: S_inter and, when it failed, its cause (``evaluation.failure_cause``); from the
@@ -11,7 +12,7 @@ first frame a humanoid body touches the chair, the chair's largest horizontal mo
 captured furniture never moves, so every centimetre here is the simulation's.
 
 Run: ``python benchmarks/chair_motion.py --data EGO12/val/sit [--masses 10,40] [--contact-time S]
-[--repeats 1] [--checkpoint CKPT] [--limit N] [--json]``.
+[--legs T,W] [--repeats 1] [--checkpoint CKPT] [--limit N] [--json]``.
 """
 
 from __future__ import annotations
@@ -58,6 +59,9 @@ def main() -> int:
     ap.add_argument("--masses", default="10,40", help="chair masses (kg), comma-separated (default 10,40)")
     ap.add_argument("--contact-time", type=float, default=None, metavar="S",
                     help="the chair's contact time constant (s; default: the model's, 0.02)")
+    ap.add_argument("--legs", default=None, metavar="T,W",
+                    help="the seat as a slab T m thick on four legs W m half-wide (scene.objects.CHAIR_LEGS; "
+                         "default: the solid box)")
     ap.add_argument("--checkpoint", default=None, help="the kinematic policy (default: the shipped file)")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
@@ -70,8 +74,9 @@ def main() -> int:
     if not seqs:
         print(f"error: {args.data}: no sit-down sequences", file=sys.stderr)
         return 2
-    default, default_time, rows = objects.CHAIR_MASS, objects.CHAIR_CONTACT_TIME, []
-    objects.CHAIR_CONTACT_TIME = args.contact_time
+    legs = None if args.legs is None else tuple(float(v) for v in args.legs.split(","))
+    default, default_time, default_legs, rows = objects.CHAIR_MASS, objects.CHAIR_CONTACT_TIME, objects.CHAIR_LEGS, []
+    objects.CHAIR_CONTACT_TIME, objects.CHAIR_LEGS = args.contact_time, legs
     try:
         for mass in masses:
             objects.CHAIR_MASS = mass
@@ -82,7 +87,7 @@ def main() -> int:
                     rows.append({"mass_kg": mass, "sequence": seq.name, "repeat": repeat, "s_inter": ok,
                                  "cause": None if ok else failure_cause(seq, result)["cause"], **chair_motion(result)})
     finally:
-        objects.CHAIR_MASS, objects.CHAIR_CONTACT_TIME = default, default_time
+        objects.CHAIR_MASS, objects.CHAIR_CONTACT_TIME, objects.CHAIR_LEGS = default, default_time, default_legs
     summary = {}
     for mass in masses:
         mine = [r for r in rows if r["mass_kg"] == mass]
@@ -94,10 +99,11 @@ def main() -> int:
                          "turned_deg": {"median": float(np.median(turned)), "max": float(turned.max())}}
     if args.json:
         print(json.dumps({"data": args.data, "repeats": args.repeats, "contact_time": args.contact_time,
+                          "legs": legs,
                           "summary": summary, "rows": rows}))
         return 0
     print(f"{len(seqs)} sit-down sequences of {args.data}, {args.repeats} run(s) each, chair contact time "
-          f"{args.contact_time or 'the default'}")
+          f"{args.contact_time or 'the default'}, seat {'on legs ' + args.legs if legs else 'a solid box'}")
     print("| chair kg | runs | S_inter | failed, by cause | moved after the first touch: median / p90 / max cm "
           "| turned: median / max deg |")
     print("|---|---|---|---|---|---|")

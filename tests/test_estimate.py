@@ -64,6 +64,26 @@ def test_regulated_reads_the_simulated_pose_and_post_processing_does_not(policie
     assert not np.allclose(post.kin_qpos[2:], regulated.kin_qpos[2:])
 
 
+def test_root_momentum_keeps_part_of_the_simulated_roots_velocity_in_the_target(policies):
+    seq = make_sequence(12, seed=2, with_object=False)
+    inputs = estimate_sequence_inputs(seq)
+    paper = estimate(*policies, ComputedTorqueExpert(), **inputs, config=EstimateConfig(failsafe_m=np.inf))
+    kept = estimate(*policies, ComputedTorqueExpert(), **inputs,
+                    config=EstimateConfig(failsafe_m=np.inf, root_momentum=1.0))
+    np.testing.assert_allclose(kept.kin_qpos[0], paper.kin_qpos[0])  # the same pi_init
+    # the first target: pi_step read the same simulated start, so only the root's horizontal step
+    # differs - with momentum 1 it is the simulated root's own velocity's (the start's, at rest: none)
+    np.testing.assert_allclose(kept.kin_qpos[1, 2:], paper.kin_qpos[1, 2:])
+    np.testing.assert_allclose(kept.kin_qpos[1, :2], kept.sim_qpos[0, :2], atol=1e-9)
+    assert not np.allclose(kept.kin_qpos[1, :2], paper.kin_qpos[1, :2])
+    post = EstimateConfig(regulated=False, root_momentum=1.0)  # post-processing reads no simulated state
+    np.testing.assert_allclose(estimate(*policies, ComputedTorqueExpert(), **inputs, config=post).kin_qpos,
+                               estimate(*policies, ComputedTorqueExpert(), **inputs,
+                                        config=EstimateConfig(regulated=False)).kin_qpos)
+    with pytest.raises(KinpolyError, match="root_momentum"):
+        EstimateConfig(root_momentum=-0.1)
+
+
 def test_result_saves_amass_style_and_metrics(policies, tmp_path):
     seq = make_sequence(15, seed=3)
     result = estimate(*policies, ComputedTorqueExpert(), **estimate_sequence_inputs(seq))

@@ -121,6 +121,23 @@ def test_environments_start_in_the_ground_truth_and_end_episodes_on_drift():
     assert len(finished) == 3 and all(e["failed"] for e in finished) and envs.length.tolist() == [0, 0, 0]
 
 
+def test_root_momentum_in_training_keeps_the_targets_root_with_the_simulated_body():
+    from kinpoly.kin.integrate import ROOT_LINVEL
+
+    _, step = build_policies(TINY)
+    wild = torch.zeros(3, 144)
+    wild[:, ROOT_LINVEL] = torch.tensor([30.0, 0.0, 0.0])  # 1 m in one frame, sideways of nothing else
+    ended = {}
+    for share in (0.0, 1.0):
+        envs = DynaEnvs([_Track(s) for s in _sequences()], step, ComputedTorqueExpert(),
+                        _config(num_envs=3, root_momentum=share), np.random.default_rng(0))
+        ended[share] = envs.step(wild, envs.hidden)["terminated"]
+    # the paper's target goes 1 m ahead and the fail-safe ends every episode; with all of the body's own
+    # momentum kept the target's root stays with the simulated one
+    assert ended[0.0].all() and not ended[1.0].any()
+    assert dyna_config_from_dict(asdict(_config(root_momentum=0.5))).root_momentum == 0.5
+
+
 def test_a_controller_per_kind_of_scene_drives_each_environment_and_the_residual_is_rewarded():
     from kinpoly.kin.context import DT
     from kinpoly.motion.clip import forward_differences

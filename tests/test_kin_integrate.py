@@ -15,8 +15,8 @@ from test_kin_context import walk_clip
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics
-from kinpoly.kin.integrate import (ACTION_DIM, IDENTITY_6D, JOINT_ROT, ROOT_ANGVEL, ROOT_LINVEL, split_action,
-                                   t_finite, t_finite_inverse)
+from kinpoly.kin.integrate import (ACTION_DIM, IDENTITY_6D, JOINT_ROT, ROOT_ANGVEL, ROOT_LINVEL, keep_root_momentum,
+                                   split_action, t_finite, t_finite_inverse)
 from kinpoly.scene.sequence import load_sequence, sequence_files
 
 torch.set_num_threads(1)
@@ -121,6 +121,21 @@ def test_gradients_match_finite_differences():
     assert torch.autograd.gradcheck(lambda x: t_finite(x, action.detach()), (qg,), eps=1e-6, atol=1e-5)
     assert torch.autograd.gradcheck(lambda x: t_finite_inverse(q, x), (q1.clone().requires_grad_(True),),
                                     eps=1e-6, atol=1e-5)
+
+
+def test_keeping_root_momentum_mixes_only_the_horizontal_root_step():
+    rng = np.random.default_rng(5)
+    q_from, q_next = random_qpos(rng, 3), random_qpos(rng, 3)
+    v = rng.normal(size=(3, 75))
+    same = keep_root_momentum(q_next, q_from, v, 0.0)
+    assert same is not q_next and np.array_equal(same, q_next)  # share 0: the paper's target, a copy
+    all_sim = keep_root_momentum(q_next, q_from, v, 1.0, dt=0.1)
+    np.testing.assert_allclose(all_sim[:, :2], q_from[:, :2] + 0.1 * v[:, :2])  # the body's own velocity
+    half = keep_root_momentum(torch.as_tensor(q_next), torch.as_tensor(q_from), torch.as_tensor(v), 0.5, dt=0.1)
+    np.testing.assert_allclose(half[:, :2].numpy(), 0.5 * (q_next[:, :2] + all_sim[:, :2]))
+    np.testing.assert_array_equal(half[:, 2:].numpy(), q_next[:, 2:])  # height, orientation, joints untouched
+    with pytest.raises(KinpolyError, match="in \\[0, 1\\]"):
+        keep_root_momentum(q_next, q_from, v, 1.5)
 
 
 def test_bad_inputs_are_kinpoly_errors():

@@ -229,6 +229,23 @@ def test_a_softer_seat_has_its_own_contact_time(monkeypatch):
     assert np.all(sim.model.geom_solref[[names.index("step_box_0"), names.index("floor")]] == [0.02, 1.0])
 
 
+def test_a_seat_on_legs_leaves_room_under_it(monkeypatch):
+    from kinpoly.scene import objects
+
+    assert objects.CHAIR_LEGS is None  # the default seat is a solid box down to the floor
+    monkeypatch.setattr(objects, "CHAIR_LEGS", (0.05, 0.02))
+    sim = HumanoidSim(objects=(objects.chair(seat_half=(0.25, 0.2, 0.22), back_half_height=0.0),))
+    m, d = sim.model, sim.data
+    chair = [i for i in range(m.ngeom) if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, i).startswith("chair")]
+    assert len(chair) == 5  # the slab and four legs
+    tops = d.geom_xpos[chair, 2] + m.geom_size[chair, 2]
+    bottoms = d.geom_xpos[chair, 2] - m.geom_size[chair, 2]
+    assert tops[0] == pytest.approx(0.44) and bottoms[0] == pytest.approx(0.39)  # the slab, 5 cm thick
+    assert np.allclose(bottoms[1:], 0.0) and np.allclose(tops[1:], 0.39)  # legs from the floor to the slab
+    assert np.allclose(np.abs(d.geom_xpos[chair[1:], :2]), [0.23, 0.18])  # at the corners
+    assert m.body_mass[m.geom_bodyid[chair[0]]] == pytest.approx(objects.CHAIR_MASS)
+
+
 def test_contact_stiffness_sets_how_deep_a_landing_sinks():
     # HumanoidConfig.contact_solref: MuJoCo's default 20 ms lets a landing sink ~1 cm, 5 ms under 1 mm
     assert np.all(HumanoidSim().model.geom_solref == [0.02, 1.0])

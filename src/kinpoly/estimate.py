@@ -75,7 +75,7 @@ from kinpoly.geometry.fast import YawFrame
 from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.kin import fast as kin_fast
 from kinpoly.kin.context import DT, context, object_static
-from kinpoly.kin.integrate import t_finite
+from kinpoly.kin.integrate import keep_root_momentum, t_finite
 from kinpoly.kin.networks import InitPolicy, StepPolicy
 from kinpoly.metrics import accel_error_mm, mpjpe_mm, root_error, sequence_metrics
 from kinpoly.motion.amass import qpos_to_smpl_pose
@@ -116,6 +116,7 @@ class EstimateConfig:
     object_placement: str = DEFAULT_OBJECT_PLACEMENT  # ours: the simulated object until first touched (scene.tracking)
     object_input: str = DEFAULT_OBJECT_INPUT  # ours: the object pose pi_step reads (scene.tracking)
     object_distance_scale: float = DISTANCE_SCALE  # ours: the average's distance weights (m; inf: uniform)
+    root_momentum: float = 0.0  # ours: share of the simulated root's own horizontal velocity in the target's step
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
@@ -128,6 +129,8 @@ class EstimateConfig:
         check_choice("object_placement", self.object_placement, OBJECT_PLACEMENTS)
         check_choice("object_input", self.object_input, OBJECT_INPUTS)
         DetectionAverage(self.object_distance_scale)  # (a clear error for a scale that is not > 0)
+        if not 0.0 <= self.root_momentum <= 1.0:
+            raise KinpolyError(f"root_momentum must be in [0, 1], got {self.root_momentum}")
         check_start(self.start)
 
 
@@ -355,7 +358,10 @@ class StreamingEstimator:
         ``T_AC`` of the simulated pose (``regulated``) or of its own kinematic pose of frame ``t``.
         (A subclass with another policy overrides this; the control and the fail-safe stay. Its
         ``self._hidden`` starts as ``step_policy.initial_hidden(1)``.)"""
-        return self._target_from(self.sim.qpos if self.config.regulated else self.kin_qpos[-1], t)
+        if not self.config.regulated:
+            return self._target_from(self.kin_qpos[-1], t)
+        q_sim = self.sim.qpos
+        return keep_root_momentum(self._target_from(q_sim, t), q_sim, self.sim.qvel, self.config.root_momentum)
 
     def _target_from(self, q_in: np.ndarray, t: int) -> np.ndarray:
         """``T_finite`` of ``pi_step``'s mean action on ``T_AC`` of the pose ``q_in`` (76,) at frame ``t``."""

@@ -293,6 +293,7 @@ def _kin_train_dyna(args) -> None:
                             sl_correction=args.sl_correction, weight_average=args.weight_average,
                             validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
                             start=_start(args), check_data=args.check_data, residual_down=_residual_down(args),
+                            root_momentum=args.root_momentum or 0.0,
                             object_input=args.object_input or DynaConfig().object_input,
                             object_placement=args.object_placement or DynaConfig().object_placement,
                             reward_weights=_named_weights(args.reward, "reward", REWARD_TERMS, DynaRewardWeights),
@@ -731,6 +732,9 @@ OBJECT_INPUT_HELP = ("ours: the object pose the kinematic policy reads each fram
                      "'detection': each frame's detection, the paper's input (default: average)")
 OBJECT_SCALE_HELP = ("ours: the average's weights 1 / (1 + d / M)^2 for a detection d metres from the camera; "
                      "'inf' weights all alike (default 2, the noise model's)")
+ROOT_MOMENTUM_HELP = ("ours: the share S (0-1) of the simulated root's own horizontal velocity in each target pose's "
+                      "root step, the rest pi_step's (default 0: all pi_step's, the paper's target; see *A target that "
+                      "keeps the body's momentum* in docs/RESULTS.md)")
 RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may push the pelvis down, N newtons "
                       "(its upward and horizontal parts are left as they are); 'none': no limit, the paper's "
                       "residual (default: sim.simulator.DEFAULT_RESIDUAL_DOWN, 0)")
@@ -746,7 +750,7 @@ def _loop_config(args, **fields):
                           object_placement=args.object_placement or DEFAULT_OBJECT_PLACEMENT,
                           object_input=args.object_input or DEFAULT_OBJECT_INPUT,
                           object_distance_scale=DISTANCE_SCALE if args.object_distance_scale is None
-                          else args.object_distance_scale, **fields)
+                          else args.object_distance_scale, root_momentum=args.root_momentum, **fields)
 
 
 def _residual_down(args) -> float | None:
@@ -966,6 +970,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--object-placement", default=None, metavar="PLACEMENT", help=OBJECT_PLACEMENT_HELP)
     sp.add_argument("--object-input", default=None, metavar="INPUT", help=OBJECT_INPUT_HELP)
     sp.add_argument("--object-distance-scale", type=float, default=None, metavar="M", help=OBJECT_SCALE_HELP)
+    sp.add_argument("--root-momentum", type=float, default=0.0, metavar="S", help=ROOT_MOMENTUM_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -1015,6 +1020,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "scene.camera.DEFAULT_START)")
     sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N",
                     help="dyna: " + RESIDUAL_DOWN_HELP + "; in training and in its check")
+    sp.add_argument("--root-momentum", type=float, default=None, metavar="S",
+                    help="dyna: " + ROOT_MOMENTUM_HELP + "; in training and in its check")
     sp.add_argument("--object-input", default=None, metavar="INPUT",
                     help="dyna (ours): the object pose pi_step reads in training, as estimate --object-input "
                          "(default: detection, the paper's; the check runs with estimate's default)")
@@ -1091,6 +1098,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--object-placement", default=None, metavar="PLACEMENT", help=OBJECT_PLACEMENT_HELP)
     sp.add_argument("--object-input", default=None, metavar="INPUT", help=OBJECT_INPUT_HELP)
     sp.add_argument("--object-distance-scale", type=float, default=None, metavar="M", help=OBJECT_SCALE_HELP)
+    sp.add_argument("--root-momentum", type=float, default=0.0, metavar="S", help=ROOT_MOMENTUM_HELP)
     sp.add_argument("--workers", type=int, default=1, metavar="N",
                     help="(ours) processes sharing the sequences, one core each; the same report as one "
                          "(default 1)")

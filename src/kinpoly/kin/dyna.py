@@ -72,7 +72,7 @@ from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.humanoid.skeleton import NQ
 from kinpoly.kin.check import check_sequences, closed_loop_check, improved_best
 from kinpoly.kin.context import CONTEXT_DIM, DT, context, object_static
-from kinpoly.kin.integrate import t_finite, t_finite_inverse
+from kinpoly.kin.integrate import keep_root_momentum, t_finite, t_finite_inverse
 from kinpoly.kin.networks import NetworkConfig, StepPolicy, build_policies
 from kinpoly.kin.supervised import (DYNA_FORMAT, LossWeights, SequenceBank, checkpoint_file, fit_normalizers,
                                     load_checkpoint, network_config, supervised_loss, window_loss)
@@ -214,6 +214,7 @@ class DynaConfig:
     residual_down: float | None = DEFAULT_RESIDUAL_DOWN  # ours: EstimateConfig.residual_down, in training and check
     object_input: str = "detection"  # ours: the object pose pi_step reads in training (EstimateConfig.object_input)
     object_placement: str = "truth"  # ours: TRAIN_PLACEMENTS, where the simulated object stands in training
+    root_momentum: float = 0.0  # ours: EstimateConfig.root_momentum, in training and check
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
@@ -399,7 +400,8 @@ class DynaEnvs:
         cfg = self.cfg
         q_sim = self.qpos()
         v_sim = np.array([s.qvel for s in self.sims])
-        q_kin = t_finite(torch.as_tensor(q_sim), actions.double(), DT)
+        q_kin = keep_root_momentum(t_finite(torch.as_tensor(q_sim), actions.double(), DT), torch.as_tensor(q_sim),
+                                   torch.as_tensor(v_sim), cfg.root_momentum)
         kin_fk = forward_kinematics(q_kin)
         q_kin_np = q_kin.numpy()
         pd, residual = self._control(q_sim, v_sim, q_kin_np, self._sim_fk(), kin_fk)
@@ -811,7 +813,7 @@ class DynaTrainer:
         improves."""
         check = closed_loop_check(self.init_policy, self.step_policy, self.controller, self.validation,
                                   self.config.failsafe_m, self.config.fall_height, start=self.config.start,
-                                  residual_down=self.config.residual_down)
+                                  residual_down=self.config.residual_down, root_momentum=self.config.root_momentum)
         best = improved_best(self.best, check, self.iteration)
         if best is not None:
             self.best = best

@@ -36,6 +36,7 @@ rounding for per-frame root turns below pi and for hinge angles in the canonical
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from kinpoly.errors import KinpolyError
@@ -117,3 +118,18 @@ def t_finite_inverse(qpos: torch.Tensor, qpos_next: torch.Tensor, dt: float = DT
     joints_next = hinge_to_matrix(qpos_next[:, 7:].reshape(-1, NUM_JOINTS, 3))
     d6 = rot.matrix_to_6d(joints.transpose(-1, -2) @ joints_next) - identity_6d(qpos)
     return torch.cat([omega, v, d6.reshape(-1, 6 * NUM_JOINTS)], dim=-1)
+
+
+def keep_root_momentum(q_next, q_from, v_from, share: float, dt: float = DT):
+    """Ours (``EstimateConfig.root_momentum``): the target pose ``q_next`` (..., 76) with its root's
+    horizontal step from ``q_from`` (..., 76) made of ``1 - share`` of the step ``T_finite`` took and
+    ``share`` of the simulated root's own horizontal velocity ``v_from`` (..., >= 2; m/s, world):
+    ``p*_xy = p_xy + (1 - share) (p_next_xy - p_xy) + share dt v_xy``. ``share`` 0 returns ``q_next``
+    as it is (the paper's target); the height, orientation and joints are never changed. Numpy arrays or
+    torch tensors (a new one either way)."""
+    if not 0.0 <= share <= 1.0:
+        raise KinpolyError(f"root momentum share must be in [0, 1], got {share}")
+    out = q_next.copy() if isinstance(q_next, np.ndarray) else q_next.clone()
+    if share:
+        out[..., :2] = q_from[..., :2] + (1.0 - share) * (q_next[..., :2] - q_from[..., :2]) + share * dt * v_from[..., :2]
+    return out

@@ -33,6 +33,7 @@ density).
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Callable
 
@@ -47,6 +48,9 @@ CHAIR_MASS = 10.0
 #: the chair's contact time constant (s; MuJoCo's solref, damping ratio 1), softer than the default 20 ms
 #: for a seat that gives like upholstery; None: the model's ``contact_solref`` (rigid, the default)
 CHAIR_CONTACT_TIME: float | None = None
+#: the seat as a slab on four legs instead of a solid box down to the floor: (slab thickness, leg
+#: half-width) in metres, room for the feet under it; None: the solid box (the default)
+CHAIR_LEGS: tuple[float, float] | None = None
 CHAIR_SEAT_TOP = 2.0 * CHAIR_SEAT_HALF[2]
 PUSH_BOX_HALF = (0.15, 0.19, 0.12)
 PUSH_BOX_MASS = 1.0
@@ -99,10 +103,24 @@ def chair(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "chair",
     pivot_y, pivot_z = -sy + by, 2.0 * sz
     back_pos = (0.0, pivot_y - bz * math.sin(tilt), pivot_z + bz * math.cos(tilt))
     back_quat = (math.cos(tilt / 2.0), math.sin(tilt / 2.0), 0.0, 0.0)
-    geoms = [GeomSpec("box", (sx, sy, sz), pos=(0.0, 0.0, sz), rgba=_WOOD, solref=solref)]
+    geoms = _seat_geoms(sx, sy, sz, solref)
     if bz > 0:
         geoms.append(GeomSpec("box", (bx, by, bz), pos=back_pos, quat=back_quat, rgba=_WOOD, solref=solref))
     return SceneObject(name=name, geoms=tuple(geoms), pos=p, quat=q, mass=float(mass), free=True)
+
+
+def _seat_geoms(sx: float, sy: float, sz: float, solref) -> list[GeomSpec]:
+    """The seat (half-sizes sx, sy, sz; top at ``2 sz``): a solid box, or with ``CHAIR_LEGS`` set, a slab
+    on four legs at its corners (a seat too low for legs under the slab stays a box)."""
+    if CHAIR_LEGS is None or 2.0 * sz <= CHAIR_LEGS[0] + 0.02:
+        return [GeomSpec("box", (sx, sy, sz), pos=(0.0, 0.0, sz), rgba=_WOOD, solref=solref)]
+    slab_half, leg = 0.5 * float(CHAIR_LEGS[0]), min(float(CHAIR_LEGS[1]), sx, sy)
+    leg_half = sz - slab_half  # the legs reach from the floor to the slab's underside
+    geoms = [GeomSpec("box", (sx, sy, slab_half), pos=(0.0, 0.0, 2.0 * sz - slab_half), rgba=_WOOD,
+                      solref=solref)]
+    for x, y in itertools.product((sx - leg, leg - sx), (sy - leg, leg - sy)):
+        geoms.append(GeomSpec("box", (leg, leg, leg_half), pos=(x, y, leg_half), rgba=_WOOD, solref=solref))
+    return geoms
 
 
 def push_box(pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), name: str = "push_box",
