@@ -98,6 +98,11 @@ from kinpoly.uhc.validate import interaction_outcome
 _IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 
 
+#: ours, the loop's default since 2026-12-24 (stop 42): the target root's horizontal step is half pi_step's,
+#: half the simulated body's own velocity (``kin.integrate.keep_root_momentum``; 0: the paper's target)
+DEFAULT_ROOT_MOMENTUM = 0.5
+
+
 @dataclass(frozen=True)
 class EstimateConfig:
     regulated: bool = True  # pi_step reads the simulated pose (the paper); False: its own kinematic pose
@@ -116,7 +121,7 @@ class EstimateConfig:
     object_placement: str = DEFAULT_OBJECT_PLACEMENT  # ours: the simulated object until first touched (scene.tracking)
     object_input: str = DEFAULT_OBJECT_INPUT  # ours: the object pose pi_step reads (scene.tracking)
     object_distance_scale: float = DISTANCE_SCALE  # ours: the average's distance weights (m; inf: uniform)
-    root_momentum: float = 0.0  # ours: share of the simulated root's own horizontal velocity in the target's step
+    root_momentum: float = DEFAULT_ROOT_MOMENTUM  # ours: share of the simulated root's own horizontal velocity in the target's step
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:

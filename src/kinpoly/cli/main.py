@@ -733,8 +733,8 @@ OBJECT_INPUT_HELP = ("ours: the object pose the kinematic policy reads each fram
 OBJECT_SCALE_HELP = ("ours: the average's weights 1 / (1 + d / M)^2 for a detection d metres from the camera; "
                      "'inf' weights all alike (default 2, the noise model's)")
 ROOT_MOMENTUM_HELP = ("ours: the share S (0-1) of the simulated root's own horizontal velocity in each target pose's "
-                      "root step, the rest pi_step's (default 0: all pi_step's, the paper's target; see *A target that "
-                      "keeps the body's momentum* in docs/RESULTS.md)")
+                      "root step, the rest pi_step's (default: estimate.DEFAULT_ROOT_MOMENTUM, 0.5; 0: all pi_step's, the "
+                      "paper's target; see *A target that keeps the body's momentum* in docs/RESULTS.md)")
 RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may push the pelvis down, N newtons "
                       "(its upward and horizontal parts are left as they are); 'none': no limit, the paper's "
                       "residual (default: sim.simulator.DEFAULT_RESIDUAL_DOWN, 0)")
@@ -742,7 +742,7 @@ RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may p
 
 def _loop_config(args, **fields):
     """The closed loop's ``EstimateConfig`` from the estimate/eval options (and ``fields``)."""
-    from kinpoly.estimate import EstimateConfig
+    from kinpoly.estimate import DEFAULT_ROOT_MOMENTUM, EstimateConfig
     from kinpoly.scene.tracking import DEFAULT_OBJECT_INPUT, DEFAULT_OBJECT_PLACEMENT, DISTANCE_SCALE
 
     return EstimateConfig(retries=args.retries, sim_heading=args.sim_heading, start=_start(args),
@@ -750,7 +750,8 @@ def _loop_config(args, **fields):
                           object_placement=args.object_placement or DEFAULT_OBJECT_PLACEMENT,
                           object_input=args.object_input or DEFAULT_OBJECT_INPUT,
                           object_distance_scale=DISTANCE_SCALE if args.object_distance_scale is None
-                          else args.object_distance_scale, root_momentum=args.root_momentum, **fields)
+                          else args.object_distance_scale, root_momentum=DEFAULT_ROOT_MOMENTUM
+                          if args.root_momentum is None else args.root_momentum, **fields)
 
 
 def _residual_down(args) -> float | None:
@@ -970,7 +971,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--object-placement", default=None, metavar="PLACEMENT", help=OBJECT_PLACEMENT_HELP)
     sp.add_argument("--object-input", default=None, metavar="INPUT", help=OBJECT_INPUT_HELP)
     sp.add_argument("--object-distance-scale", type=float, default=None, metavar="M", help=OBJECT_SCALE_HELP)
-    sp.add_argument("--root-momentum", type=float, default=0.0, metavar="S", help=ROOT_MOMENTUM_HELP)
+    sp.add_argument("--root-momentum", type=float, default=None, metavar="S", help=ROOT_MOMENTUM_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -1021,7 +1022,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--residual-down", type=_newtons_or_none, default=None, metavar="N",
                     help="dyna: " + RESIDUAL_DOWN_HELP + "; in training and in its check")
     sp.add_argument("--root-momentum", type=float, default=None, metavar="S",
-                    help="dyna: " + ROOT_MOMENTUM_HELP + "; in training and in its check")
+                    help="dyna: as estimate --root-momentum, in training and in its check (default 0, the paper's "
+                         "target; the shipped kin_dyna.pt was fine-tuned at 0.5)")
     sp.add_argument("--object-input", default=None, metavar="INPUT",
                     help="dyna (ours): the object pose pi_step reads in training, as estimate --object-input "
                          "(default: detection, the paper's; the check runs with estimate's default)")
@@ -1098,7 +1100,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--object-placement", default=None, metavar="PLACEMENT", help=OBJECT_PLACEMENT_HELP)
     sp.add_argument("--object-input", default=None, metavar="INPUT", help=OBJECT_INPUT_HELP)
     sp.add_argument("--object-distance-scale", type=float, default=None, metavar="M", help=OBJECT_SCALE_HELP)
-    sp.add_argument("--root-momentum", type=float, default=0.0, metavar="S", help=ROOT_MOMENTUM_HELP)
+    sp.add_argument("--root-momentum", type=float, default=None, metavar="S", help=ROOT_MOMENTUM_HELP)
     sp.add_argument("--workers", type=int, default=1, metavar="N",
                     help="(ours) processes sharing the sequences, one core each; the same report as one "
                          "(default 1)")
