@@ -67,7 +67,9 @@ def test_regulated_reads_the_simulated_pose_and_post_processing_does_not(policie
 def test_root_momentum_keeps_part_of_the_simulated_roots_velocity_in_the_target(policies):
     seq = make_sequence(12, seed=2, with_object=False)
     inputs = estimate_sequence_inputs(seq)
-    paper = estimate(*policies, ComputedTorqueExpert(), **inputs, config=EstimateConfig(failsafe_m=np.inf))
+    assert EstimateConfig().root_momentum == 0.5  # ours, the default
+    paper = estimate(*policies, ComputedTorqueExpert(), **inputs,
+                     config=EstimateConfig(failsafe_m=np.inf, root_momentum=0.0))
     kept = estimate(*policies, ComputedTorqueExpert(), **inputs,
                     config=EstimateConfig(failsafe_m=np.inf, root_momentum=1.0))
     np.testing.assert_allclose(kept.kin_qpos[0], paper.kin_qpos[0])  # the same pi_init

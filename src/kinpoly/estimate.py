@@ -20,7 +20,12 @@ The closed loop, one frame at a time and causal:
    next camera and object pose, and ``T_finite`` turns its mean action into the next kinematic pose.
    The object pose it reads is the detection (``object_input="detection"``, the paper's) or, ours and the
    default, for a chair, step box or obstacle the same running average (a push box's detection as it is:
-   it moves).
+   it moves). Ours, on by default (``EstimateConfig.root_momentum``, ``DEFAULT_ROOT_MOMENTUM``): the
+   target root's horizontal step is half ``T_finite``'s and half the simulated root's own velocity
+   (``kin.integrate.keep_root_momentum``), so the controller is not asked to change the body's momentum
+   within one frame wherever pi_step's velocity differs from it (the residual force that does it fell
+   from 707 to 413 N on EGO4/test with the policy fine-tuned so; docs/RESULTS.md, *A target that keeps
+   the body's momentum*); 0 is the paper's target.
 3. The controller (the learned UHC, or the model-based teacher) drives the simulated humanoid towards
    that pose for one 1/30 s control step; the object moves as the physics says. Ours, on by default
    (``EstimateConfig.residual_down``, ``sim.simulator.DEFAULT_RESIDUAL_DOWN``): the controller's residual

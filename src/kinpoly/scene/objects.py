@@ -26,7 +26,9 @@ can slide away from under the sitter. 40 kg halved that and the resets, but then
 imitated by the controllers, no longer met the sit rule on 2 of the 27 test sit-downs (the fitted seats
 presumably rely on the box giving a little under a rolled sitter) and the closed loop did no better on
 test; nor did a 40 kg seat that gives (``CHAIR_CONTACT_TIME`` 60 ms, off by default) (docs/RESULTS.md,
-*A chair that stays put*; ``benchmarks/chair_motion.py``). The obstacle's size
+*A chair that stays put*; ``benchmarks/chair_motion.py``). A seat on four legs (``CHAIR_LEGS``, off by
+default: room under it for the feet) tipped over in the loop and did worse at every mass (*A seat on
+legs, and a seat for the buttocks*). The obstacle's size
 is ours too (a tall post, about a person's height). Masses are spread over the geoms by volume (uniform
 density).
 """
