@@ -400,8 +400,9 @@ class DynaEnvs:
         cfg = self.cfg
         q_sim = self.qpos()
         v_sim = np.array([s.qvel for s in self.sims])
-        q_kin = keep_root_momentum(t_finite(torch.as_tensor(q_sim), actions.double(), DT), torch.as_tensor(q_sim),
-                                   torch.as_tensor(v_sim), cfg.root_momentum)
+        q_from = torch.as_tensor(q_sim)
+        q_kin = keep_root_momentum(t_finite(q_from, actions.double(), DT), q_from, torch.as_tensor(v_sim),
+                                   cfg.root_momentum)
         kin_fk = forward_kinematics(q_kin)
         q_kin_np = q_kin.numpy()
         pd, residual = self._control(q_sim, v_sim, q_kin_np, self._sim_fk(), kin_fk)
