@@ -17,7 +17,8 @@ from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.kin.networks import NetworkConfig, build_policies
 from kinpoly.kin.supervised import (LOSS_TERMS, LossWeights, SequenceBank, SLConfig, SupervisedTrainer,
-                                    config_from_dict, estimate_sequence, export_policies, fit_normalizers,
+                                    config_from_dict, estimate_sequence, export_policies, first_frame_loss,
+                                    fit_normalizers,
                                     load_policies, rollout,
                                     rotation_error_sq, supervised_loss, window_loss)
 from kinpoly.scene.sequence import EgoSequence, load_sequence, save_sequence, sequence_files
@@ -245,6 +246,42 @@ def test_a_new_run_can_start_from_a_checkpoint(tmp_path):
         assert _eval_loss(warm) == pytest.approx(_eval_loss(first), rel=1e-2)
         assert [h["step"] for h in warm.train()] == list(range(1, 7))
         assert json.loads((tmp_path / name / "config.json").read_text())["init"] == str(source)
+
+
+def test_training_pi_init_alone_lowers_its_first_frame_loss_and_keeps_pi_step(tmp_path, capsys):
+    from kinpoly.cli.main import main
+
+    data = _sequences()
+    first = SupervisedTrainer(data, tmp_path / "first", _tiny_config(2), progress=False)
+    first.train()
+    cfg = _tiny_config(60, init=str(tmp_path / "first"), init_only=True)
+    trainer = SupervisedTrainer(data, tmp_path / "init", cfg, progress=False)
+    starts = trainer.bank.window([0, 1, 0], [0, 0, 9], TINY.init_frames)
+
+    def loss() -> float:
+        with torch.no_grad():
+            return first_frame_loss(trainer.init_policy, starts)[0].item()
+
+    before = loss()
+    history = trainer.train()
+    assert all(h["window"] == TINY.init_frames for h in history)
+    assert loss() < 0.5 * before, (before, loss())
+    for a, b in zip(trainer.step_policy.state_dict().values(), first.step_policy.state_dict().values()):
+        assert torch.equal(a, b)  # pi_step is not trained
+    init, step, loaded = load_policies(tmp_path / "init")
+    assert loaded.init_only and loaded.init == str(tmp_path / "first")
+    torch.testing.assert_close(step.state_dict()["head.0.weight"], first.step_policy.state_dict()["head.0.weight"])
+    with pytest.raises(KinpolyError, match="give init"):
+        SupervisedTrainer(data, tmp_path / "no_init", _tiny_config(2, init_only=True), progress=False)
+    # the CLI: --mode init needs --init, and writes a run that loads as a kinematic policy
+    train = tmp_path / "train"
+    for i, seq in enumerate(data):
+        save_sequence(seq, train / f"s{i}.npz")
+    common = ["kin", "train", "--mode", "init", "--data", str(train), "--json", "--iterations", "3", "--batch", "2"]
+    assert main(common + ["--run", str(tmp_path / "cli_bad")]) == 2 and "--init" in capsys.readouterr().err
+    assert main(common + ["--run", str(tmp_path / "cli"), "--init", str(tmp_path / "first")]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["step"] == 3
+    assert load_policies(tmp_path / "cli")[2].batch_size == 2
 
 
 def test_export_averages_the_checkpoints_of_one_run(tmp_path):

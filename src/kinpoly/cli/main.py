@@ -220,9 +220,13 @@ def _loop_labeller(config):
                         config.seed + 7, EstimateConfig(residual_down=config.expert.residual_down))
 
 
+#: ``kin train --mode init``'s defaults: updates and windows per update (the shipped pi_init's)
+INIT_ITERATIONS, INIT_BATCH = 8000, 64
+
+
 def cmd_kin_train(args) -> None:
-    """Training of the kinematic policy on a folder of egocentric sequences: supervised (Alg. 1) or
-    dynamics-regulated (Alg. 2)."""
+    """Training of the kinematic policy on a folder of egocentric sequences: supervised (Alg. 1),
+    dynamics-regulated (Alg. 2), or pi_init alone (ours)."""
     from dataclasses import replace
 
     import torch
@@ -241,8 +245,11 @@ def cmd_kin_train(args) -> None:
         network = NetworkConfig()
         if args.small:
             network = replace(network, step_hidden=256, step_mlp=(256, 128), init_hidden=128, init_mlp=(128,))
-        config = SLConfig(iterations=args.iterations or SLConfig().iterations, seed=args.seed, network=network,
-                          batch_size=args.batch, init=args.init, loss=_loss_weights(args.loss),
+        init_only = args.mode == "init"
+        config = SLConfig(iterations=args.iterations or (INIT_ITERATIONS if init_only else SLConfig().iterations),
+                          seed=args.seed, network=network, init_only=init_only,
+                          batch_size=args.batch or (INIT_BATCH if init_only else SLConfig().batch_size),
+                          init=args.init, loss=_loss_weights(args.loss),
                           validate_every=args.check_every or 0, validate_sequences=args.check_sequences)
         if config.validate_every:
             config.uhc = _shipped(args.uhc, SHIPPED_UHC, "controller", "`kinpoly uhc distill`")
@@ -981,10 +988,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add(kin, "train", cmd_kin_train, "train the kinematic policy (checkpoints in --run; --resume)")
     sp.add_argument("--data", required=True, help="folder of egocentric training sequences (e.g. ego/train)")
     sp.add_argument("--run", required=True, help="run folder: config.json, checkpoint.pt, tb/")
-    sp.add_argument("--mode", choices=["sl", "dyna"], default="sl",
-                    help="sl: supervised (Alg. 1); dyna: dynamics-regulated with the controller in the loop (Alg. 2)")
+    sp.add_argument("--mode", choices=["sl", "dyna", "init"], default="sl",
+                    help="sl: supervised (Alg. 1); dyna: dynamics-regulated with the controller in the loop (Alg. 2); "
+                         "init (ours): pi_init alone on its first-frame L_SL, pi_step kept from --init")
     sp.add_argument("--resume", action="store_true", help="continue the run in --run")
-    sp.add_argument("--iterations", type=int, default=None, help="total updates (default 20000 sl, 1000 dyna)")
+    sp.add_argument("--iterations", type=int, default=None, help="total updates (default 20000 sl, 1000 dyna, "
+                    "8000 init)")
     sp.add_argument("--uhc", default=None, help="dyna, and the sl check: controller checkpoint or 'expert' (default: the shipped one)")
     sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help="dyna: " + UHC_FOR_HELP)
     sp.add_argument("--init", default=None, help="a kinematic-policy checkpoint to start a new run from (its "
@@ -1037,7 +1046,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--workers", type=int, default=None, help="dyna: Ray rollout actors (default 0: in this process)")
     sp.add_argument("--ray-address", default=None, help="dyna: Ray cluster for the actors (default: a local Ray)")
     sp.add_argument("--minutes", type=float, default=None, help="stop (and checkpoint) after this long")
-    sp.add_argument("--batch", type=int, default=16, help="windows per update")
+    sp.add_argument("--batch", type=int, default=None, help="windows per update (default 16; init 64)")
     sp.add_argument("--small", action="store_true", help="smaller networks than the paper's (GRU 256)")
     sp.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's, all cores)")
     sp.add_argument("--seed", type=int, default=0)

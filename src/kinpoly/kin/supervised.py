@@ -4,7 +4,9 @@
 * :class:`SequenceBank` / :class:`Window` - EgoSequences as tensors, cut into training windows.
 * :func:`rollout` - Alg. 1's inner loop: ``pi_init`` on the first frames, then ``pi_step`` fed its own
   integrated pose (``T_AC -> pi_step -> T_finite``), differentiable end to end.
-* :class:`SupervisedTrainer` - Adam on windows batched across sequences, with a run folder.
+* :class:`SupervisedTrainer` - Adam on windows batched across sequences, with a run folder; with
+  ``init_only`` (ours, ``kin train --mode init``) it trains pi_init alone on :func:`first_frame_loss`
+  and keeps pi_step as ``init`` has it.
 
 Inputs the policy sees: the camera as VIO reports it (``head_pose_input``) and the object as the
 detector reports it (``object_pose_input``); the loss compares with the ground truth (``qpos``,
@@ -343,6 +345,16 @@ def window_loss(init_policy: InitPolicy, step_policy: StepPolicy, window: Window
     return supervised_loss(pred, window.qpos, window.object_true, present, weights)
 
 
+def first_frame_loss(init_policy: InitPolicy, window: Window, weights: LossWeights | None = None,
+                     dt: float = DT) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """:func:`supervised_loss` of ``pi_init``'s first pose of each window (read from its first
+    ``init_policy.frames`` frames) against the window's first true pose: pi_init's own objective (ours;
+    in Alg. 1 it learns only through the rollout's loss)."""
+    q = init_policy.qpos(window.camera, window.object_input, window.object_static, dt)
+    return supervised_loss(q[:, None], window.qpos[:, :1], window.object_true[:, :1],
+                           window.object_present[:, None], weights)
+
+
 @torch.no_grad()
 def estimate_sequence(init_policy: InitPolicy, step_policy: StepPolicy, sequence: EgoSequence,
                       dt: float = DT) -> np.ndarray:
@@ -397,6 +409,7 @@ class SLConfig:
     uhc: str = "checkpoints/uhc/uhc_scene.pt"  # the check's controller checkpoint, or "expert"
     failsafe_m: float = 0.5  # the check's fail-safe distance (as at test time)
     fall_height: float = FALL_PELVIS_HEIGHT
+    init_only: bool = False  # ours: train pi_init alone (first_frame_loss on windows of its frames); pi_step kept from init
 
 
 def config_from_dict(d: dict) -> SLConfig:
@@ -418,6 +431,8 @@ def _check_config(cfg: SLConfig) -> None:
         raise KinpolyError("batch_size, lr and grad_clip must be positive")
     if cfg.validate_every < 0 or cfg.validate_sequences < 1:
         raise KinpolyError("validate_every must be >= 0 and validate_sequences >= 1")
+    if cfg.init_only and not cfg.init:
+        raise KinpolyError("training pi_init alone keeps pi_step from a checkpoint: give init (--init)")
 
 
 #: checkpoint formats holding both policies: SL runs and dynamics-regulated runs (``kin.dyna``)
@@ -535,7 +550,7 @@ class SupervisedTrainer:
         _check_config(cfg)
         sequences = load_sequences(data)
         self.bank = SequenceBank(sequences)
-        if self.bank.lengths.max() < cfg.window_min:
+        if not cfg.init_only and self.bank.lengths.max() < cfg.window_min:
             raise KinpolyError(f"no training sequence has window_min = {cfg.window_min} frames "
                                f"(the longest has {self.bank.lengths.max()}); lower window_min")
         warm = load_checkpoint(checkpoint_file(cfg.init)) if saved is None and cfg.init else None
@@ -571,6 +586,9 @@ class SupervisedTrainer:
             tmp.write_text(json.dumps(asdict(cfg), indent=1))
 
     def parameters(self) -> list[torch.nn.Parameter]:
+        """What the optimizer trains: both networks, or pi_init alone (``init_only``)."""
+        if self.config.init_only:
+            return list(self.init_policy.parameters())
         return [*self.init_policy.parameters(), *self.step_policy.parameters()]
 
     def save(self, name: str = "checkpoint.pt") -> Path:
@@ -603,7 +621,10 @@ class SupervisedTrainer:
         """The next training batch: one length in ``[window_min, window_max]`` (capped at the longest
         sequence), ``batch_size`` windows of it."""
         cfg = self.config
-        length = min(int(self.rng.integers(cfg.window_min, cfg.window_max + 1)), int(self.bank.lengths.max()))
+        if cfg.init_only:  # pi_init's own input length (a shorter sequence is read whole)
+            length = min(self.init_policy.frames, int(self.bank.lengths.max()))
+        else:
+            length = min(int(self.rng.integers(cfg.window_min, cfg.window_max + 1)), int(self.bank.lengths.max()))
         return self.bank.sample(self.rng, cfg.batch_size, length).to(cfg.device)
 
     def update(self) -> dict:
@@ -612,7 +633,10 @@ class SupervisedTrainer:
         gimbal lock - and the step was left out rather than writing NaN into the weights)."""
         t0 = time.perf_counter()
         window = self.sample_window()
-        loss, terms = window_loss(self.init_policy, self.step_policy, window, self.config.loss)
+        if self.config.init_only:
+            loss, terms = first_frame_loss(self.init_policy, window, self.config.loss)
+        else:
+            loss, terms = window_loss(self.init_policy, self.step_policy, window, self.config.loss)
         if not torch.isfinite(loss):
             raise KinpolyError(f"the supervised loss became {loss.item()} at step {self.step}; lower lr "
                                f"(now {self.config.lr}) or grad_clip", self.run_dir)
@@ -639,7 +663,7 @@ class SupervisedTrainer:
         self.init_policy.train()
         self.step_policy.train()
         with TrainingLoop(self.run_dir, "kin_sl", self.save, self.step, stop, cfg.checkpoint_minutes, max_minutes,
-                          self.progress, "kin sl", "step") as loop:
+                          self.progress, "kin init" if cfg.init_only else "kin sl", "step") as loop:
             while loop.running():
                 row = self.update()
                 loop.record(self.step, row, loss=f"{row['loss']:.4f}", fps=f"{row['frames_per_s']:.0f}")
