@@ -16,7 +16,7 @@
 * torch runs with ``--torch-threads`` (default: the physics threads, as ``kinpoly uhc train`` runs it:
   torch's default is every core, and physics and network alternate, never overlap);
 * evaluation of one clip (``uhc.evaluate.evaluate_clip``), in frames/s and as a multiple of real time, by
-  the torch modules and by the policy mean's numpy mirror (``uhc eval --fast``).
+  the torch modules (``uhc eval --torch``) and by the policy mean's numpy mirror (``uhc eval``'s default).
 
 The original release's ~25 samples/s per thread is printed beside them. Medians of ``--repeats``.
 Run: ``python benchmarks/uhc_throughput.py [--envs 64] [--steps 64] [--threads 2] [--repeats 3] [--workers W]

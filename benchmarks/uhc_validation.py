@@ -4,7 +4,7 @@ the held-out styles.
 The set is the one sessions since 2026-12-17 have chosen controllers on: every ``--every``-th training
 locomotion clip (Bandai clips whose action is a walk, run or dash, in path order, styles other than
 ``--test``; 82 clips by default), each at ``--headings`` headings (``uhc.evaluate.heading_variants``),
-run from its first frame as ``kinpoly uhc eval`` runs it (by default with ``--fast``'s numpy mirror).
+run from its first frame as ``kinpoly uhc eval`` runs it (by default with its numpy mirror of the policy).
 It prints, per checkpoint, the success over all runs and per heading, and MPJPE, E_acc and the mean
 residual force over all runs and at the clips' own heading (0°).
 

@@ -216,11 +216,13 @@ def test_cli_distill_resume_and_eval_with_the_expert(tmp_path, capsys):
                      "--json"]) == 0
         out = json.loads(capsys.readouterr().out)
         assert out["clips"] == 1 and out["per_clip"][0]["frames"] == 30
-        # --fast: the policy mean's numpy mirror, the same tracking to rounding
+        # the default is the policy mean's numpy mirror; --torch the torch modules: the same tracking to rounding
         assert main(["uhc", "eval", "--checkpoint", checkpoint, "--data", str(folder / "dataset-1_sway_happy_001.npz"),
-                     "--fast", "--json"]) == 0
-        fast = json.loads(capsys.readouterr().out)
-        assert fast["success_rate"] == out["success_rate"] and abs(fast["mpjpe_mm"] - out["mpjpe_mm"]) < 0.5
+                     "--torch", "--json"]) == 0
+        modules = json.loads(capsys.readouterr().out)
+        assert modules["success_rate"] == out["success_rate"] and abs(modules["mpjpe_mm"] - out["mpjpe_mm"]) < 0.5
+    assert main(["uhc", "eval", "--checkpoint", "expert", "--data", str(folder / "dataset-1_sway_happy_001.npz"),
+                 "--torch", "--fast"]) == 2
     assert out["success_rate"] == 1.0 and out["mpjpe_mm"] < 20.0  # the expert's row
     # --headings: each clip again, turned about the vertical
     assert main(["uhc", "eval", "--checkpoint", "expert", "--data", str(folder / "dataset-1_sway_happy_001.npz"),

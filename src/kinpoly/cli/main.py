@@ -361,7 +361,9 @@ def cmd_uhc_eval(args) -> None:
         else:
             files.append(item)
     policy = load_controller(args.checkpoint)
-    if args.fast:
+    if args.torch and args.fast:
+        raise KinpolyError("--torch and --fast exclude each other")
+    if not args.torch:
         from kinpoly.uhc.fast import controller_mean
         policy = controller_mean(policy)
     results = [evaluate_clip(policy, clip) for f in files for clip in heading_variants(load_motion(f), args.headings)]
@@ -952,9 +954,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run each clip this many times, turned about the vertical by 360/K degree steps (rows "
                          "CLIP@yawD): the same motion at another heading can succeed or fail where a controller "
                          "is marginal, so K > 1 gives a steadier success rate")
-    sp.add_argument("--fast", action="store_true",
-                    help="a learned controller's mean by its numpy mirror (uhc.fast, as `estimate` runs it): the "
-                         "same to float32 rounding and about twice as fast; without it, the torch modules")
+    sp.add_argument("--torch", action="store_true",
+                    help="a learned controller's mean by its torch modules (default: by their numpy mirror, "
+                         "uhc.fast, as `estimate` runs it: the same to float32 rounding and about twice as fast)")
+    sp.add_argument("--fast", action="store_true", help="the numpy mirror (the default; kept for older commands)")
     sp.add_argument("--render", metavar="OUT.mp4", help="reference vs simulated video of the first clip")
 
     sp = add(sub, "estimate", cmd_estimate, "estimate the wearer's simulated motion from a head-camera trajectory")
