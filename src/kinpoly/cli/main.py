@@ -220,7 +220,7 @@ def _loop_labeller(config):
                         config.seed + 7, EstimateConfig(residual_down=config.expert.residual_down))
 
 
-#: ``kin train --mode init``'s defaults: updates and windows per update (the shipped pi_init's)
+#: ``kin train --mode init``'s defaults: updates and windows per update (docs/RESULTS.md, *pi_init on its own loss*)
 INIT_ITERATIONS, INIT_BATCH = 8000, 64
 
 
