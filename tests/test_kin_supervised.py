@@ -282,6 +282,12 @@ def test_training_pi_init_alone_lowers_its_first_frame_loss_and_keeps_pi_step(tm
     assert main(common + ["--run", str(tmp_path / "cli"), "--init", str(tmp_path / "first")]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["step"] == 3
     assert load_policies(tmp_path / "cli")[2].batch_size == 2
+    resume = ["kin", "train", "--data", str(train), "--json", "--run", str(tmp_path / "cli"), "--resume"]
+    assert main(resume + ["--iterations", "5"]) == 0  # the saved config (init_only) carries on
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["step"] == 5
+    resumed = load_policies(tmp_path / "cli")
+    assert resumed[2].init_only
+    torch.testing.assert_close(resumed[1].state_dict()["head.0.weight"], first.step_policy.state_dict()["head.0.weight"])
 
 
 def test_export_averages_the_checkpoints_of_one_run(tmp_path):
