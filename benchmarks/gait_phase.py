@@ -30,6 +30,7 @@ import torch
 from kinpoly.cli.main import shipped_controllers
 from kinpoly.estimate import estimate, estimate_sequence_inputs
 from kinpoly.evaluation import evaluation_files
+from kinpoly.geometry.rotations import quat_angle_between
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.supervised import SequenceBank, load_policies
 from kinpoly.metrics.pose import mpjpe_mm, pose_transforms
@@ -57,11 +58,6 @@ def agreement(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return (np.sign(pred) == np.sign(truth))[counted]
 
 
-def orientation_error_deg(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    r = np.einsum("tij,tkj->tik", pose_transforms(pred)[:, :3, :3], pose_transforms(truth)[:, :3, :3])
-    return np.degrees(np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1, 1)))
-
-
 @torch.no_grad()
 def init_rows(init, seq) -> dict:
     """pi_init's first poses on windows starting at every 10th frame of ``seq``."""
@@ -73,7 +69,8 @@ def init_rows(init, seq) -> dict:
     a_pred, j_pred = foot_ahead(pred)
     a_true, j_true = foot_ahead(truth)
     errors = [mpjpe_mm(j_pred[i:i + 1], j_true[i:i + 1]) for i in range(len(starts))]
-    return {"agree": list(agreement(a_pred, a_true)), "mpjpe": errors, "ang": list(orientation_error_deg(pred, truth)),
+    angles = quat_angle_between(torch.as_tensor(pred[:, 3:7]), torch.as_tensor(truth[:, 3:7])).numpy()
+    return {"agree": list(agreement(a_pred, a_true)), "mpjpe": errors, "ang": list(np.degrees(angles)),
             "mpjpe0": [errors[0]]}
 
 
