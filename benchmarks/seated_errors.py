@@ -1,0 +1,86 @@
+"""Where a sit-down's pose error is: the seated frames against the standing ones, joint by joint.
+
+For each sit-down of ``--data`` (a split built by ``kinpoly data synth``) a kinematic policy (``--kin``,
+default the shipped ``kin_dyna.pt``) runs on its own pose, no simulation (``kinpoly eval --methods kin_sl``'s
+kinematic replay), and each joint's position in the root's own frame is compared with the truth's (the
+orientation of the root left out, as ``benchmarks/loop_errors.py``'s ``local_mpjpe_mm``). A frame counts
+as seated where the truth's pelvis is ``--drop`` metres (default 0.25) or more below its mean height over
+the first 10 frames. Prints, per sequence, its frames, seated frames and the two means (mm); then over
+all sit-downs each body's mean error, standing and seated, in MuJoCo body order.
+
+Run: ``python benchmarks/seated_errors.py --data EGO/val [--kin CKPT] [--drop M] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from kinpoly.evaluation import evaluation_files, method_runner
+from kinpoly.humanoid.skeleton import MUJOCO_NAMES
+from kinpoly.motion.clip import MotionClip
+from kinpoly.scene.sequence import load_sequence
+
+from loop_errors import _local
+
+KIN = Path(__file__).resolve().parents[1] / "checkpoints" / "kin" / "kin_dyna.pt"
+
+
+def seated_mask(qpos: np.ndarray, drop: float) -> np.ndarray:
+    """Frames (T,) where the pelvis is ``drop`` m or more below its mean height over the first 10."""
+    return qpos[:, 2] < qpos[:10, 2].mean() - drop
+
+
+def local_errors(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Per-frame, per-body error (T, 24) in mm of the joints in each pose's own root frame."""
+    jp = MotionClip(pred, fps=30).joint_positions()
+    jt = MotionClip(truth, fps=30).joint_positions()
+    return np.linalg.norm(_local(pred, jp) - _local(truth, jt), axis=-1) * 1000.0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--kin", default=str(KIN))
+    ap.add_argument("--drop", type=float, default=0.25)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    run = method_runner("kin_sl", args.kin)
+    rows, parts = [], {"standing": [], "seated": []}
+    for path in evaluation_files(args.data):
+        seq = load_sequence(path)
+        if seq.action != "sit":
+            continue
+        err = local_errors(run(seq).kin_qpos, seq.qpos)
+        seated = seated_mask(seq.qpos, args.drop)
+        parts["standing"].append(err[~seated])
+        parts["seated"].append(err[seated])
+        rows.append({"sequence": seq.name, "frames": len(seated), "seated": int(seated.sum()),
+                     "standing_mm": float(err[~seated].mean()) if (~seated).any() else None,
+                     "seated_mm": float(err[seated].mean()) if seated.any() else None})
+    if not rows:
+        raise SystemExit(f"error: {args.data}: no sit-down sequences")
+    bodies = {}
+    for name, chunks in parts.items():
+        frames = np.concatenate(chunks)
+        bodies[name] = {"frames": len(frames), "mean_mm": float(frames.mean()) if len(frames) else None,
+                        "per_body_mm": dict(zip(MUJOCO_NAMES, np.round(frames.mean(0), 1).tolist()))
+                        if len(frames) else {}}
+    if args.json:
+        print(json.dumps({"data": args.data, "kin": args.kin, "drop_m": args.drop, "sequences": rows,
+                          "bodies": bodies}))
+        return
+    for r in rows:
+        fmt = lambda v: "-" if v is None else f"{v:.0f}"  # noqa: E731
+        print(f"{r['sequence']:40s} frames {r['frames']:4d} seated {r['seated']:4d} "
+              f"standing {fmt(r['standing_mm'])} mm, seated {fmt(r['seated_mm'])} mm")
+    for name, b in bodies.items():
+        print(f"{name}: {b['frames']} frames, mean {b['mean_mm']:.1f} mm")
+        print("  " + ", ".join(f"{k} {v:.0f}" for k, v in b["per_body_mm"].items()))
+
+
+if __name__ == "__main__":
+    main()
