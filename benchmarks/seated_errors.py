@@ -74,9 +74,9 @@ def main() -> None:
                           "bodies": bodies}))
         return
     for r in rows:
-        fmt = lambda v: "-" if v is None else f"{v:.0f}"  # noqa: E731
+        standing, seated = ("-" if v is None else f"{v:.0f}" for v in (r["standing_mm"], r["seated_mm"]))
         print(f"{r['sequence']:40s} frames {r['frames']:4d} seated {r['seated']:4d} "
-              f"standing {fmt(r['standing_mm'])} mm, seated {fmt(r['seated_mm'])} mm")
+              f"standing {standing} mm, seated {seated} mm")
     for name, b in bodies.items():
         print(f"{name}: {b['frames']} frames, mean {b['mean_mm']:.1f} mm")
         print("  " + ", ".join(f"{k} {v:.0f}" for k, v in b["per_body_mm"].items()))

@@ -354,6 +354,8 @@ def cmd_uhc_eval(args) -> None:
     from kinpoly.uhc.evaluate import evaluate_clip, heading_variants, load_controller, summarize
     from kinpoly.viz.render import render_mp4
 
+    if args.torch and args.fast:
+        raise KinpolyError("--torch and --fast exclude each other")
     files = []
     for item in map(Path, args.data):
         if item.is_dir():
@@ -361,8 +363,6 @@ def cmd_uhc_eval(args) -> None:
         else:
             files.append(item)
     policy = load_controller(args.checkpoint)
-    if args.torch and args.fast:
-        raise KinpolyError("--torch and --fast exclude each other")
     if not args.torch:
         from kinpoly.uhc.fast import controller_mean
         policy = controller_mean(policy)
