@@ -78,7 +78,8 @@ def main() -> None:
         print(f"{r['sequence']:40s} frames {r['frames']:4d} seated {r['seated']:4d} "
               f"standing {standing} mm, seated {seated} mm")
     for name, b in bodies.items():
-        print(f"{name}: {b['frames']} frames, mean {b['mean_mm']:.1f} mm")
+        mean = "-" if b["mean_mm"] is None else f"{b['mean_mm']:.1f}"
+        print(f"{name}: {b['frames']} frames, mean {mean} mm")
         print("  " + ", ".join(f"{k} {v:.0f}" for k, v in b["per_body_mm"].items()))
 
 
