@@ -240,6 +240,10 @@ def test_cli_estimate_on_a_sequence(policies, tmp_path, capsys):
         main(bad + ["--residual-down", "-3"])
     assert exit_info.value.code == 2 and "expected a finite number of newtons" in capsys.readouterr().err
     assert not (tmp_path / "r3.npz").exists()
+    absent = str(tmp_path / "absent.pt")  # a policy for the chair scenes (this one), and for another kind
+    assert main(bad + ["--kin-for", f"chair={absent}"]) == 2 and "absent.pt" in capsys.readouterr().err
+    assert not (tmp_path / "r3.npz").exists()
+    assert main(args + ["--kin-for", f"step_box={absent}"]) == 0 and json.loads(capsys.readouterr().out)["frames"] == 14
 
 
 def test_a_fall_resets_and_fails_s_inter(policies):

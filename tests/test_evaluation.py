@@ -353,3 +353,52 @@ def test_the_shipped_per_scene_controllers_are_there_and_load():
     for cls, path in SHIPPED_UHC_FOR.items():
         assert cls in OBJECT_CLASSES and path.is_file(), (cls, path)
         assert type(load_controller(str(path))).__name__ == "GaussianPolicy"
+
+
+def test_a_kinematic_policy_per_object_class_estimates_its_scenes(setup, capsys, monkeypatch):
+    import kinpoly.evaluation as evaluation
+    from kinpoly.kin.supervised import export_policies
+    from kinpoly.scene.objects import for_object_class
+
+    assert for_object_class("one", "chair") == "one"
+    pick = {None: "default", "chair": "seated"}
+    assert [for_object_class(pick, c) for c in ("chair", None, "", "step_box")] == [
+        "seated", "default", "default", "default"]
+    seated = export_policies(setup / "kin", setup / "seated.pt")
+    loaded, seen = {}, []
+
+    def load(path):
+        out = evaluation_load(path)
+        loaded[id(out[0])] = str(path)
+        return out
+
+    def run(init, step, controller, *args, **kw):
+        seen.append((kw["object_class"], loaded[id(init)]))
+        return real_estimate(init, step, controller, *args, **kw)
+
+    evaluation_load, real_estimate = evaluation.load_policies, evaluation.estimate
+    monkeypatch.setattr(evaluation, "load_policies", load)
+    monkeypatch.setattr(evaluation, "estimate", run)
+    assert main(_args(setup, "kin_poly") + ["--json", "--kin-for", f"chair={seated}"]) == 0
+    assert dict(seen) == {"chair": str(seated), None: str(setup / "kin")}  # the sit's chair, the walk's default
+    seen.clear()
+    assert main(_args(setup, "kin_poly") + ["--json"]) == 0  # --checkpoint given: no shipped per-scene policy
+    assert dict(seen) == {"chair": str(setup / "kin"), None: str(setup / "kin")}
+    capsys.readouterr()
+    assert main(_args(setup, "kin_poly") + ["--kin-for", "table=x.pt"]) == 2
+    assert "--kin-for takes CLASS=CKPT" in capsys.readouterr().err
+    with pytest.raises(KinpolyError, match="one baseline file"):
+        evaluation.method_runner("posereg", {None: setup / "posereg"})
+
+
+def test_the_shipped_per_scene_policies_are_there_and_load_and_apply_by_default():
+    from kinpoly.cli.main import SHIPPED_KIN_FOR, _kin_for_paths
+    from kinpoly.kin.supervised import load_policies
+    from kinpoly.scene.objects import OBJECT_CLASSES
+
+    for cls, path in SHIPPED_KIN_FOR.items():
+        assert cls in OBJECT_CLASSES and path.is_file(), (cls, path)
+        assert load_policies(path)[2].__class__.__name__ == "DynaConfig"
+    assert _kin_for_paths(None, False) == {c: str(p) for c, p in SHIPPED_KIN_FOR.items()}
+    assert _kin_for_paths(["none", "step_box=x.pt"], False) == {"step_box": "x.pt"}
+    assert _kin_for_paths(None, True) == {}

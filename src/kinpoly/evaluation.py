@@ -65,6 +65,7 @@ from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.kin.supervised import estimate_sequence, load_policies
 from kinpoly.motion.clip import MotionClip
 from kinpoly.metrics import summary
+from kinpoly.scene.objects import for_object_class
 from kinpoly.scene.sequence import EgoSequence, load_sequence, sequence_files
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT
 from kinpoly.uhc.evaluate import controller_for
@@ -96,11 +97,12 @@ _FLAGS = {"kin_poly": "--checkpoint: a dynamics-regulated kinematic policy", "dy
           "sl_post": "--sl-checkpoint", "kin_sl": "--sl-checkpoint", "posereg": "--posereg", "egopose": "--egopose"}
 
 
-def method_runner(method: str, checkpoint: str | Path | None, controller=None,
+def method_runner(method: str, checkpoint: str | Path | Mapping | None, controller=None,
                   start_jitter: float = START_JITTER, config: EstimateConfig = EstimateConfig()) -> Runner:
     """One method as ``(sequence, repeat) -> EstimateResult``, its weights loaded now (a missing or wrong
     file is an error naming it). ``checkpoint``: a kinematic-policy checkpoint for ``kin_poly``,
-    ``dyna_no_rl``, ``sl_post`` and ``kin_sl``, a baseline file for ``posereg``/``egopose``; ``controller``:
+    ``dyna_no_rl``, ``sl_post`` and ``kin_sl`` (or a dict of object class -> checkpoint whose ``None`` entry
+    runs every other scene: ours, ``--kin-for``), a baseline file for ``posereg``/``egopose``; ``controller``:
     the loaded controller (``uhc.evaluate.load_controller``) for the methods that simulate, or a dict of
     object class -> controller (``uhc.evaluate.controller_for``: ours, one per kind of scene); repeat r > 0
     starts the simulation perturbed by ``start_jitter`` with seed r (kinematic methods ignore it);
@@ -114,17 +116,21 @@ def method_runner(method: str, checkpoint: str | Path | None, controller=None,
     if controller is None and method not in KINEMATIC:
         raise KinpolyError(f"method {method} runs in the simulator and needs a controller")
     if method in ("posereg", "egopose"):
+        if isinstance(checkpoint, Mapping):
+            raise KinpolyError(f"method {method} takes one baseline file, not one per object class")
         model, cfg = load_baseline(checkpoint)
         if cfg.method != method:
             raise KinpolyError(f"a {cfg.method} checkpoint was given for {method}", checkpoint)
         return lambda seq, repeat=0: run_baseline(model, cfg, controller_for(controller, seq.object_class),
                                                   **estimate_sequence_inputs(seq),
                                                   config=repeat_config(config, start_jitter, repeat))
-    init, step, _ = load_policies(checkpoint)
+    paths = checkpoint if isinstance(checkpoint, Mapping) else {None: checkpoint}
+    policies = {cls: load_policies(path)[:2] for cls, path in paths.items()}
     if method == "kin_sl":
-        return lambda seq, repeat=0: _kinematic(init, step, seq)
+        return lambda seq, repeat=0: _kinematic(*for_object_class(policies, seq.object_class), seq)
     config = replace(config, regulated=method != "sl_post")
-    return lambda seq, repeat=0: estimate(init, step, controller_for(controller, seq.object_class),
+    return lambda seq, repeat=0: estimate(*for_object_class(policies, seq.object_class),
+                                          controller_for(controller, seq.object_class),
                                           **estimate_sequence_inputs(seq),
                                           config=repeat_config(config, start_jitter, repeat))
 

@@ -420,7 +420,9 @@ def cmd_eval(args) -> None:
     torch.set_num_threads(1)  # the loops run one frame at a time, where one core is fastest
     methods = [m for m in args.methods.split(",") if m]
     sl = args.sl_checkpoint or str(SHIPPED_KIN_SL)
-    checkpoints = {"kin_poly": args.checkpoint or str(SHIPPED_KIN), "dyna_no_rl": args.dyna_no_rl or str(SHIPPED_KIN_NO_RL),
+    kin_for = _kin_for_paths(args.kin_for, bool(args.checkpoint))
+    kin_poly = args.checkpoint or str(SHIPPED_KIN)
+    checkpoints = {"kin_poly": {None: kin_poly, **kin_for} if kin_for else kin_poly, "dyna_no_rl": args.dyna_no_rl or str(SHIPPED_KIN_NO_RL),
                    "kin_sl": sl, "sl_post": sl,
                    "posereg": args.posereg or str(SHIPPED_BASELINES / "posereg.pt"),
                    "egopose": args.egopose or str(SHIPPED_BASELINES / "egopose.pt")}
@@ -583,6 +585,10 @@ def _shipped(path: str | None, shipped: Path, what: str, train_hint: str) -> str
     return str(shipped)
 
 
+#: ours: the shipped kinematic policies of particular scenes (object class -> file), used where no policy is
+#: given: the default policy's last supervised pass left the sit-downs out and still loses some in the loop
+SHIPPED_KIN_FOR: dict[str, Path] = {"chair": SHIPPED_KIN.with_name("kin_dyna_chair.pt")}
+
 #: ours: the shipped controllers of particular scenes (object class -> file), used where --uhc is not given
 SHIPPED_UHC_FOR: dict[str, Path] = {"step_box": SHIPPED_UHC.with_name("uhc_loop_step.pt"),
                                      "push_box": SHIPPED_UHC.with_name("uhc_loop_push.pt")}
@@ -592,16 +598,28 @@ def _uhc_for_paths(args, default_given: bool) -> dict[str, str]:
     """Object class -> controller file of the ``--uhc-for CLASS=CKPT`` entries, starting from the shipped
     :data:`SHIPPED_UHC_FOR` unless the default controller was given (``default_given``); ``--uhc-for
     none`` drops the entries before it."""
+    return _for_paths(args.uhc_for, "--uhc-for", SHIPPED_UHC_FOR, default_given)
+
+
+def _kin_for_paths(items: list[str] | None, default_given: bool) -> dict[str, str]:
+    """Object class -> kinematic-policy file of the ``--kin-for CLASS=CKPT`` entries, starting from the
+    shipped :data:`SHIPPED_KIN_FOR` unless the default policy was given (``default_given``); ``--kin-for
+    none`` drops the entries before it."""
+    return _for_paths(items, "--kin-for", SHIPPED_KIN_FOR, default_given)
+
+
+def _for_paths(items: list[str] | None, flag: str, shipped: dict[str, Path], default_given: bool) -> dict[str, str]:
+    """The per-scene files of ``flag``'s ``CLASS=CKPT`` / ``none`` items over ``shipped`` (see the two above)."""
     from kinpoly.scene.objects import OBJECT_CLASSES
 
-    entries = {} if default_given else {c: str(p) for c, p in SHIPPED_UHC_FOR.items()}
-    for item in args.uhc_for or []:
+    entries = {} if default_given else {c: str(p) for c, p in shipped.items()}
+    for item in items or []:
         if item == "none":
             entries = {}
             continue
         cls, sep, path = item.partition("=")
         if not sep or cls not in OBJECT_CLASSES or not path:
-            raise KinpolyError(f"--uhc-for takes CLASS=CKPT with CLASS one of {', '.join(OBJECT_CLASSES)}, or "
+            raise KinpolyError(f"{flag} takes CLASS=CKPT with CLASS one of {', '.join(OBJECT_CLASSES)}, or "
                                f"'none'; got {item!r}")
         entries[cls] = path
     return entries
@@ -627,16 +645,17 @@ def _controllers(args):
 
 
 def _estimator(args, object_class: str | None = None):
-    """pi_init, pi_step and the controller of ``--kin``/``--uhc``/``--uhc-for`` (default: the shipped
-    ones) for a scene with ``object_class``, on one torch thread: the loop runs one frame at a time, where
-    one core is fastest (and what the FPS claims)."""
+    """pi_init, pi_step and the controller of ``--kin``/``--kin-for``/``--uhc``/``--uhc-for`` (default: the
+    shipped ones) for a scene with ``object_class``, on one torch thread: the loop runs one frame at a time,
+    where one core is fastest (and what the FPS claims)."""
     import torch
 
     from kinpoly.kin.supervised import load_policies
     from kinpoly.uhc.evaluate import controller_for
 
     torch.set_num_threads(1)
-    init, step, _ = load_policies(_shipped(args.kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
+    kin = _kin_for_paths(args.kin_for, bool(args.kin)).get(object_class or None)
+    init, step, _ = load_policies(kin or _shipped(args.kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
     return init, step, controller_for(_controllers(args), object_class)
 
 
@@ -721,6 +740,10 @@ UHC_FOR_HELP = ("ours, repeatable: simulate the scenes with that object class (c
                 "obstacle) with this controller, the others with the default one (--uhc; data validate: "
                 "--checkpoint); 'none' drops the shipped per-scene controllers (default: the shipped ones, where "
                 "no default controller is given)")
+KIN_FOR_HELP = ("ours, repeatable: estimate the scenes with that object class (chair, push_box, step_box, "
+                "obstacle) with this kinematic policy, the others with the default one (--kin, eval: --checkpoint); "
+                "'none' drops the shipped per-scene policy (default: the shipped checkpoints/kin/kin_dyna_chair.pt "
+                "for chairs, where no default policy is given)")
 RESIDUAL_CAP_HELP = ("ours: cap the size of the controller's residual root force at N newtons and of its torque at "
                      "N newton-metres, to see how much of the motion the joints carry (default: no cap, the paper's)")
 RETRIES_HELP = ("ours: before a fail-safe reset, simulate the last 30 frames again with 0.01 rad of noise on "
@@ -969,6 +992,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "ground truth gives the metrics)")
     sp.add_argument("--out", required=True, help="result .npz (AMASS-style + kinematic motion, object, resets)")
     sp.add_argument("--kin", help="kinematic policy checkpoint (default: the shipped checkpoints/kin/kin_dyna.pt)")
+    sp.add_argument("--kin-for", action="append", metavar="CLASS=CKPT", help=KIN_FOR_HELP)
     sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped checkpoints/uhc/uhc_loop.pt)")
     sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help=UHC_FOR_HELP)
     sp.add_argument("--post", action="store_true", help="the kinematic policy reads its own poses, the controller "
@@ -1087,6 +1111,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="comma-separated: kin_poly, dyna_no_rl, sl_post, kin_sl, posereg, egopose")
     sp.add_argument("--checkpoint", help="kin_poly: a dynamics-regulated kinematic policy "
                     "(default: the shipped checkpoints/kin/kin_dyna.pt)")
+    sp.add_argument("--kin-for", action="append", metavar="CLASS=CKPT", help="kin_poly: " + KIN_FOR_HELP)
     sp.add_argument("--dyna-no-rl", help="dyna_no_rl: a kinematic policy trained dynamics-regulated without RL "
                     "(default: the shipped checkpoints/kin/kin_dyna_no_rl.pt)")
     sp.add_argument("--sl-checkpoint", help="kin_sl, sl_post: a supervised kinematic policy "
@@ -1164,6 +1189,7 @@ def build_parser() -> argparse.ArgumentParser:
              "write an MP4")
     sp.add_argument("--sequence", help="another egocentric sequence instead of the built-in one")
     sp.add_argument("--kin", help="kinematic policy checkpoint (default: the shipped one)")
+    sp.add_argument("--kin-for", action="append", metavar="CLASS=CKPT", help=KIN_FOR_HELP)
     sp.add_argument("--uhc", help="controller checkpoint or 'expert' (default: the shipped one)")
     sp.add_argument("--uhc-for", action="append", metavar="CLASS=CKPT", help=UHC_FOR_HELP)
     sp.add_argument("--out", default="out", help="output folder")

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import Callable
+from typing import Callable, Mapping
 
 from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.mjcf import GeomSpec, SceneObject
@@ -160,6 +160,15 @@ OBJECT_CLASSES: dict[str, Callable[..., SceneObject]] = {
     "obstacle": obstacle,
 }
 
+
+
+def for_object_class(entries, object_class: str | None):
+    """The entry of a per-scene choice for a scene with ``object_class`` (None or '': no object):
+    ``entries`` itself unless it is a dict of object class -> entry (ours: ``--uhc-for``, ``--kin-for``),
+    else that class's entry, the ``None`` entry for every other scene."""
+    if not isinstance(entries, Mapping):
+        return entries
+    return entries.get(object_class or None, entries[None])
 
 #: object class -> its default size vector (the meaning of ``size`` in ``make_object``)
 OBJECT_SIZES: dict[str, tuple[float, ...]] = {

@@ -22,6 +22,7 @@ from kinpoly.humanoid.mjcf import HumanoidConfig, SceneObject
 from kinpoly.metrics import accel_error_mm, foot_sliding_mm, mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
 from kinpoly.rl.fast import GaussianMean
+from kinpoly.scene.objects import for_object_class
 from kinpoly.sim.replay import toe_positions
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc.env import NU, RESIDUAL_SCALE, reference_fk
@@ -75,9 +76,7 @@ def controller_for(controller, object_class: str | None):
     """The controller that simulates a scene with ``object_class`` (None: no object): ``controller``
     itself, or, from a dict of object class -> controller (ours: ``--uhc-for``), that class's entry, the
     ``None`` entry for every other scene."""
-    if not isinstance(controller, Mapping):
-        return controller
-    return controller.get(object_class or None, controller[None])
+    return for_object_class(controller, object_class)
 
 
 @dataclass
