@@ -161,7 +161,6 @@ OBJECT_CLASSES: dict[str, Callable[..., SceneObject]] = {
 }
 
 
-
 def for_object_class(entries, object_class: str | None):
     """The entry of a per-scene choice for a scene with ``object_class`` (None or '': no object):
     ``entries`` itself unless it is a dict of object class -> entry (ours: ``--uhc-for``, ``--kin-for``),
@@ -169,6 +168,7 @@ def for_object_class(entries, object_class: str | None):
     if not isinstance(entries, Mapping):
         return entries
     return entries.get(object_class or None, entries[None])
+
 
 #: object class -> its default size vector (the meaning of ``size`` in ``make_object``)
 OBJECT_SIZES: dict[str, tuple[float, ...]] = {
