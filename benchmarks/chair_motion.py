@@ -21,12 +21,11 @@ import argparse
 import collections
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from kinpoly.cli.main import shipped_controllers
+from kinpoly.cli.main import shipped_controllers, shipped_policies
 from kinpoly.estimate import result_metrics
 from kinpoly.evaluation import evaluation_files, failure_cause, method_runner
 from kinpoly.geometry.rotations import quat_angle_between
@@ -34,7 +33,6 @@ from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.scene import objects
 from kinpoly.scene.sequence import load_sequence
 
-SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "kin" / "kin_dyna.pt"
 FIRST_TOUCH_FRAMES = 30
 
 
@@ -62,14 +60,14 @@ def main() -> int:
     ap.add_argument("--legs", default=None, metavar="T,W",
                     help="the seat as a slab T m thick on four legs W m half-wide (scene.objects.CHAIR_LEGS; "
                          "default: the solid box)")
-    ap.add_argument("--checkpoint", default=None, help="the kinematic policy (default: the shipped file)")
+    ap.add_argument("--checkpoint", default=None, help="the kinematic policy (default: the shipped ones, per scene)")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
     masses = [float(m) for m in args.masses.split(",")]
-    run = method_runner("kin_poly", args.checkpoint or SHIPPED, shipped_controllers(None))
+    run = method_runner("kin_poly", args.checkpoint or shipped_policies(), shipped_controllers(None))
     seqs = [s for s in (load_sequence(p) for p in evaluation_files(args.data, args.limit)) if s.action == "sit"]
     if not seqs:
         print(f"error: {args.data}: no sit-down sequences", file=sys.stderr)

@@ -27,13 +27,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinpoly.cli.main import shipped_controllers
+from kinpoly.cli.main import shipped_controllers, shipped_policies
 from kinpoly.estimate import result_metrics
 from kinpoly.evaluation import evaluation_files, failure_cause, method_runner
 from kinpoly.scene.sequence import load_sequence
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULTS = {"kin_poly": ROOT / "checkpoints" / "kin" / "kin_dyna.pt",
+DEFAULTS = {"kin_poly": shipped_policies(),  # the chair scenes with their own policy, as kinpoly eval
             "dyna_no_rl": ROOT / "checkpoints" / "kin" / "kin_dyna_no_rl.pt",
             "sl_post": ROOT / "checkpoints" / "kin" / "kin_sl.pt",
             "egopose": ROOT / "checkpoints" / "baselines" / "egopose.pt"}
@@ -45,7 +45,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a folder of egocentric sequences (e.g. ego/test)")
     ap.add_argument("--method", default="kin_poly", choices=sorted(DEFAULTS), help="a simulated method of kinpoly eval")
-    ap.add_argument("--checkpoint", default=None, help="its weights (default: the shipped file)")
+    ap.add_argument("--checkpoint", default=None, help="its weights (default: the shipped file(s), as kinpoly eval)")
     ap.add_argument("--uhc", default=None, help="one controller for every scene (default: the shipped ones, per scene)")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")

@@ -392,7 +392,7 @@ def test_a_kinematic_policy_per_object_class_estimates_its_scenes(setup, capsys,
 
 
 def test_the_shipped_per_scene_policies_are_there_and_load_and_apply_by_default():
-    from kinpoly.cli.main import SHIPPED_KIN_FOR, _kin_for_paths
+    from kinpoly.cli.main import SHIPPED_KIN, SHIPPED_KIN_FOR, _kin_for_paths, shipped_policies
     from kinpoly.kin.supervised import load_policies
     from kinpoly.scene.objects import OBJECT_CLASSES
 
@@ -402,3 +402,4 @@ def test_the_shipped_per_scene_policies_are_there_and_load_and_apply_by_default(
     assert _kin_for_paths(None, False) == {c: str(p) for c, p in SHIPPED_KIN_FOR.items()}
     assert _kin_for_paths(["none", "step_box=x.pt"], False) == {"step_box": "x.pt"}
     assert _kin_for_paths(None, True) == {}
+    assert shipped_policies() == {None: str(SHIPPED_KIN), **_kin_for_paths(None, False)}  # as eval's default

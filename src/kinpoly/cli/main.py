@@ -625,6 +625,12 @@ def _for_paths(items: list[str] | None, flag: str, shipped: dict[str, Path], def
     return entries
 
 
+def shipped_policies() -> dict:
+    """The shipped dynamics-regulated policies as ``kinpoly eval``'s ``kin_poly`` loads them by default: object
+    class -> file, the ``None`` entry (:data:`SHIPPED_KIN`) for every other scene (for the benchmarks)."""
+    return {None: str(SHIPPED_KIN), **{c: str(p) for c, p in SHIPPED_KIN_FOR.items()}}
+
+
 def shipped_controllers(uhc: str | None = None):
     """``uhc``'s controller for every scene or, without one, the shipped ones per scene (:data:`SHIPPED_UHC`,
     :data:`SHIPPED_UHC_FOR`), as ``kinpoly eval`` loads them by default (for the benchmarks)."""
