@@ -628,7 +628,7 @@ def _for_paths(items: list[str] | None, flag: str, shipped: dict[str, Path], def
 def shipped_policies() -> dict:
     """The shipped dynamics-regulated policies as ``kinpoly eval``'s ``kin_poly`` loads them by default: object
     class -> file, the ``None`` entry (:data:`SHIPPED_KIN`) for every other scene (for the benchmarks)."""
-    return {None: str(SHIPPED_KIN), **{c: str(p) for c, p in SHIPPED_KIN_FOR.items()}}
+    return {None: str(SHIPPED_KIN), **_kin_for_paths(None, default_given=False)}
 
 
 def shipped_controllers(uhc: str | None = None):
