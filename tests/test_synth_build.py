@@ -4,6 +4,7 @@ no partial dataset left behind."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -134,3 +135,23 @@ def test_validation_styles_go_whole_to_val_and_never_take_test_styles(tmp_path):
     assert build._split_of(samp, cfg) == build._split_of(samp, SynthConfig())
     with pytest.raises(KinpolyError, match="happy"):
         build_dataset(tmp_path / "none", tmp_path / "out", SynthConfig(val_styles=("happy",)), progress=False)
+
+
+def test_a_faster_build_plays_the_source_clips_faster(source, built, tmp_path):
+    _, _, cache = built
+    cfg = SynthConfig(per_action=1, seed=3, actions=("loco",), clean=True)
+    normal = build_dataset(source, tmp_path / "x1", cfg, progress=False, cache_dir=cache)["rows"][0]
+    fast = build_dataset(source, tmp_path / "x12", replace(cfg, speed=1.2), progress=False,
+                         cache_dir=cache)["rows"][0]
+    assert fast["name"] == normal["name"].replace("-v0", "-x1.2-v0") and fast["source"] == normal["source"]
+    a, b = load_sequence(tmp_path / "x1" / normal["file"]), load_sequence(tmp_path / "x12" / fast["file"])
+    assert b.fps == a.fps == 30.0 and b.meta["speed"] == 1.2 and a.meta["speed"] == 1.0
+    # the same walk in 1/1.2 of the frames: the root covers the same path 1.2 times as fast
+    assert abs(len(b.qpos) * 1.2 - len(a.qpos)) <= 2
+
+    def speed(q):
+        return np.median(np.linalg.norm(np.diff(q[:, :2], axis=0), axis=1))
+
+    assert speed(b.qpos) / speed(a.qpos) == pytest.approx(1.2, rel=0.05)
+    with pytest.raises(KinpolyError, match="speed"):
+        build_dataset(source, tmp_path / "bad", replace(cfg, speed=3.0), progress=False, cache_dir=cache)

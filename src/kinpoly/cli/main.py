@@ -454,7 +454,8 @@ def cmd_data_synth(args) -> None:
     actions = tuple(args.actions.split(",")) if args.actions else ACTIONS
     cfg = SynthConfig(per_action=args.per_action, seed=args.seed, actions=actions, clean=args.clean,
                       test_styles=tuple(args.test_styles.split(",")), val_fraction=args.val_fraction,
-                      val_styles=tuple(args.val_styles.split(",")) if args.val_styles else ())
+                      val_styles=tuple(args.val_styles.split(",")) if args.val_styles else (),
+                      speed=args.speed)
     index = build_dataset(args.source, args.out, cfg, overwrite=args.overwrite, progress=_progress(args))
     counts = {}
     for row in index["rows"]:
@@ -1170,6 +1171,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="(ours) Bandai styles whose clips all go to OUT/val (not test styles), so that "
                          "checkpoints are chosen on styles no training sequence has")
     sp.add_argument("--clean", action="store_true", help="no VIO / detection noise on the inputs")
+    sp.add_argument("--speed", type=float, default=1.0, metavar="S",
+                    help="(ours) play every source clip S times faster (0.5-2) before synthesizing it: walks "
+                         "of faster styles; the names get -xS (default 1)")
     sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     sp = add(dat, "stats", cmd_data_stats, "per-action counts and walking speeds; camera-path plot")
     sp.add_argument("dir", help="folder of sequences (or one file)")

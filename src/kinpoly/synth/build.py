@@ -18,6 +18,10 @@ every clip of those Bandai styles to ``val`` as well, so that checkpoints can be
 training sequence has, as the test split's are (ours; hold them out of the controller's training too,
 ``uhc distill --test happy,youthful,<val styles>``). The camera the estimator
 sees gets the VIO noise model and the object the detection noise model (``scene.noise``) unless ``clean``.
+``speed`` != 1 (ours) plays every source clip that many times faster (resampled to its own rate) before
+it is synthesized, for styles that walk faster or slower than the sources: the held-out test styles'
+step-up walks are 1.21 m/s (median) where the training styles' are 1.08; the sequences' names get
+``-x<speed>``, their meta ``speed``.
 
 The whole dataset is written into a temporary folder beside ``out`` and renamed at the end, so an
 interrupted build leaves no half dataset behind: ``out/{train,test[,val]}/<action>/<name>.npz`` and
@@ -30,7 +34,7 @@ import hashlib
 import json
 import shutil
 import tempfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -75,6 +79,7 @@ class SynthConfig:
     val_fraction: float = 0.0  #: share of the remaining source clips (another name hash) in ``val`` (ours)
     val_styles: tuple[str, ...] = ()  #: Bandai styles whose clips all go to ``val`` (ours; not test styles)
     max_variants: int = 4  #: uses of one source clip per action (alternately mirrored)
+    speed: float = 1.0  #: every source clip played this many times faster before synthesis (ours; module doc)
     clean: bool = False  #: no VIO / detection noise on the inputs
     vio: VioNoise = field(default_factory=VioNoise)
     detection: DetectionNoise = field(default_factory=DetectionNoise)
@@ -131,6 +136,8 @@ def _make_one(library: MotionLibrary, action: str, entry: LibraryEntry, variant:
     """One sequence (or the reason it could not be made) for ``entry``'s ``variant``."""
     rng = np.random.default_rng(seed)
     clip = library.load(entry.path)
+    if cfg.speed != 1.0:
+        clip = replace(clip, fps=clip.fps * cfg.speed).resampled(clip.fps)
     mirrored = variant % 2 == 1
     if mirrored:
         clip = mirror_clip(clip)
@@ -138,8 +145,9 @@ def _make_one(library: MotionLibrary, action: str, entry: LibraryEntry, variant:
         seq = SYNTHESIZERS[action](clip, rng)
     except SynthSkip as exc:
         return None, str(exc)
-    seq.name = f"{action}-{entry.name}-v{variant}"
-    seq.meta.update(seed=seed, variant=variant, mirrored=mirrored, source=entry.path)
+    speed = "" if cfg.speed == 1.0 else f"-x{cfg.speed:g}"
+    seq.name = f"{action}-{entry.name}{speed}-v{variant}"
+    seq.meta.update(seed=seed, variant=variant, mirrored=mirrored, source=entry.path, speed=cfg.speed)
     return _add_inputs(seq, cfg, rng), None
 
 
@@ -151,6 +159,8 @@ def build_dataset(source: str | Path, out: str | Path, config: SynthConfig | Non
     unknown = set(cfg.actions) - set(ACTIONS)
     if unknown:
         raise KinpolyError(f"unknown action(s) {sorted(unknown)}; expected some of {', '.join(ACTIONS)}")
+    if not 0.5 <= cfg.speed <= 2.0:
+        raise KinpolyError(f"speed must be in [0.5, 2], got {cfg.speed}")
     if not 0.0 <= cfg.val_fraction < 1.0:
         raise KinpolyError(f"val_fraction must be in [0, 1), got {cfg.val_fraction}")
     shared = set(cfg.val_styles) & set(cfg.test_styles)
