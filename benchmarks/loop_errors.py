@@ -1,7 +1,8 @@
 """Where the closed loop's root and pose errors come from: heading against position.
 
 For each sequence of ``--data`` (a split built by ``kinpoly data synth``), the shipped loop (``kinpoly
-estimate``'s defaults, or ``--checkpoint``) runs once, and the simulated motion and the policy's kinematic
+estimate``'s defaults: the shipped policies and controllers per scene, or ``--checkpoint``'s policy for
+every scene) runs once, and the simulated motion and the policy's kinematic
 targets are compared with the ground truth. Per sequence, then the means over sequences, of:
 
 * ``heading_deg``: the root's heading (yaw) error against the truth, simulated and targets (degrees; the
@@ -49,7 +50,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinpoly.cli.main import SHIPPED_BASELINES, shipped_controllers
+from kinpoly.cli.main import SHIPPED_BASELINES, shipped_controllers, shipped_policies
 from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs
 from kinpoly.evaluation import evaluation_files, method_runner
 from kinpoly.geometry import rotations as rot
@@ -60,10 +61,11 @@ from kinpoly.metrics import mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.camera import head_camera_pose
 from kinpoly.scene.sequence import load_sequence
+from kinpoly.scene.objects import for_object_class
 from kinpoly.uhc.evaluate import controller_for
 
 ROOT = Path(__file__).resolve().parents[1]
-KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
+KIN_SL = ROOT / "checkpoints" / "kin" / "kin_sl.pt"
 GROUPS = {
     "legs": ("L_Hip", "R_Hip", "L_Knee", "R_Knee", "L_Ankle", "R_Ankle", "L_Toe", "R_Toe"),
     "spine": ("Torso", "Spine", "Chest", "Neck", "Head"),
@@ -174,7 +176,8 @@ def trace(seq, result) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a folder of egocentric sequences (e.g. ego/test)")
-    ap.add_argument("--checkpoint", default=str(KIN), help="kinematic policy (default: the shipped kin_dyna.pt)")
+    ap.add_argument("--checkpoint", default=None, help="one kinematic policy for every scene (default: the shipped "
+                    "ones, the chair scenes with their own, as kinpoly eval)")
     ap.add_argument("--uhc", default=None, help="one controller for every scene (default: the shipped ones, per scene)")
     ap.add_argument("--baselines", action="store_true", help="also score kin_sl and posereg on the same inputs")
     ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
@@ -182,14 +185,15 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    init, step, _ = load_policies(args.checkpoint)
+    paths = {None: args.checkpoint} if args.checkpoint else shipped_policies()
+    policies = {cls: load_policies(path)[:2] for cls, path in paths.items()}
     controllers = shipped_controllers(args.uhc)
-    baselines = {"kin_sl": method_runner("kin_sl", KIN.with_name("kin_sl.pt")),
+    baselines = {"kin_sl": method_runner("kin_sl", KIN_SL),
                  "posereg": method_runner("posereg", SHIPPED_BASELINES / "posereg.pt")} if args.baselines else {}
     rows = []
     for path in evaluation_files(args.data, args.limit):
         seq = load_sequence(path)
-        result = estimate(init, step, controller_for(controllers, seq.object_class), **estimate_sequence_inputs(seq),
+        result = estimate(*for_object_class(policies, seq.object_class), controller_for(controllers, seq.object_class), **estimate_sequence_inputs(seq),
                           config=EstimateConfig())
         others = {name: run(seq, 0) for name, run in baselines.items()}
         rows.append({"sequence": seq.name, "action": seq.action, **sequence_row(seq, result, others)})
@@ -198,9 +202,10 @@ def main() -> int:
     keys = [k for k in rows[0] if k not in ("sequence", "action")]
     mean = {k: round(float(np.mean([r[k] for r in rows])), 3) for k in keys}
     if args.json:
-        print(json.dumps({"checkpoint": args.checkpoint, "sequences": len(rows), "mean": mean, "rows": rows}))
+        files = {str(cls): str(path) for cls, path in paths.items()}
+        print(json.dumps({"checkpoint": files, "sequences": len(rows), "mean": mean, "rows": rows}))
         return 0
-    print(f"{args.checkpoint}: {len(rows)} sequences of {args.data}, one run each (means)")
+    print(f"{args.checkpoint or 'the shipped policies'}: {len(rows)} sequences of {args.data}, one run each (means)")
     columns = ("sim", "target", *baselines)
     print("| measure | simulated | targets |" + "".join(f" {name} |" for name in baselines))
     print("|---" * (len(columns) + 1) + "|")

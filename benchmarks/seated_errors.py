@@ -1,7 +1,7 @@
 """Where a sit-down's pose error is: the seated frames against the standing ones, joint by joint.
 
 For each sit-down of ``--data`` (a split built by ``kinpoly data synth``) a kinematic policy (``--kin``,
-default the shipped ``kin_dyna.pt``) runs on its own pose, no simulation (``kinpoly eval --methods kin_sl``'s
+default the shipped ``kin_dyna_chair.pt``, the chair scenes' policy, ``cli.main.SHIPPED_KIN_FOR``) runs on its own pose, no simulation (``kinpoly eval --methods kin_sl``'s
 kinematic replay), and each joint's position in the root's own frame is compared with the truth's (the
 orientation of the root left out, as ``benchmarks/loop_errors.py``'s ``local_mpjpe_mm``). A frame counts
 as seated where the truth's pelvis is ``--drop`` metres (default 0.25) or more below its mean height over
@@ -26,7 +26,7 @@ from kinpoly.scene.sequence import load_sequence
 
 from loop_errors import _local
 
-KIN = Path(__file__).resolve().parents[1] / "checkpoints" / "kin" / "kin_dyna.pt"
+KIN = Path(__file__).resolve().parents[1] / "checkpoints" / "kin" / "kin_dyna_chair.pt"  # the chair scenes' policy
 
 
 def seated_mask(qpos: np.ndarray, drop: float) -> np.ndarray:

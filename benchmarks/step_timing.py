@@ -21,22 +21,22 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinpoly.cli.main import shipped_controllers
+from kinpoly.cli.main import shipped_controllers, shipped_policies
 from kinpoly.evaluation import RISING_SPEED, end_climb, evaluation_files, method_runner, rise_frame
 from kinpoly.scene.sequence import load_sequence
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a folder of egocentric sequences; its step-ups are used")
-    ap.add_argument("--checkpoint", default=str(ROOT / "checkpoints" / "kin" / "kin_dyna.pt"))
+    ap.add_argument("--checkpoint", default=None, help="one kinematic policy for every scene (default: the shipped "
+                    "ones, as kinpoly eval)")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    run = method_runner("kin_poly", args.checkpoint, shipped_controllers(None))
+    run = method_runner("kin_poly", args.checkpoint or shipped_policies(), shipped_controllers(None))
     rows = []
     for path in evaluation_files(args.data, None):
         seq = load_sequence(path)
