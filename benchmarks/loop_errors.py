@@ -60,8 +60,8 @@ from kinpoly.kin.supervised import load_policies
 from kinpoly.metrics import mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.camera import head_camera_pose
-from kinpoly.scene.sequence import load_sequence
 from kinpoly.scene.objects import for_object_class
+from kinpoly.scene.sequence import load_sequence
 from kinpoly.uhc.evaluate import controller_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -193,8 +193,8 @@ def main() -> int:
     rows = []
     for path in evaluation_files(args.data, args.limit):
         seq = load_sequence(path)
-        result = estimate(*for_object_class(policies, seq.object_class), controller_for(controllers, seq.object_class), **estimate_sequence_inputs(seq),
-                          config=EstimateConfig())
+        result = estimate(*for_object_class(policies, seq.object_class), controller_for(controllers, seq.object_class),
+                          **estimate_sequence_inputs(seq), config=EstimateConfig())
         others = {name: run(seq, 0) for name, run in baselines.items()}
         rows.append({"sequence": seq.name, "action": seq.action, **sequence_row(seq, result, others)})
         if seq.name == args.trace:
@@ -205,7 +205,8 @@ def main() -> int:
         files = {str(cls): str(path) for cls, path in paths.items()}
         print(json.dumps({"checkpoint": files, "sequences": len(rows), "mean": mean, "rows": rows}))
         return 0
-    print(f"{args.checkpoint or 'the shipped policies'}: {len(rows)} sequences of {args.data}, one run each (means)")
+    print(f"{args.checkpoint or 'the shipped policies'}: {len(rows)} sequences of {args.data}, one run each "
+          "(means)")
     columns = ("sim", "target", *baselines)
     print("| measure | simulated | targets |" + "".join(f" {name} |" for name in baselines))
     print("|---" * (len(columns) + 1) + "|")

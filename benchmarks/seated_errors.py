@@ -1,11 +1,12 @@
 """Where a sit-down's pose error is: the seated frames against the standing ones, joint by joint.
 
 For each sit-down of ``--data`` (a split built by ``kinpoly data synth``) a kinematic policy (``--kin``,
-default the shipped ``kin_dyna_chair.pt``, the chair scenes' policy, ``cli.main.SHIPPED_KIN_FOR``) runs on its own pose, no simulation (``kinpoly eval --methods kin_sl``'s
-kinematic replay), and each joint's position in the root's own frame is compared with the truth's (the
-orientation of the root left out, as ``benchmarks/loop_errors.py``'s ``local_mpjpe_mm``). A frame counts
-as seated where the truth's pelvis is ``--drop`` metres (default 0.25) or more below its mean height over
-the first 10 frames. Prints, per sequence, its frames, seated frames and the two means (mm); then over
+default the shipped ``kin_dyna_chair.pt``, the chair scenes' policy, ``cli.main.SHIPPED_KIN_FOR``) runs on
+its own pose, no simulation (``kinpoly eval --methods kin_sl``'s kinematic replay), and each joint's
+position in the root's own frame is compared with the truth's (the orientation of the root left out,
+as ``benchmarks/loop_errors.py``'s ``local_mpjpe_mm``). A frame counts as seated where the truth's pelvis
+is ``--drop`` metres (default 0.25) or more below its mean height over the first 10 frames. Prints, per
+sequence, its frames, seated frames and the two means (mm); then over
 all sit-downs each body's mean error, standing and seated, in MuJoCo body order.
 
 Run: ``python benchmarks/seated_errors.py --data EGO/val [--kin CKPT] [--drop M] [--json]``.

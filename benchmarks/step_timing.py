@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,7 +23,6 @@ import torch
 from kinpoly.cli.main import shipped_controllers, shipped_policies
 from kinpoly.evaluation import RISING_SPEED, end_climb, evaluation_files, method_runner, rise_frame
 from kinpoly.scene.sequence import load_sequence
-
 
 
 def main() -> int:
