@@ -51,18 +51,14 @@ import numpy as np
 import torch
 
 from kinpoly.cli.main import SHIPPED_BASELINES, shipped_controllers, shipped_policies
-from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs
 from kinpoly.evaluation import evaluation_files, method_runner
 from kinpoly.geometry import rotations as rot
 from kinpoly.humanoid.fk import forward_kinematics_np
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
-from kinpoly.kin.supervised import load_policies
 from kinpoly.metrics import mpjpe_mm, root_error
 from kinpoly.motion.clip import MotionClip
 from kinpoly.scene.camera import head_camera_pose
-from kinpoly.scene.objects import for_object_class
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.uhc.evaluate import controller_for
 
 ROOT = Path(__file__).resolve().parents[1]
 KIN_SL = ROOT / "checkpoints" / "kin" / "kin_sl.pt"
@@ -186,15 +182,13 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(1)
     paths = {None: args.checkpoint} if args.checkpoint else shipped_policies()
-    policies = {cls: load_policies(path)[:2] for cls, path in paths.items()}
-    controllers = shipped_controllers(args.uhc)
+    loop = method_runner("kin_poly", paths, shipped_controllers(args.uhc))  # estimate's defaults, repeat 0
     baselines = {"kin_sl": method_runner("kin_sl", KIN_SL),
                  "posereg": method_runner("posereg", SHIPPED_BASELINES / "posereg.pt")} if args.baselines else {}
     rows = []
     for path in evaluation_files(args.data, args.limit):
         seq = load_sequence(path)
-        result = estimate(*for_object_class(policies, seq.object_class), controller_for(controllers, seq.object_class),
-                          **estimate_sequence_inputs(seq), config=EstimateConfig())
+        result = loop(seq, 0)
         others = {name: run(seq, 0) for name, run in baselines.items()}
         rows.append({"sequence": seq.name, "action": seq.action, **sequence_row(seq, result, others)})
         if seq.name == args.trace:
