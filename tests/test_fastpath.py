@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import torch
 
+from kinpoly.errors import KinpolyError
 from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs
 from kinpoly.geometry import fast as rf
 from kinpoly.geometry import rotations as rot
@@ -29,7 +30,7 @@ from kinpoly.humanoid.skeleton import NUM_JOINTS, NV
 from kinpoly.kin import fast as kf
 from kinpoly.kin.context import context, object_static
 from kinpoly.kin.integrate import ACTION_DIM, t_finite
-from kinpoly.kin.networks import StepPolicy
+from kinpoly.kin.networks import StepEnsemble, StepPolicy
 from kinpoly.kin.supervised import load_policies
 from kinpoly.motion.clip import forward_differences
 from kinpoly.rl import fast as nf
@@ -203,6 +204,36 @@ def test_step_policy_mean_equals_pi_step(shipped):
             assert a.dtype == np.float32 and h.dtype == np.float32
             _close_f32(a, a_ref[0], "action")
             _close_f32(h, h_ref[0], "hidden")
+
+
+def test_ensemble_mean_is_the_members_mean_by_both_paths(shipped):
+    """``StepEnsemble`` (ours): its action is the mean of its members' (each carrying its own GRU
+    state, members of different sizes), and its numpy mirror equals it to float32 rounding."""
+    rng = np.random.default_rng(9)
+    torch.manual_seed(2)
+    tiny = StepPolicy(hidden=32, mlp=(32, 16))
+    tiny.norm.update(torch.randn(100, tiny.norm.mean.shape[0]) * 3 + 1)
+    members = (shipped[0], tiny)
+    ensemble = StepEnsemble(list(members)).eval()
+    fast = kf.step_mean(ensemble)
+    assert isinstance(fast, kf.StepEnsembleMean) and isinstance(kf.step_mean(tiny), kf.StepPolicyMean)
+    h, h_fast, h_members = ensemble.initial_hidden(1), fast.initial_hidden(), [m.initial_hidden(1) for m in members]
+    for _ in range(10):
+        c = rng.normal(0, 2, size=107)
+        ct = torch.as_tensor(c[None], dtype=torch.float32)
+        with torch.no_grad():
+            a, h = ensemble.mean(ct, h)
+            outs = [m.mean(ct, hm) for m, hm in zip(members, h_members)]
+        h_members = [o[1] for o in outs]
+        torch.testing.assert_close(a, (outs[0][0] + outs[1][0]) / 2, rtol=0, atol=1e-6)
+        a_fast, h_fast = fast(c, h_fast)
+        _close_f32(a_fast, a[0], "ensemble action")
+        for hf, hr in zip(h_fast, h):
+            _close_f32(hf, hr[0], "member hidden")
+    with pytest.raises(KinpolyError, match="at least 2"):
+        StepEnsemble([tiny])
+    with pytest.raises(KinpolyError, match="tuple of 2"):
+        ensemble.mean(torch.zeros(1, 107), tiny.initial_hidden(1))
 
 
 # -- rl/fast.py and uhc/fast.py ----------------------------------------------------------------------

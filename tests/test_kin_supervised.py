@@ -446,3 +446,54 @@ def test_cli_kin_train_then_resume(tmp_path, capsys):
     assert main(checked) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["best"]["iteration"] == 1
     assert (tmp_path / "checked" / "best.pt").is_file()
+
+
+def test_an_ensemble_export_loads_as_the_mean_of_its_members(tmp_path):
+    """``kin export --ensemble`` (ours): the members' pi_step (of any sizes) in one fp16 file, the
+    first's pi_init and config; ``load_policies`` gives a ``StepEnsemble`` whose action is the mean of
+    the members'; training from it, averaging it, or one checkpoint alone is refused."""
+    from kinpoly.cli.main import main
+    from kinpoly.kin.networks import StepEnsemble
+
+    first = SupervisedTrainer(_sequences(), tmp_path / "a", _tiny_config(2), progress=False)
+    first.train()
+    other = SupervisedTrainer(_sequences(), tmp_path / "b",
+                              replace(_tiny_config(1), seed=6, network=replace(TINY, step_hidden=40)), progress=False)
+    other.train()
+    out = tmp_path / "ens.pt"
+    assert main(["kin", "export", "--ensemble", str(tmp_path / "a"), str(tmp_path / "b"), str(out)]) == 0
+    saved = torch.load(out, map_location="cpu", weights_only=False)
+    assert [m["step"] for m in saved["ensemble"]] == [2, 1] and saved["step"] == 2
+    assert saved["ensemble"][0]["step_policy"]["head.0.weight"].dtype == torch.float16
+    init, step, cfg = load_policies(out)
+    assert isinstance(step, StepEnsemble) and [m.hidden_size for m in step.members] == [32, 40]
+    assert cfg.network == TINY
+    a, b = load_policies(tmp_path / "a"), load_policies(tmp_path / "b")
+    torch.testing.assert_close(init.state_dict()["head.0.weight"], a[0].state_dict()["head.0.weight"].half().float())
+    c = torch.randn(2, 107)
+    with torch.no_grad():
+        mean, hidden = step.mean(c, step.initial_hidden(2))
+        half = [replace_half(p[1]) for p in (a, b)]
+        ref = sum(p.mean(c, p.initial_hidden(2))[0] for p in half) / 2
+    torch.testing.assert_close(mean, ref, rtol=0, atol=1e-6)
+    assert [h.shape for h in hidden] == [(2, 32), (2, 40)]
+    seqs = _sequences()
+    rolled = estimate_sequence(init, step, seqs[0])  # the SL rollout runs with an ensemble too
+    assert rolled.shape == seqs[0].qpos.shape and np.isfinite(rolled).all()
+    with pytest.raises(KinpolyError, match="for estimation only"):
+        SupervisedTrainer(seqs, tmp_path / "c", replace(_tiny_config(1), init=str(out)), progress=False)
+    with pytest.raises(KinpolyError, match="for estimation only"):
+        export_policies([out, tmp_path / "a"], tmp_path / "bad.pt")
+    assert main(["kin", "export", "--ensemble", str(tmp_path / "a"), str(tmp_path / "one.pt")]) == 2
+    assert not (tmp_path / "one.pt").exists() and not (tmp_path / "bad.pt").exists()
+
+
+def replace_half(policy):
+    """A policy with its parameters rounded to fp16 as an export stores them."""
+    import copy
+
+    policy = copy.deepcopy(policy)
+    with torch.no_grad():
+        for p in policy.parameters():
+            p.copy_(p.half().float())
+    return policy

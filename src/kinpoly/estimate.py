@@ -267,9 +267,8 @@ class StreamingEstimator:
         # the per-frame calls (``path``: ours, for training, e.g. ``loop_labels``' labelling ones)
         self._path = path or (_FastPath() if config.fast else _TorchPath())
         self._controller = self._path.controller(controller)  # what the path's control step takes
-        # pi_step's numpy mirror (a StepPolicy's only: a subclass's own policy runs as it is)
-        fast_step = config.fast and isinstance(self.step_policy, StepPolicy)
-        self._step_mean = kin_fast.StepPolicyMean(self.step_policy) if fast_step else None
+        # pi_step's numpy mirror (a StepPolicy's or StepEnsemble's only: another policy runs as it is)
+        self._step_mean = kin_fast.step_mean(self.step_policy) if config.fast else None
         self._camera: list[np.ndarray] = []
         self._object: list[np.ndarray] = []
         self._average = DetectionAverage(config.object_distance_scale)

@@ -317,11 +317,12 @@ def _kin_train_dyna(args) -> None:
 
 
 def cmd_kin_export(args) -> None:
-    """The kinematic policy of a run (or the average of several checkpoints of one run) as a small fp16
-    file (for checkpoints/kin/)."""
-    from kinpoly.kin.supervised import export_policies
+    """The kinematic policy of a run (or the average of several checkpoints of one run, or with
+    ``--ensemble`` several policies as one ensemble) as a small fp16 file (for checkpoints/kin/)."""
+    from kinpoly.kin.supervised import export_ensemble, export_policies
 
-    out = export_policies(args.checkpoint, args.out, **_metrics_extra(args.metrics))
+    export = export_ensemble if args.ensemble else export_policies
+    out = export(args.checkpoint, args.out, **_metrics_extra(args.metrics))
     _print({"output": str(out), "bytes": out.stat().st_size}, args.json)
 
 
@@ -1089,6 +1090,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("checkpoint", nargs="+", help="checkpoint.pt or its run folder; several: the uniform "
                     "average of their parameters (checkpoints of one run, or of runs started from one checkpoint; ours)")
     sp.add_argument("out", help="output .pt")
+    sp.add_argument("--ensemble", action="store_true", help="ours: keep the checkpoints as the members of "
+                    "an ensemble for estimation (pi_step's action: the mean of theirs; pi_init: the first's)")
     sp.add_argument("--metrics", help="a JSON file of the metrics it reached, stored beside the weights")
 
     bas = sub.add_parser("baselines", help="the paper's baselines: PoseReg, EgoPose").add_subparsers(

@@ -1,6 +1,7 @@
 """numpy mirrors of the kinematic policy's per-frame test-time calls, for one pose at a time:
 ``T_AC`` (:func:`context`, ``kin.context.context``), ``T_finite`` (:func:`t_finite`,
-``kin.integrate.t_finite``), ``pi_step``'s mean (:class:`StepPolicyMean`, ``StepPolicy.mean``) and the
+``kin.integrate.t_finite``), ``pi_step``'s mean (:class:`StepPolicyMean`, ``StepPolicy.mean``; an
+ensemble's, :class:`StepEnsembleMean`, ``StepEnsemble.mean``) and the
 velocity between two poses (:func:`forward_difference`, ``motion.clip.forward_differences``).
 
 The definitions (terms, frames, layouts) are those of the reference modules and are not repeated here;
@@ -21,10 +22,10 @@ from kinpoly.humanoid.hinges import BODY_HINGE_ORDERS
 from kinpoly.humanoid.skeleton import NUM_JOINTS
 from kinpoly.kin.context import CONTEXT_DIM, DT
 from kinpoly.kin.integrate import IDENTITY_6D, JOINT_ROT, ROOT_ANGVEL, ROOT_LINVEL
-from kinpoly.kin.networks import StepPolicy
+from kinpoly.kin.networks import StepEnsemble, StepPolicy
 from kinpoly.rl import fast as nf
 
-__all__ = ["StepPolicyMean", "context", "forward_difference", "hinge_to_matrix", "matrix_to_hinge", "t_finite"]
+__all__ = ["StepEnsembleMean", "StepPolicyMean", "step_mean", "context", "forward_difference", "hinge_to_matrix", "matrix_to_hinge", "t_finite"]
 
 _HINGES = rf.EulerOrders(BODY_HINGE_ORDERS)
 assert ROOT_ANGVEL == slice(0, 3) and ROOT_LINVEL == slice(3, 6)  # t_finite reads action[:6] as (2, 3)
@@ -99,6 +100,28 @@ class StepPolicyMean:
     def __call__(self, context: np.ndarray, hidden: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         hidden = self.gru(self.norm(np.asarray(context, dtype=self.dtype)), hidden)
         return self.head(hidden), hidden
+
+
+class StepEnsembleMean:
+    """``StepEnsemble.mean`` for one frame: the members' :class:`StepPolicyMean`, their mean action; the
+    hidden state a tuple of the members' (H_i,) states."""
+
+    def __init__(self, ensemble: StepEnsemble):
+        self.members = [StepPolicyMean(m) for m in ensemble.members]
+
+    def initial_hidden(self) -> tuple[np.ndarray, ...]:
+        return tuple(m.initial_hidden() for m in self.members)
+
+    def __call__(self, context: np.ndarray, hidden: tuple) -> tuple[np.ndarray, tuple]:
+        actions, states = zip(*(m(context, h) for m, h in zip(self.members, hidden)))
+        return np.mean(actions, axis=0), tuple(states)
+
+
+def step_mean(policy) -> StepPolicyMean | StepEnsembleMean | None:
+    """The numpy mirror of a ``StepPolicy`` or ``StepEnsemble`` (None for any other policy)."""
+    if isinstance(policy, StepEnsemble):
+        return StepEnsembleMean(policy)
+    return StepPolicyMean(policy) if isinstance(policy, StepPolicy) else None
 
 
 def forward_difference(q0: np.ndarray, q1: np.ndarray, dt: float = DT) -> np.ndarray:

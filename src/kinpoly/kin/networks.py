@@ -6,6 +6,8 @@
   (0.04, a buffer) around it for the RL stage. Its API is ``rl.networks.GaussianPolicy``'s
   (``mean / distribution / act / log_prob / entropy``) with the GRU state passed in and returned:
   ``(B, hidden)`` tensors, :meth:`StepPolicy.initial_hidden` at a sequence start.
+* :class:`StepEnsemble` (ours, test time only) - several ``pi_step`` read the same ``c_t``, each with
+  its own GRU state; the action mean is the mean of theirs (``kinpoly kin export --ensemble``).
 * :class:`InitPolicy` - ``pi_init``: input normalizer -> GRU over the first K frames' scene features
   (``kin.context.init_context``) -> MLP on its last state -> the pose at the first frame (B, 147),
   decoded into qpos by :func:`decode_init_output`. The paper gives no sizes for it; ours are 512 hidden
@@ -43,6 +45,7 @@ __all__ = [
     "NORM_EPS",
     "InitPolicy",
     "NetworkConfig",
+    "StepEnsemble",
     "StepPolicy",
     "build_policies",
     "decode_init_output",
@@ -154,6 +157,33 @@ def decode_init_output(out: torch.Tensor, camera0: torch.Tensor) -> torch.Tensor
     joints = rot.sixd_to_matrix(out[:, 9:].reshape(-1, NUM_JOINTS, 6) + eye)
     hinges = matrix_to_hinge(joints).reshape(-1, 3 * NUM_JOINTS)
     return torch.cat([root_pos, rot.quat_standardize(root_quat), hinges], dim=-1)
+
+
+class StepEnsemble(nn.Module):
+    """Ours, for test time: ``(c_t (B, 107), hidden) -> the mean of the members' action means (B, 144),
+    next hidden``, where ``hidden`` is a tuple with one ``(B, H_i)`` state per member. Only the mean is
+    defined (no distribution: nothing trains an ensemble)."""
+
+    def __init__(self, members: list[StepPolicy]):
+        super().__init__()
+        if len(members) < 2:
+            raise KinpolyError(f"an ensemble needs at least 2 policies, got {len(members)}")
+        self.members = nn.ModuleList(members)
+
+    def initial_hidden(self, batch: int) -> tuple[torch.Tensor, ...]:
+        """One zero state per member."""
+        return tuple(m.initial_hidden(batch) for m in self.members)
+
+    def mean(self, context: torch.Tensor, hidden: tuple[torch.Tensor, ...]
+             ) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        """The members' mean action (B, 144) and their next states."""
+        if not isinstance(hidden, tuple) or len(hidden) != len(self.members):
+            raise KinpolyError(f"an ensemble's hidden state is a tuple of {len(self.members)} states; "
+                               "start a sequence with initial_hidden(batch)")
+        actions, states = zip(*(m.mean(context, h) for m, h in zip(self.members, hidden)))
+        return torch.stack(actions).mean(0), tuple(states)
+
+    forward = mean
 
 
 class InitPolicy(nn.Module):

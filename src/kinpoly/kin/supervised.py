@@ -42,7 +42,7 @@ from kinpoly.humanoid.hinges import hinge_to_matrix
 from kinpoly.humanoid.skeleton import FOOT_INDICES, NQ, NUM_JOINTS
 from kinpoly.kin.context import DT, context, init_context, object_static, pose_in_frame
 from kinpoly.kin.integrate import t_finite
-from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepPolicy, build_policies
+from kinpoly.kin.networks import InitPolicy, NetworkConfig, StepEnsemble, StepPolicy, build_policies
 from kinpoly.motion.fileio import atomic_path
 from kinpoly.scene.sequence import EgoSequence, load_sequences
 from kinpoly.sim.simulator import FALL_PELVIS_HEIGHT
@@ -58,6 +58,8 @@ __all__ = [
     "Window",
     "config_from_dict",
     "estimate_sequence",
+    "export_ensemble",
+    "export_policies",
     "fit_normalizers",
     "load_checkpoint",
     "load_policies",
@@ -360,7 +362,7 @@ def estimate_sequence(init_policy: InitPolicy, step_policy: StepPolicy, sequence
                       dt: float = DT) -> np.ndarray:
     """The kinematic policy's estimate (T, 76) of a whole sequence from its inputs (camera, detected
     object), as numpy float64."""
-    device = step_policy.std.device
+    device = next(init_policy.parameters()).device
     window = SequenceBank([sequence], dt).whole(0).to(device)
     return rollout(init_policy, step_policy, window, dt)[0].double().cpu().numpy()
 
@@ -439,19 +441,28 @@ def _check_config(cfg: SLConfig) -> None:
 SL_FORMAT, DYNA_FORMAT = "kinpoly-kin-sl", "kinpoly-kin-dyna"
 
 
-def load_checkpoint(path: Path) -> dict:
-    """A kinematic-policy checkpoint (SL or dynamics-regulated run, or an export of one) as saved."""
+def load_checkpoint(path: Path, ensemble: bool = False) -> dict:
+    """A kinematic-policy checkpoint (SL or dynamics-regulated run, or an export of one) as saved; an
+    ensemble file (:func:`export_ensemble`) only with ``ensemble`` (it is for estimation: nothing trains
+    or averages one)."""
     if not path.is_file():
         raise KinpolyError("checkpoint not found", path)
     saved = torch.load(path, weights_only=False, map_location="cpu")
     if not isinstance(saved, dict) or saved.get("format") not in (SL_FORMAT, DYNA_FORMAT):
         raise KinpolyError("not a kinematic-policy checkpoint", path)
+    if "ensemble" in saved and not ensemble:
+        raise KinpolyError("an ensemble of kinematic policies (kin export --ensemble) is for estimation "
+                           "only; train or average one of its members", path)
     return saved
 
 
 def network_config(saved: dict) -> NetworkConfig:
     """The network sizes a loaded checkpoint was trained with."""
-    return NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved["config"]["network"].items()})
+    return _network(saved["config"]["network"])
+
+
+def _network(sizes: dict) -> NetworkConfig:
+    return NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in sizes.items()})
 
 
 def checkpoint_file(checkpoint: str | Path) -> Path:
@@ -462,8 +473,9 @@ def checkpoint_file(checkpoint: str | Path) -> Path:
 
 def load_policies(checkpoint: str | Path) -> tuple[InitPolicy, StepPolicy, object]:
     """``pi_init``, ``pi_step`` (eval mode, on the CPU) and the training config (``SLConfig``, or
-    ``kin.dyna.DynaConfig`` for a dynamics-regulated run) of a checkpoint or run folder."""
-    saved = load_checkpoint(checkpoint_file(checkpoint))
+    ``kin.dyna.DynaConfig`` for a dynamics-regulated run) of a checkpoint or run folder; of an ensemble
+    file (:func:`export_ensemble`) its first member's pi_init and config, and a ``StepEnsemble``."""
+    saved = load_checkpoint(checkpoint_file(checkpoint), ensemble=True)
     if saved["format"] == SL_FORMAT:
         cfg = config_from_dict(saved["config"])
     else:
@@ -472,8 +484,43 @@ def load_policies(checkpoint: str | Path) -> tuple[InitPolicy, StepPolicy, objec
         cfg = dyna_config_from_dict(saved["config"])
     init_policy, step_policy = build_policies(network_config(saved))
     init_policy.load_state_dict(float_state(saved["init_policy"]))
-    step_policy.load_state_dict(float_state(saved["step_policy"]))
+    if "ensemble" in saved:
+        step_policy = StepEnsemble([_step_policy(m["network"], m["step_policy"]) for m in saved["ensemble"]])
+    else:
+        step_policy.load_state_dict(float_state(saved["step_policy"]))
     return init_policy.eval(), step_policy.eval(), cfg
+
+
+def _step_policy(sizes: dict, state: dict) -> StepPolicy:
+    policy = build_policies(_network(sizes))[1]
+    policy.load_state_dict(float_state(state))
+    return policy
+
+
+def _parameter_names(net: torch.nn.Module) -> set[str]:
+    return {k for k, _ in net.named_parameters()}
+
+
+def export_ensemble(checkpoints: Sequence[str | Path], out: str | Path, **extra) -> Path:
+    """Ours: several kinematic policies (checkpoints, run folders or exports, of any network sizes) as
+    one file for estimation, parameters in fp16: the first one's config, step and ``pi_init``, and
+    ``ensemble``, each member's file, step, network sizes and ``pi_step``; ``load_policies`` makes them
+    a ``StepEnsemble`` (pi_step's action = the mean of the members'), plus ``extra``."""
+    files = [checkpoint_file(c) for c in checkpoints]
+    if len(files) < 2:
+        raise KinpolyError(f"an ensemble needs at least 2 checkpoints, got {len(files)}")
+    saved = [load_checkpoint(f) for f in files]
+    first = saved[0]
+    init_policy = build_policies(network_config(first))[0]
+    members = [{"file": str(f), "step": s["step"], "network": s["config"]["network"],
+                "step_policy": half_parameters(s["step_policy"], _parameter_names(_step_policy(
+                    s["config"]["network"], s["step_policy"])))} for f, s in zip(files, saved)]
+    payload = {"format": first["format"], "config": first["config"], "step": first["step"],
+               "init_policy": half_parameters(first["init_policy"], _parameter_names(init_policy)),
+               "ensemble": members, **extra}
+    with atomic_path(out) as tmp:
+        torch.save(payload, tmp)
+    return Path(out)
 
 
 def export_policies(checkpoint: str | Path | Sequence[str | Path], out: str | Path, **extra) -> Path:
@@ -498,7 +545,7 @@ def export_policies(checkpoint: str | Path | Sequence[str | Path], out: str | Pa
     nets = dict(zip(("init_policy", "step_policy"), build_policies(network_config(first))))
     payload = {"format": first["format"], "config": first["config"], "step": max(s["step"] for s in saved)}
     for key, net in nets.items():
-        params = {k for k, _ in net.named_parameters()}
+        params = _parameter_names(net)
         payload[key] = half_parameters(_average_states([s[key] for s in saved], params, files), params)
     if len(saved) > 1:
         payload["averaged_from"] = [{"file": str(f), "step": s["step"]} for f, s in zip(files, saved)]
