@@ -22,24 +22,22 @@ from __future__ import annotations
 import argparse
 import json
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from kinpoly.cli.main import shipped_controllers
+from kinpoly.cli.main import shipped_controllers, shipped_policies
 from kinpoly.estimate import estimate, estimate_sequence_inputs
-from kinpoly.evaluation import evaluation_files
+from kinpoly.evaluation import evaluation_files, load_policy_set
 from kinpoly.geometry.rotations import quat_angle_between
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
-from kinpoly.kin.supervised import SequenceBank, load_policies
+from kinpoly.kin.supervised import SequenceBank
 from kinpoly.metrics.pose import mpjpe_mm, pose_transforms
 from kinpoly.motion.clip import MotionClip
+from kinpoly.scene.objects import for_object_class
 from kinpoly.scene.sequence import load_sequence
 from kinpoly.uhc.evaluate import controller_for
 
-ROOT = Path(__file__).resolve().parents[1]
-KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
 APART_M = 0.15  # the truth's ankles at least this far apart along its heading for a frame to count
 LEFT, RIGHT = MUJOCO_NAMES.index("L_Ankle"), MUJOCO_NAMES.index("R_Ankle")
 
@@ -90,22 +88,24 @@ def _mean(values) -> float | None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True)
-    ap.add_argument("--kin", default=str(KIN))
+    ap.add_argument("--kin", default=None, help="one kinematic policy for every scene (default: the shipped ones "
+                    "per scene, as kinpoly eval)")
     ap.add_argument("--no-loop", action="store_true", help="pi_init only (no simulation)")
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    init, step, _ = load_policies(args.kin)
+    policies = load_policy_set(args.kin or shipped_policies())
     controller = None if args.no_loop else shipped_controllers()
     pooled, loops = defaultdict(lambda: defaultdict(list)), defaultdict(list)
     for path in evaluation_files(args.data, args.limit):
         seq = load_sequence(path)
+        init, step = for_object_class(policies, seq.object_class)
         for key, values in init_rows(init, seq).items():
             pooled[seq.action][key] += values
         if controller is not None and seq.action != "sit":
             loops[seq.action].append(loop_row(init, step, controller, seq))
-    report = {"kin": args.kin, "init": {}, "loop": {}}
+    report = {"kin": args.kin or "shipped", "init": {}, "loop": {}}
     for action, p in sorted(pooled.items()):
         report["init"][action] = {"windows": len(p["mpjpe"]), "phase_agree": _mean(p["agree"]),
                                   "mpjpe_mm": _mean(p["mpjpe"]), "mpjpe0_mm": _mean(p["mpjpe0"]),
@@ -122,7 +122,7 @@ def main() -> None:
     if args.json:
         print(json.dumps(report))
         return
-    print(f"{args.kin} on {args.data}\n\npi_init's first pose (windows at every 10th frame):\n")
+    print(f"{report['kin']} on {args.data}\n\npi_init's first pose (windows at every 10th frame):\n")
     print("| action | windows | same foot ahead | MPJPE mm | at frame 0 | root orientation deg |\n|---|---|---|---|---|---|")
     for action, e in report["init"].items():
         print(f"| {action} | {e['windows']} | {e['phase_agree']:.2f} | {e['mpjpe_mm']:.1f} | {e['mpjpe0_mm']:.1f} | "

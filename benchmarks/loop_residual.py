@@ -1,8 +1,9 @@
 """How much of the closed loop's motion the residual root force carries, and what the targets ask for.
 
 For each sequence of ``--data`` (a split built by ``kinpoly data synth``), the shipped loop with one
-controller for every scene (``kinpoly estimate --uhc-for none``'s defaults: ``kin_dyna.pt`` and
-the shipped default controller, ``cli.main.SHIPPED_UHC``; ``--kin``/``--uhc`` for others; ``--routed``:
+controller for every scene (``kinpoly estimate --uhc-for none``'s defaults: the shipped policies per
+scene, ``cli.main.shipped_policies``, and the shipped default controller, ``cli.main.SHIPPED_UHC``;
+``--kin`` (one policy for every scene) / ``--uhc`` for others; ``--routed``:
 the shipped per-scene controllers too, ``kinpoly estimate``'s default; ``--residual-cap N`` to cap the residual, ``--residual-down N|none`` to
 limit how hard it may press the body down, default ``estimate``'s) runs once. Per action, the means over
 sequences of:
@@ -36,25 +37,22 @@ from __future__ import annotations
 import argparse
 import json
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from kinpoly.cli.main import SHIPPED_UHC, SHIPPED_UHC_FOR, _newtons_or_none, _residual_down
+from kinpoly.cli.main import SHIPPED_UHC, SHIPPED_UHC_FOR, _newtons_or_none, _residual_down, shipped_policies
 from kinpoly.estimate import EstimateConfig, estimate, estimate_sequence_inputs, result_metrics
-from kinpoly.evaluation import evaluation_files
+from kinpoly.evaluation import evaluation_files, load_policy_set
 from kinpoly.kin.context import DT
-from kinpoly.kin.supervised import load_policies
 from kinpoly.metrics.physics import foot_sliding_terms
 from kinpoly.motion.clip import MotionClip
+from kinpoly.scene.objects import for_object_class
 from kinpoly.scene.sequence import load_sequence
 from kinpoly.sim.replay import kinematic_replay
 from kinpoly.sim.simulator import humanoid_weight_n
 from kinpoly.uhc.evaluate import controller_for, load_controllers
 
-ROOT = Path(__file__).resolve().parents[1]
-KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
 
 
 def velocity_changes(root: np.ndarray) -> np.ndarray:
@@ -92,7 +90,8 @@ def sequence_row(seq, result) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True)
-    ap.add_argument("--kin", default=str(KIN))
+    ap.add_argument("--kin", default=None, help="one kinematic policy for every scene (default: the shipped ones "
+                    "per scene, as kinpoly eval)")
     ap.add_argument("--uhc", default=str(SHIPPED_UHC))
     ap.add_argument("--routed", action="store_true", help="the shipped per-scene controllers too (estimate's default)")
     ap.add_argument("--residual-cap", type=float, default=None)
@@ -101,7 +100,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    init, step, _ = load_policies(args.kin)
+    policies = load_policy_set(args.kin or shipped_policies())
     controller = load_controllers(args.uhc, SHIPPED_UHC_FOR if args.routed else None)
     weight = humanoid_weight_n()
     down = _residual_down(args)
@@ -109,7 +108,8 @@ def main() -> None:
     rows = []
     for path in evaluation_files(args.data, args.limit):
         seq = load_sequence(path)
-        rows.append(sequence_row(seq, estimate(init, step, controller_for(controller, seq.object_class),
+        rows.append(sequence_row(seq, estimate(*for_object_class(policies, seq.object_class),
+                                               controller_for(controller, seq.object_class),
                                                **estimate_sequence_inputs(seq), config=config)))
     groups = defaultdict(list)
     for row in rows:

@@ -25,16 +25,15 @@ import json
 import numpy as np
 import torch
 
-from kinpoly.cli.main import SHIPPED_KIN, shipped_controllers
+from kinpoly.cli.main import shipped_controllers, shipped_policies
 from kinpoly.estimate import EstimateConfig, StreamingEstimator, estimate_sequence_inputs, result_metrics, stream
-from kinpoly.evaluation import START_JITTER, evaluation_files, failure_cause, repeat_config
+from kinpoly.evaluation import START_JITTER, evaluation_files, failure_cause, load_policy_set, repeat_config
 from kinpoly.geometry.rotations import quat_to_matrix
 from kinpoly.humanoid.fk import forward_kinematics_np, geom_lowest_z
 from kinpoly.humanoid.hinges import hinge_axis_names
 from kinpoly.humanoid.ik import foot_points, target_point
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
-from kinpoly.kin.supervised import load_policies
-from kinpoly.scene.objects import STEP_BOX_HALF
+from kinpoly.scene.objects import STEP_BOX_HALF, for_object_class
 from kinpoly.scene.sequence import load_sequence
 from kinpoly.uhc.evaluate import controller_for
 
@@ -118,12 +117,13 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    init, step, _ = load_policies(SHIPPED_KIN)
+    policies = load_policy_set(shipped_policies())
     controllers = shipped_controllers()
     rows = []
     for path in evaluation_files(args.data):
         seq = load_sequence(path)
         inputs = estimate_sequence_inputs(seq)
+        init, step = for_object_class(policies, seq.object_class)
         for repeat in range(args.repeats):
             est = LiftedTargets(init, step, controller_for(controllers, seq.object_class), inputs["object_class"],
                                 inputs["object_size"], repeat_config(EstimateConfig(), START_JITTER, repeat),

@@ -449,9 +449,10 @@ def test_cli_kin_train_then_resume(tmp_path, capsys):
 
 
 def test_an_ensemble_export_loads_as_the_mean_of_its_members(tmp_path):
-    """``kin export --ensemble`` (ours): the members' pi_step (of any sizes) in one fp16 file, the
-    first's pi_init and config; ``load_policies`` gives a ``StepEnsemble`` whose action is the mean of
-    the members'; training from it, averaging it, or one checkpoint alone is refused."""
+    """``kin export --ensemble`` (ours): the members (of any sizes) in one fp16 file; ``load_policies``
+    gives the first's pi_init and config and a ``StepEnsemble`` whose action is the mean of the
+    members'; training from it, averaging it, or one checkpoint alone is refused; ``--member K`` gives
+    member K back as its plain export."""
     from kinpoly.cli.main import main
     from kinpoly.kin.networks import StepEnsemble
 
@@ -465,6 +466,7 @@ def test_an_ensemble_export_loads_as_the_mean_of_its_members(tmp_path):
     saved = torch.load(out, map_location="cpu", weights_only=False)
     assert [m["step"] for m in saved["ensemble"]] == [2, 1] and saved["step"] == 2
     assert saved["ensemble"][0]["step_policy"]["head.0.weight"].dtype == torch.float16
+    assert saved["ensemble"][1]["file"] == str(tmp_path / "b" / "checkpoint.pt")
     init, step, cfg = load_policies(out)
     assert isinstance(step, StepEnsemble) and [m.hidden_size for m in step.members] == [32, 40]
     assert cfg.network == TINY
@@ -486,6 +488,17 @@ def test_an_ensemble_export_loads_as_the_mean_of_its_members(tmp_path):
         export_policies([out, tmp_path / "a"], tmp_path / "bad.pt")
     assert main(["kin", "export", "--ensemble", str(tmp_path / "a"), str(tmp_path / "one.pt")]) == 2
     assert not (tmp_path / "one.pt").exists() and not (tmp_path / "bad.pt").exists()
+    # --member K gives a member back as the plain export, which trains
+    assert main(["kin", "export", str(out), str(tmp_path / "m1.pt"), "--member", "1"]) == 0
+    member = torch.load(tmp_path / "m1.pt", map_location="cpu", weights_only=False)
+    plain = torch.load(export_policies(tmp_path / "b", tmp_path / "b.pt"), map_location="cpu", weights_only=False)
+    assert member.keys() == plain.keys() and member["step"] == 1
+    for key in ("init_policy", "step_policy"):
+        assert all(torch.equal(member[key][k], plain[key][k]) for k in plain[key])
+    SupervisedTrainer(seqs, tmp_path / "d", replace(_tiny_config(1), init=str(tmp_path / "m1.pt")), progress=False)
+    assert main(["kin", "export", str(out), str(tmp_path / "m2.pt"), "--member", "2"]) == 2
+    assert main(["kin", "export", str(tmp_path / "b.pt"), str(tmp_path / "m2.pt"), "--member", "0"]) == 2
+    assert not (tmp_path / "m2.pt").exists()
 
 
 def replace_half(policy):

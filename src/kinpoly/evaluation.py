@@ -72,7 +72,7 @@ from kinpoly.uhc.evaluate import controller_for
 from kinpoly.uhc.validate import FOOT_BODIES, RULE_BODIES, moved_since_touch
 
 __all__ = ["FAILURE_CAUSES", "KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "clean_inputs", "failure_cause",
-           "markdown_table", "method_runner", "evaluation_files", "run_metrics", "end_climb", "rise_frame"]
+           "load_policy_set", "markdown_table", "method_runner", "evaluation_files", "run_metrics", "end_climb", "rise_frame"]
 
 #: method name -> its Table row label
 METHODS: dict[str, str] = {
@@ -124,8 +124,7 @@ def method_runner(method: str, checkpoint: str | Path | Mapping | None, controll
         return lambda seq, repeat=0: run_baseline(model, cfg, controller_for(controller, seq.object_class),
                                                   **estimate_sequence_inputs(seq),
                                                   config=repeat_config(config, start_jitter, repeat))
-    paths = checkpoint if isinstance(checkpoint, Mapping) else {None: checkpoint}
-    policies = {cls: load_policies(path)[:2] for cls, path in paths.items()}
+    policies = load_policy_set(checkpoint)
     if method == "kin_sl":
         return lambda seq, repeat=0: _kinematic(*for_object_class(policies, seq.object_class), seq)
     config = replace(config, regulated=method != "sl_post")
@@ -133,6 +132,13 @@ def method_runner(method: str, checkpoint: str | Path | Mapping | None, controll
                                           controller_for(controller, seq.object_class),
                                           **estimate_sequence_inputs(seq),
                                           config=repeat_config(config, start_jitter, repeat))
+
+
+def load_policy_set(checkpoint: str | Path | Mapping) -> dict:
+    """``(pi_init, pi_step)`` of a kinematic-policy checkpoint, or of each entry of a dict of object class ->
+    checkpoint (``None``: every other scene), as a dict that ``scene.objects.for_object_class`` reads."""
+    paths = checkpoint if isinstance(checkpoint, Mapping) else {None: checkpoint}
+    return {cls: load_policies(path)[:2] for cls, path in paths.items()}
 
 
 def repeat_config(config: EstimateConfig, start_jitter: float, repeat: int) -> EstimateConfig:

@@ -318,11 +318,17 @@ def _kin_train_dyna(args) -> None:
 
 def cmd_kin_export(args) -> None:
     """The kinematic policy of a run (or the average of several checkpoints of one run, or with
-    ``--ensemble`` several policies as one ensemble) as a small fp16 file (for checkpoints/kin/)."""
-    from kinpoly.kin.supervised import export_ensemble, export_policies
+    ``--ensemble`` several policies as one ensemble; ``--member K``: member K of an ensemble) as a small
+    fp16 file (for checkpoints/kin/)."""
+    from kinpoly.kin.supervised import export_ensemble, export_member, export_policies
 
-    export = export_ensemble if args.ensemble else export_policies
-    out = export(args.checkpoint, args.out, **_metrics_extra(args.metrics))
+    if args.member is not None:
+        if len(args.checkpoint) != 1 or args.ensemble or args.metrics:
+            raise KinpolyError("--member takes one ensemble file, without --ensemble or --metrics")
+        out = export_member(args.checkpoint[0], args.member, args.out)
+    else:
+        export = export_ensemble if args.ensemble else export_policies
+        out = export(args.checkpoint, args.out, **_metrics_extra(args.metrics))
     _print({"output": str(out), "bytes": out.stat().st_size}, args.json)
 
 
@@ -1092,6 +1098,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("out", help="output .pt")
     sp.add_argument("--ensemble", action="store_true", help="ours: keep the checkpoints as the members of "
                     "an ensemble for estimation (pi_step's action: the mean of theirs; pi_init: the first's)")
+    sp.add_argument("--member", type=int, default=None, help="ours: member K (0-based) of an ensemble file, "
+                    "as the plain file it was made from (to train or average it)")
     sp.add_argument("--metrics", help="a JSON file of the metrics it reached, stored beside the weights")
 
     bas = sub.add_parser("baselines", help="the paper's baselines: PoseReg, EgoPose").add_subparsers(

@@ -59,6 +59,7 @@ __all__ = [
     "config_from_dict",
     "estimate_sequence",
     "export_ensemble",
+    "export_member",
     "export_policies",
     "fit_normalizers",
     "load_checkpoint",
@@ -452,17 +453,14 @@ def load_checkpoint(path: Path, ensemble: bool = False) -> dict:
         raise KinpolyError("not a kinematic-policy checkpoint", path)
     if "ensemble" in saved and not ensemble:
         raise KinpolyError("an ensemble of kinematic policies (kin export --ensemble) is for estimation "
-                           "only; train or average one of its members", path)
+                           "only; train or average one of its members (kin export ENSEMBLE OUT.pt --member K)",
+                           path)
     return saved
 
 
 def network_config(saved: dict) -> NetworkConfig:
     """The network sizes a loaded checkpoint was trained with."""
-    return _network(saved["config"]["network"])
-
-
-def _network(sizes: dict) -> NetworkConfig:
-    return NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in sizes.items()})
+    return NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved["config"]["network"].items()})
 
 
 def checkpoint_file(checkpoint: str | Path) -> Path:
@@ -482,45 +480,47 @@ def load_policies(checkpoint: str | Path) -> tuple[InitPolicy, StepPolicy, objec
         from kinpoly.kin.dyna import dyna_config_from_dict
 
         cfg = dyna_config_from_dict(saved["config"])
+    members = saved.get("ensemble", [saved])
+    nets = [_networks(m) for m in members]
+    step_policy = StepEnsemble([n[1] for n in nets]) if "ensemble" in saved else nets[0][1]
+    return nets[0][0].eval(), step_policy.eval(), cfg
+
+
+def _networks(saved: dict) -> tuple[InitPolicy, StepPolicy]:
     init_policy, step_policy = build_policies(network_config(saved))
     init_policy.load_state_dict(float_state(saved["init_policy"]))
-    if "ensemble" in saved:
-        step_policy = StepEnsemble([_step_policy(m["network"], m["step_policy"]) for m in saved["ensemble"]])
-    else:
-        step_policy.load_state_dict(float_state(saved["step_policy"]))
-    return init_policy.eval(), step_policy.eval(), cfg
-
-
-def _step_policy(sizes: dict, state: dict) -> StepPolicy:
-    policy = build_policies(_network(sizes))[1]
-    policy.load_state_dict(float_state(state))
-    return policy
-
-
-def _parameter_names(net: torch.nn.Module) -> set[str]:
-    return {k for k, _ in net.named_parameters()}
+    step_policy.load_state_dict(float_state(saved["step_policy"]))
+    return init_policy, step_policy
 
 
 def export_ensemble(checkpoints: Sequence[str | Path], out: str | Path, **extra) -> Path:
     """Ours: several kinematic policies (checkpoints, run folders or exports, of any network sizes) as
-    one file for estimation, parameters in fp16: the first one's config, step and ``pi_init``, and
-    ``ensemble``, each member's file, step, network sizes and ``pi_step``; ``load_policies`` makes them
-    a ``StepEnsemble`` (pi_step's action = the mean of the members'), plus ``extra``."""
+    one file for estimation: ``ensemble``, each member as :func:`export_policies` writes it (fp16) with
+    its ``file``, and the first one's format, config and step; ``load_policies`` reads it as the first
+    member's ``pi_init`` and a ``StepEnsemble`` of every member's ``pi_step`` (its action: the mean of
+    theirs); :func:`export_member` writes one member back as a plain file; plus ``extra``."""
     files = [checkpoint_file(c) for c in checkpoints]
     if len(files) < 2:
         raise KinpolyError(f"an ensemble needs at least 2 checkpoints, got {len(files)}")
-    saved = [load_checkpoint(f) for f in files]
-    first = saved[0]
-    init_policy = build_policies(network_config(first))[0]
-    members = [{"file": str(f), "step": s["step"], "network": s["config"]["network"],
-                "step_policy": half_parameters(s["step_policy"], _parameter_names(_step_policy(
-                    s["config"]["network"], s["step_policy"])))} for f, s in zip(files, saved)]
+    members = [{"file": str(f), **_export_payload([load_checkpoint(f)], [f])} for f in files]
+    first = members[0]
     payload = {"format": first["format"], "config": first["config"], "step": first["step"],
-               "init_policy": half_parameters(first["init_policy"], _parameter_names(init_policy)),
                "ensemble": members, **extra}
-    with atomic_path(out) as tmp:
-        torch.save(payload, tmp)
-    return Path(out)
+    return _save(payload, out)
+
+
+def export_member(ensemble: str | Path, index: int, out: str | Path) -> Path:
+    """Member ``index`` (0-based) of an ensemble file as the plain export it was made from (to train or
+    average it)."""
+    path = Path(ensemble)
+    saved = load_checkpoint(path, ensemble=True)
+    members = saved.get("ensemble")
+    if members is None:
+        raise KinpolyError("not an ensemble (kin export --ensemble)", path)
+    if not 0 <= index < len(members):
+        raise KinpolyError(f"has members 0-{len(members) - 1}, not {index}", path)
+    payload = {k: v for k, v in members[index].items() if k != "file"}
+    return _save(payload, out)
 
 
 def export_policies(checkpoint: str | Path | Sequence[str | Path], out: str | Path, **extra) -> Path:
@@ -536,7 +536,18 @@ def export_policies(checkpoint: str | Path | Sequence[str | Path], out: str | Pa
     if not items:
         raise KinpolyError("export needs at least one checkpoint")
     files = [checkpoint_file(c) for c in items]
-    saved = [load_checkpoint(f) for f in files]
+    payload = {**_export_payload([load_checkpoint(f) for f in files], files), **extra}
+    return _save(payload, out)
+
+
+def _save(payload: dict, out: str | Path) -> Path:
+    with atomic_path(out) as tmp:
+        torch.save(payload, tmp)
+    return Path(out)
+
+
+def _export_payload(saved: list[dict], files: list[Path]) -> dict:
+    """The plain export of loaded checkpoints (one, or several to average: see :func:`export_policies`)."""
     first = saved[0]
     for f, s in zip(files[1:], saved[1:]):
         if s["format"] != first["format"] or network_config(s) != network_config(first):
@@ -545,14 +556,11 @@ def export_policies(checkpoint: str | Path | Sequence[str | Path], out: str | Pa
     nets = dict(zip(("init_policy", "step_policy"), build_policies(network_config(first))))
     payload = {"format": first["format"], "config": first["config"], "step": max(s["step"] for s in saved)}
     for key, net in nets.items():
-        params = _parameter_names(net)
+        params = {k for k, _ in net.named_parameters()}
         payload[key] = half_parameters(_average_states([s[key] for s in saved], params, files), params)
     if len(saved) > 1:
         payload["averaged_from"] = [{"file": str(f), "step": s["step"]} for f, s in zip(files, saved)]
-    payload.update(extra)
-    with atomic_path(out) as tmp:
-        torch.save(payload, tmp)
-    return Path(out)
+    return payload
 
 
 def _average_states(states: list[dict], params: set[str], files: list[Path]) -> dict:
