@@ -1,8 +1,9 @@
 """What pi_step reads in the closed loop: the simulated pose (the paper), or it with a corrected pelvis.
 
 The simulated pelvis tips far from the policy's targets (``loop_errors.py``), and each target is built
-from it. This runs the shipped loop (``kinpoly estimate``'s defaults) on every sequence of ``--data``,
-once each, with pi_step (and T_finite) reading
+from it. This runs the shipped loop (``kinpoly estimate``'s defaults: the shipped policies and
+controllers per scene; ``--kin`` / ``--uhc`` one for every scene) on every sequence of ``--data``, once
+each, with pi_step (and T_finite) reading
 
 * ``sim``: the simulated pose, as the paper (and ``estimate``) does;
 * ``kin``: the simulated pose with the previous target's root orientation;
@@ -13,28 +14,25 @@ once each, with pi_step (and T_finite) reading
 and prints S_inter, E_root, MPJPE, resets per sequence and S_inter per action.
 
 Run: ``python benchmarks/regulation_variants.py --data EGO/train --mode sim|kin|tilt|smooth [--alpha A]
-[--limit N]``.
+[--kin CKPT] [--uhc CKPT] [--limit N]`` (the numbers of 2026-12-18 in docs/RESULTS.md are the files of
+then: that day's ``kin_dyna.pt`` with ``--uhc checkpoints/uhc/uhc_scene.pt``).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
+from kinpoly.cli.main import shipped_controllers, shipped_policies
 from kinpoly.estimate import EstimateConfig, StreamingEstimator, estimate_sequence_inputs, result_metrics, stream
-from kinpoly.evaluation import evaluation_files
+from kinpoly.evaluation import evaluation_files, load_policy_set
 from kinpoly.geometry import rotations as rot
-from kinpoly.kin.supervised import load_policies
+from kinpoly.scene.objects import for_object_class
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.uhc.evaluate import load_controller
-
-ROOT = Path(__file__).resolve().parents[1]
-KIN = ROOT / "checkpoints" / "kin" / "kin_dyna.pt"
-UHC = ROOT / "checkpoints" / "uhc" / "uhc_scene.pt"
+from kinpoly.uhc.evaluate import controller_for
 
 
 class CorrectedPelvis(StreamingEstimator):
@@ -65,16 +63,20 @@ def main() -> int:
     ap.add_argument("--data", required=True, help="a folder of egocentric sequences (e.g. ego/train)")
     ap.add_argument("--mode", default="sim", choices=("sim", "kin", "tilt", "smooth"))
     ap.add_argument("--alpha", type=float, default=0.5, help="smooth: the previous target's weight")
+    ap.add_argument("--kin", default=None, help="one kinematic policy for every scene (default: the shipped ones)")
+    ap.add_argument("--uhc", default=None, help="one controller for every scene (default: the shipped ones)")
     ap.add_argument("--limit", type=int, default=None, help="every k-th sequence so that at most this many remain")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    init, step, _ = load_policies(KIN)
-    controller = load_controller(UHC)
+    policies = load_policy_set(args.kin or shipped_policies())
+    controllers = shipped_controllers(args.uhc)
     rows = []
     for path in evaluation_files(args.data, args.limit):
         seq = load_sequence(path)
         inputs = estimate_sequence_inputs(seq)
-        est = CorrectedPelvis(init, step, controller, inputs["object_class"], inputs["object_size"], EstimateConfig())
+        init, step = for_object_class(policies, seq.object_class)
+        est = CorrectedPelvis(init, step, controller_for(controllers, seq.object_class), inputs["object_class"],
+                              inputs["object_size"], EstimateConfig())
         est.mode, est.alpha = args.mode, args.alpha
         m = result_metrics(seq, stream(est, inputs["camera"], inputs["object_pose"]))
         rows.append({"action": seq.action, "s_inter": bool(m["s_inter"]), "e_root": m["e_root"],
