@@ -1,7 +1,8 @@
 """Speed of the causal closed loop of ``kinpoly estimate`` on one core: the fast path (numpy mirrors,
 the default), the torch reference path (``EstimateConfig(fast=False)``) and the physics alone.
 
-For one egocentric sequence (default: the demo's, ``src/kinpoly/data/demo_avoid.npz``) it times
+For one egocentric sequence (default: the demo's, ``src/kinpoly/data/demo_avoid.npz``), with the
+shipped policy and controller of its scene (as ``kinpoly estimate``; ``--kin`` / ``--uhc`` others), it times
 ``kinpoly.estimate.estimate`` (pi_init, then per frame: T_AC -> pi_step -> T_finite -> controller
 observation -> controller -> 15 physics substeps -> fail-safe check) by both paths and, for the same
 number of frames, the physics alone (``HumanoidSim.step`` with the kinematic targets the loop produced,
@@ -37,7 +38,7 @@ import torch
 
 import kinpoly.estimate as est
 import kinpoly.uhc.evaluate as uhc_evaluate
-from kinpoly.cli.main import SHIPPED_UHC
+from kinpoly.cli.main import SHIPPED_UHC, SHIPPED_UHC_FOR, shipped_policies
 from kinpoly.estimate import EstimateConfig, StreamingEstimator, estimate_sequence_inputs, stream
 from kinpoly.kin import fast as kin_fast
 from kinpoly.kin.networks import StepPolicy
@@ -132,8 +133,9 @@ def breakdown(init, step, controller, inputs: dict, fast: bool) -> dict[str, flo
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sequence", default=str(ROOT / "src" / "kinpoly" / "data" / "demo_avoid.npz"))
-    parser.add_argument("--kin", default=str(ROOT / "checkpoints" / "kin" / "kin_dyna.pt"))
-    parser.add_argument("--uhc", default=str(SHIPPED_UHC))
+    parser.add_argument("--kin", default=None, help="the kinematic policy (default: the shipped one for the "
+                        "sequence's scene, as kinpoly estimate)")
+    parser.add_argument("--uhc", default=None, help="the controller (default: the shipped one for the scene)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--breakdown", action="store_true")
     parser.add_argument("--retries", type=int, default=0,
@@ -143,8 +145,10 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     seq = load_sequence(args.sequence)
-    init, step, _ = load_policies(args.kin)
-    controller = load_controller(args.uhc)
+    kin = args.kin or shipped_policies().get(seq.object_class, shipped_policies()[None])
+    uhc = args.uhc or SHIPPED_UHC_FOR.get(seq.object_class, SHIPPED_UHC)
+    init, step, _ = load_policies(kin)
+    controller = load_controller(uhc)
     inputs = estimate_sequence_inputs(seq)
     paths = ("fast", "torch") + (("fast_retries",) if args.retries else ())
     fps: dict[str, list[float]] = {name: [] for p in paths for name in (p, f"{p}_cpu")}
@@ -161,7 +165,7 @@ def main() -> None:
         fps["physics"].append(wall)
         fps["physics_cpu"].append(cpu)
     med = {k: float(np.median(v)) for k, v in fps.items()}
-    out = {"sequence": seq.name, "frames": seq.num_frames, "controller": Path(args.uhc).name,
+    out = {"sequence": seq.name, "frames": seq.num_frames, "kin": Path(kin).name, "controller": Path(uhc).name,
            "fast_fps": round(med["fast"], 1), "torch_fps": round(med["torch"], 1),
            "fast_over_torch": round(med["fast"] / med["torch"], 2), "physics_only_fps": round(med["physics"], 1),
            # frames per CPU second of the loop: what a shared, time-sliced core does not inflate

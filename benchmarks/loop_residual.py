@@ -54,7 +54,6 @@ from kinpoly.sim.simulator import humanoid_weight_n
 from kinpoly.uhc.evaluate import controller_for, load_controllers
 
 
-
 def velocity_changes(root: np.ndarray) -> np.ndarray:
     """|v_t - v_{t-1}| (m/s) of root positions (T, 3) at 30 Hz, (T - 2,)."""
     v = np.diff(root, axis=0) / DT

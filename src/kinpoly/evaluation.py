@@ -72,7 +72,8 @@ from kinpoly.uhc.evaluate import controller_for
 from kinpoly.uhc.validate import FOOT_BODIES, RULE_BODIES, moved_since_touch
 
 __all__ = ["FAILURE_CAUSES", "KINEMATIC", "METHODS", "ROW_KEYS", "evaluate", "clean_inputs", "failure_cause",
-           "load_policy_set", "markdown_table", "method_runner", "evaluation_files", "run_metrics", "end_climb", "rise_frame"]
+           "load_policy_set", "markdown_table", "method_runner", "evaluation_files", "run_metrics", "end_climb",
+           "rise_frame"]
 
 #: method name -> its Table row label
 METHODS: dict[str, str] = {

@@ -25,7 +25,8 @@ from kinpoly.kin.integrate import IDENTITY_6D, JOINT_ROT, ROOT_ANGVEL, ROOT_LINV
 from kinpoly.kin.networks import StepEnsemble, StepPolicy
 from kinpoly.rl import fast as nf
 
-__all__ = ["StepEnsembleMean", "StepPolicyMean", "step_mean", "context", "forward_difference", "hinge_to_matrix", "matrix_to_hinge", "t_finite"]
+__all__ = ["StepEnsembleMean", "StepPolicyMean", "context", "forward_difference", "hinge_to_matrix", "matrix_to_hinge",
+           "step_mean", "t_finite"]
 
 _HINGES = rf.EulerOrders(BODY_HINGE_ORDERS)
 assert ROOT_ANGVEL == slice(0, 3) and ROOT_LINVEL == slice(3, 6)  # t_finite reads action[:6] as (2, 3)
