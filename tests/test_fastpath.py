@@ -321,6 +321,20 @@ def test_estimate_of_the_demo_by_both_paths(demo, shipped):
     np.testing.assert_array_equal(fast.object_contact[h], ref.object_contact[h])
 
 
+def test_estimate_with_the_shipped_ensemble_by_both_paths(demo, shipped):
+    """The shipped default policy is an ensemble (``kin.networks.StepEnsemble``): the loop runs it by the
+    numpy mirror as by the torch modules, the same over ``HORIZON`` frames (the shipped controller)."""
+    init, step, _ = load_policies(ROOT / "checkpoints" / "kin" / "kin_dyna.pt")
+    assert isinstance(step, StepEnsemble) and len(step.members) == 3
+    inputs = estimate_sequence_inputs(demo)
+    fast = estimate(init, step, shipped[1], **inputs)
+    ref = estimate(init, step, shipped[1], **inputs, config=EstimateConfig(fast=False))
+    h = slice(0, HORIZON)
+    assert [t for t in fast.resets if t < HORIZON] == [t for t in ref.resets if t < HORIZON]
+    np.testing.assert_allclose(fast.kin_qpos[h], ref.kin_qpos[h], rtol=0, atol=1e-4)
+    np.testing.assert_allclose(fast.sim_qpos[h], ref.sim_qpos[h], rtol=0, atol=1e-4)
+
+
 def test_clip_evaluation_by_both_paths(demo, shipped):
     """``evaluate_clip`` with the controller's numpy mean (``uhc eval --fast``) tracks the demo's
     ground-truth motion, obstacle in the scene, as the torch modules do: the same motion within 1e-4 over

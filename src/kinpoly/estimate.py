@@ -81,7 +81,7 @@ from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.kin import fast as kin_fast
 from kinpoly.kin.context import DT, context, object_static
 from kinpoly.kin.integrate import keep_root_momentum, t_finite
-from kinpoly.kin.networks import InitPolicy, StepPolicy
+from kinpoly.kin.networks import InitPolicy, StepEnsemble, StepPolicy
 from kinpoly.metrics import accel_error_mm, mpjpe_mm, root_error, sequence_metrics
 from kinpoly.motion.amass import qpos_to_smpl_pose
 from kinpoly.motion.clip import MotionClip, forward_differences
@@ -257,8 +257,9 @@ class StreamingEstimator:
     (``sim_qpos``, ``kin_qpos``, ``object_pose``) are in the simulation's frame (``config.sim_heading``;
     :meth:`to_world` turns them back); :meth:`finish` returns the result in the input's world."""
 
-    def __init__(self, init_policy: InitPolicy, step_policy: StepPolicy, controller, object_class: str | None = None,
-                 object_size=None, config: EstimateConfig = EstimateConfig(), path=None):
+    def __init__(self, init_policy: InitPolicy, step_policy: StepPolicy | StepEnsemble, controller,
+                 object_class: str | None = None, object_size=None, config: EstimateConfig = EstimateConfig(),
+                 path=None):
         self.init_policy, self.step_policy, self.controller = init_policy.eval(), step_policy.eval(), controller
         self.config = config
         self.object_class, self.object_size = object_class, object_size
@@ -553,7 +554,7 @@ def stream(estimator: StreamingEstimator, camera: np.ndarray, object_pose: np.nd
     return estimator.finish()
 
 
-def estimate(init_policy: InitPolicy, step_policy: StepPolicy, controller, camera: np.ndarray,
+def estimate(init_policy: InitPolicy, step_policy: StepPolicy | StepEnsemble, controller, camera: np.ndarray,
              object_class: str | None = None, object_size=None, object_pose: np.ndarray | None = None,
              config: EstimateConfig = EstimateConfig()) -> EstimateResult:
     """The closed loop over a whole input: camera poses (T, 7) and, with an object, its detected poses
