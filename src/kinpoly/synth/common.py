@@ -17,6 +17,7 @@ slerp from one motion into another).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
