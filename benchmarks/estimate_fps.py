@@ -45,6 +45,7 @@ from kinpoly.kin.networks import StepPolicy
 from kinpoly.kin.supervised import load_policies
 from kinpoly.rl.fast import GaussianMean
 from kinpoly.rl.networks import GaussianPolicy
+from kinpoly.scene.objects import for_object_class
 from kinpoly.scene.sequence import load_sequence
 from kinpoly.sim.simulator import HumanoidSim
 from kinpoly.uhc import fast as uhc_fast
@@ -145,8 +146,8 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     seq = load_sequence(args.sequence)
-    kin = args.kin or shipped_policies().get(seq.object_class, shipped_policies()[None])
-    uhc = args.uhc or SHIPPED_UHC_FOR.get(seq.object_class, SHIPPED_UHC)
+    kin = args.kin or for_object_class(shipped_policies(), seq.object_class)
+    uhc = args.uhc or for_object_class({None: SHIPPED_UHC, **SHIPPED_UHC_FOR}, seq.object_class)
     init, step, _ = load_policies(kin)
     controller = load_controller(uhc)
     inputs = estimate_sequence_inputs(seq)

@@ -475,7 +475,7 @@ def test_an_ensemble_export_loads_as_the_mean_of_its_members(tmp_path):
     c = torch.randn(2, 107)
     with torch.no_grad():
         mean, hidden = step.mean(c, step.initial_hidden(2))
-        half = [replace_half(p[1]) for p in (a, b)]
+        half = [_fp16_rounded(p[1]) for p in (a, b)]
         ref = sum(p.mean(c, p.initial_hidden(2))[0] for p in half) / 2
     torch.testing.assert_close(mean, ref, rtol=0, atol=1e-6)
     assert [h.shape for h in hidden] == [(2, 32), (2, 40)]
@@ -501,7 +501,7 @@ def test_an_ensemble_export_loads_as_the_mean_of_its_members(tmp_path):
     assert not (tmp_path / "m2.pt").exists()
 
 
-def replace_half(policy):
+def _fp16_rounded(policy):
     """A policy with its parameters rounded to fp16 as an export stores them."""
     import copy
 
