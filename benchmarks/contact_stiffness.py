@@ -16,9 +16,11 @@ A learned controller is trained under one stiffness; under another it is off its
 compare a controller's rows only with its own time constant's - or use the teacher, which plans each
 step anew.
 
-Run: ``python benchmarks/contact_stiffness.py [CLIP ...] [--timeconst 0.02 0.01 0.005] [--checkpoint
-CKPT|expert] [--limit N] [--json]`` (default clips: the first ``--limit`` (8) held-out
-Bandai walks, ``happy`` and ``youthful``, under ``../shared/data/bandai``).
+Run: ``python benchmarks/contact_stiffness.py [CLIP ...] [--timeconst 0.02 0.01 0.005] [--dampratio R]
+[--solimp DMIN DMAX WIDTH] [--checkpoint CKPT|expert] [--limit N] [--json]`` (``--dampratio``: solref's
+damping ratio, default 1; ``--solimp``: every contact's impedance, default MuJoCo's own; default clips:
+the first ``--limit`` (8) held-out Bandai walks, ``happy`` and ``youthful``, under
+``../shared/data/bandai``).
 """
 
 from __future__ import annotations
@@ -62,6 +64,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("clips", nargs="*")
     ap.add_argument("--timeconst", type=float, nargs="+", default=[0.02, 0.01, 0.005])
+    ap.add_argument("--dampratio", type=float, default=1.0, help="solref's damping ratio (default 1: critical)")
+    ap.add_argument("--solimp", type=float, nargs="+", default=None,
+                    help="every contact's MuJoCo solimp (dmin dmax width ...); default MuJoCo's own")
     ap.add_argument("--checkpoint", default=str(SHIPPED), help="controller checkpoint or 'expert'")
     ap.add_argument("--limit", type=int, default=8, help="at most this many of the default clips")
     ap.add_argument("--json", action="store_true")
@@ -81,9 +86,10 @@ def main() -> None:
         controller = controller_mean(controller)  # the numpy mirror: the same mean, faster
     rows = []
     for tc in args.timeconst:
-        config = HumanoidConfig(contact_solref=(tc, 1.0))
-        rows.append({"timeconst_s": tc, "landing_mm": round(1000.0 * landing_penetration(config), 2),
-                     **imitation(controller, clips, config)})
+        config = HumanoidConfig(contact_solref=(tc, args.dampratio),
+                                contact_solimp=None if args.solimp is None else tuple(args.solimp))
+        rows.append({"timeconst_s": tc, "dampratio": args.dampratio, "solimp": args.solimp,
+                     "landing_mm": round(1000.0 * landing_penetration(config), 2), **imitation(controller, clips, config)})
     if args.json:
         print(json.dumps({"controller": args.checkpoint, "clips": [Path(p).name for p in paths], "rows": rows}))
         return

@@ -199,3 +199,12 @@ def test_render_with_scene_objects(capsys, tmp_path):
     bad = tmp_path / "bad.mp4"
     assert main(["render", str(clip), "-o", str(bad), "--object", "sofa:1,2"]) == 2
     assert "bad --object" in capsys.readouterr().err and not bad.exists()
+
+
+def test_estimate_and_eval_pass_the_floor_contact_time_to_the_loop():
+    from kinpoly.cli.main import _loop_config, build_parser
+
+    for command in (["estimate", "--sequence", "S.npz", "--out", "o.npz"], ["eval", "--data", "D"]):
+        args = build_parser().parse_args(command + ["--floor-contact-time", "0.005"])
+        assert _loop_config(args).floor_contact_time == 0.005
+        assert _loop_config(build_parser().parse_args(command)).floor_contact_time is None  # the model's own

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -199,6 +200,20 @@ def test_bad_inputs_are_clear_errors(policies):
         stream.push(np.r_[0, 0, 1.6, 1, 0, 0, 0])
     with pytest.raises(KinpolyError, match="no camera frames"):
         StreamingEstimator(*policies, ComputedTorqueExpert()).finish()
+
+
+def test_a_floor_contact_time_gives_the_loops_floor_its_own_contact(policies):
+    seq = make_sequence(8, seed=4, with_object=False)
+    inputs = estimate_sequence_inputs(seq)
+    hard = StreamingEstimator(*policies, ComputedTorqueExpert(), config=EstimateConfig(floor_contact_time=0.005))
+    for t in range(seq.num_frames):
+        hard.push(inputs["camera"][t])
+    floor = mujoco.mj_name2id(hard.sim.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    assert np.all(hard.sim.model.geom_solref[floor] == [0.005, 1.0]) and hard.sim.model.geom_priority[floor] == 1
+    assert not np.allclose(hard.finish().sim_qpos, estimate(*policies, ComputedTorqueExpert(), **inputs).sim_qpos)
+    for bad in (0.0, -0.01, 1.5, float("nan")):
+        with pytest.raises(KinpolyError, match="floor_contact_time"):
+            EstimateConfig(floor_contact_time=bad)
 
 
 def test_cli_estimate_on_a_sequence(policies, tmp_path, capsys):

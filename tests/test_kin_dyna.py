@@ -138,6 +138,22 @@ def test_root_momentum_in_training_keeps_the_targets_root_with_the_simulated_bod
     assert dyna_config_from_dict(asdict(_config(root_momentum=0.5))).root_momentum == 0.5
 
 
+def test_a_floor_contact_time_gives_the_training_environments_their_floor(tmp_path):
+    import mujoco
+
+    _, step = build_policies(TINY)
+    for time in (None, 0.005):
+        envs = DynaEnvs([_Track(s) for s in _sequences()], step, ComputedTorqueExpert(),
+                        _config(num_envs=2, floor_contact_time=time), np.random.default_rng(0))
+        for sim in envs.sims:
+            floor = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+            assert sim.model.geom_solref[floor][0] == (0.02 if time is None else time)
+    assert dyna_config_from_dict(asdict(_config(floor_contact_time=0.005))).floor_contact_time == 0.005
+    with pytest.raises(KinpolyError, match="floor_contact_time"):
+        DynaTrainer(_sequences(), tmp_path / "run", _config(floor_contact_time=0.0), progress=False)
+    assert not (tmp_path / "run").exists()  # refused before anything is written
+
+
 def test_a_controller_per_kind_of_scene_drives_each_environment_and_the_residual_is_rewarded():
     from kinpoly.kin.context import DT
     from kinpoly.motion.clip import forward_differences

@@ -13,6 +13,7 @@ from kinpoly.humanoid.hinges import hinge_axis_names
 from kinpoly.humanoid.mjcf import HumanoidConfig
 from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.scene import push_box
+from kinpoly.scene.objects import make_object
 from kinpoly.sim import CONTROL_DT, BatchedHumanoidSim, HumanoidSim, landing_penetration, root_pd_residual
 
 SLOT = {n: 7 + i for i, n in enumerate(hinge_axis_names())}
@@ -253,6 +254,24 @@ def test_contact_stiffness_sets_how_deep_a_landing_sinks():
     assert np.all(HumanoidSim(config=stiff).model.geom_solref == [0.005, 1.0])
     assert landing_penetration(stiff) < 0.002
     assert landing_penetration() > 0.005
+
+
+def test_a_floor_with_its_own_contact_time_wins_over_the_geoms_it_touches():
+    hard = HumanoidConfig(floor_solref=(0.005, 1.0))
+    sim = HumanoidSim(config=hard, objects=(make_object("step_box", pos=(2.0, 0.0, 0.0)),))
+    names = [mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(sim.model.ngeom)]
+    floor, box = names.index("floor"), names.index("step_box_0")
+    assert np.all(sim.model.geom_solref[floor] == [0.005, 1.0]) and sim.model.geom_priority[floor] == 1
+    assert np.all(sim.model.geom_solref[box] == [0.02, 1.0]) and sim.model.geom_priority[box] == 0
+    assert np.all(HumanoidSim().model.geom_priority == 0)  # by default no geom's contact wins
+    # the priority: a landing on the hard floor sinks as little as one with every contact at 5 ms
+    assert landing_penetration(hard) == pytest.approx(landing_penetration(HumanoidConfig(contact_solref=(0.005, 1.0))))
+
+
+def test_contact_impedance_is_mujocos_unless_given():
+    assert np.allclose(HumanoidSim().model.geom_solimp[:, :3], [0.9, 0.95, 0.001])
+    stiff = HumanoidSim(config=HumanoidConfig(contact_solimp=(0.99, 0.99, 0.001))).model.geom_solimp
+    assert np.allclose(stiff[:, :3], [0.99, 0.99, 0.001])
 
 
 def test_penetration_reported_for_a_sunken_pose():

@@ -93,7 +93,7 @@ from kinpoly.scene.tracking import (DEFAULT_OBJECT_INPUT, DEFAULT_OBJECT_PLACEME
                                     OBJECT_PLACEMENTS, STAYS_PUT, DetectionAverage, check_choice)
 from kinpoly.sim.replay import kinematic_replay
 from kinpoly.sim.simulator import (DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim, check_residual_limit,
-                                  limit_residual)
+                                  floor_physics, limit_residual)
 from kinpoly.uhc import fast as uhc_fast
 from kinpoly.uhc.evaluate import control
 from kinpoly.uhc.expert import ComputedTorqueExpert
@@ -127,6 +127,7 @@ class EstimateConfig:
     object_input: str = DEFAULT_OBJECT_INPUT  # ours: the object pose pi_step reads (scene.tracking)
     object_distance_scale: float = DISTANCE_SCALE  # ours: the average's distance weights (m; inf: uniform)
     root_momentum: float = DEFAULT_ROOT_MOMENTUM  # ours: share of the simulated root's own horizontal velocity in the target's step
+    floor_contact_time: float | None = None  # ours: the floor's contact time constant (s); None: the model's (20 ms)
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
@@ -142,6 +143,7 @@ class EstimateConfig:
         if not 0.0 <= self.root_momentum <= 1.0:
             raise KinpolyError(f"root_momentum must be in [0, 1], got {self.root_momentum}")
         check_start(self.start)
+        floor_physics(self.floor_contact_time)  # (a clear error for a time that is not in (0, 1) s)
 
 
 @dataclass
@@ -397,7 +399,7 @@ class StreamingEstimator:
             objects = (_scene_object(self.object_class, self._object_placement(0), self.object_size),)
         if isinstance(self.controller, ComputedTorqueExpert):  # plan with the object, within the loop's limit
             self.controller = self._controller = self.controller.planning(objects, self.config.residual_down)
-        self.sim = HumanoidSim(objects=objects)
+        self.sim = HumanoidSim(objects=objects, config=floor_physics(self.config.floor_contact_time))
         q_start = start_perturbed(q0, self.config.start_jitter, self.config.seed)
         self.sim.reset(q_start)
         self._path.start(self.sim)

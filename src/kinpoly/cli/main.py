@@ -301,6 +301,7 @@ def _kin_train_dyna(args) -> None:
                             validate_sequences=args.check_sequences, sim_heading=args.sim_heading,
                             start=_start(args), check_data=args.check_data, residual_down=_residual_down(args),
                             root_momentum=args.root_momentum or 0.0,
+                            floor_contact_time=args.floor_contact_time,
                             object_input=args.object_input or DynaConfig().object_input,
                             object_placement=args.object_placement or DynaConfig().object_placement,
                             reward_weights=_named_weights(args.reward, "reward", REWARD_TERMS, DynaRewardWeights),
@@ -781,6 +782,9 @@ OBJECT_SCALE_HELP = ("ours: the average's weights 1 / (1 + d / M)^2 for a detect
 ROOT_MOMENTUM_HELP = ("ours: the share S (0-1) of the simulated root's own horizontal velocity in each target pose's "
                       "root step, the rest pi_step's (default: estimate.DEFAULT_ROOT_MOMENTUM, 0.5; 0: all pi_step's, the "
                       "paper's target; see *A target that keeps the body's momentum* in docs/RESULTS.md)")
+FLOOR_CONTACT_HELP = ("ours: the floor's contact time constant, S seconds (MuJoCo's solref; default: the model's, "
+                      "0.02): 0.005 keeps the feet within a millimetre of the floor (PT), but the shipped files were "
+                      "trained at 0.02 (see *A harder floor* in docs/RESULTS.md)")
 RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may push the pelvis down, N newtons "
                       "(its upward and horizontal parts are left as they are); 'none': no limit, the paper's "
                       "residual (default: sim.simulator.DEFAULT_RESIDUAL_DOWN, 0)")
@@ -797,7 +801,8 @@ def _loop_config(args, **fields):
                           object_input=args.object_input or DEFAULT_OBJECT_INPUT,
                           object_distance_scale=DISTANCE_SCALE if args.object_distance_scale is None
                           else args.object_distance_scale, root_momentum=DEFAULT_ROOT_MOMENTUM
-                          if args.root_momentum is None else args.root_momentum, **fields)
+                          if args.root_momentum is None else args.root_momentum,
+                          floor_contact_time=args.floor_contact_time, **fields)
 
 
 def _residual_down(args) -> float | None:
@@ -1020,6 +1025,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--object-input", default=None, metavar="INPUT", help=OBJECT_INPUT_HELP)
     sp.add_argument("--object-distance-scale", type=float, default=None, metavar="M", help=OBJECT_SCALE_HELP)
     sp.add_argument("--root-momentum", type=float, default=None, metavar="S", help=ROOT_MOMENTUM_HELP)
+    sp.add_argument("--floor-contact-time", type=float, default=None, metavar="S", help=FLOOR_CONTACT_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -1074,6 +1080,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--root-momentum", type=float, default=None, metavar="S",
                     help="dyna: as estimate --root-momentum, in training and in its check (default 0, the paper's "
                          "target; the shipped kin_dyna.pt was fine-tuned at 0.5)")
+    sp.add_argument("--floor-contact-time", type=float, default=None, metavar="S",
+                    help="dyna: as estimate --floor-contact-time, in training and in its check (default: the "
+                         "model's, 0.02)")
     sp.add_argument("--object-input", default=None, metavar="INPUT",
                     help="dyna (ours): the object pose pi_step reads in training, as estimate --object-input "
                          "(default: detection, the paper's; the check runs with estimate's default)")
@@ -1156,6 +1165,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--object-input", default=None, metavar="INPUT", help=OBJECT_INPUT_HELP)
     sp.add_argument("--object-distance-scale", type=float, default=None, metavar="M", help=OBJECT_SCALE_HELP)
     sp.add_argument("--root-momentum", type=float, default=None, metavar="S", help=ROOT_MOMENTUM_HELP)
+    sp.add_argument("--floor-contact-time", type=float, default=None, metavar="S", help=FLOOR_CONTACT_HELP)
     sp.add_argument("--workers", type=int, default=1, metavar="N",
                     help="(ours) processes sharing the sequences, one core each; the same report as one "
                          "(default 1)")

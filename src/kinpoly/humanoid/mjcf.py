@@ -15,8 +15,11 @@ The model (MuJoCo 4.0.1):
 * Contacts: every geom's ``solref`` is ``HumanoidConfig.contact_solref``, by default MuJoCo's own (a 20 ms
   time constant, critical damping). With it a foot landing sinks about 1 cm into the floor and a
   controller imitating a walk keeps its feet ~6 mm in it (the PT of the closed loop); 5 ms keeps it under
-  1 mm (``benchmarks/contact_stiffness.py``), but the shipped controllers were trained with 20 ms and
-  lose accuracy under 5 ms until retrained (docs/RESULTS.md, *Contact stiffness and PT*).
+  1 mm (``benchmarks/contact_stiffness.py``). ``floor_solref`` gives the floor alone its own (MuJoCo
+  ``priority``, so its contacts take it whatever they touch; ``kinpoly estimate --floor-contact-time``);
+  ``contact_solimp`` sets the impedance. The shipped files were trained at 20 ms: under a 5 ms floor the
+  shipped default controller imitates walks as well, the closed loop keeps its test S_inter and loses 2
+  points of it on val (docs/RESULTS.md, *A harder floor*).
 * Cameras: ``track`` (follows the humanoid's centre of mass) and ``egocentric`` (mounted on the head).
 
 Scene objects are added through ``SceneObject`` (a list of box/capsule/... geoms, a pose, free or fixed);
@@ -117,6 +120,12 @@ class HumanoidConfig:
     self_collision: bool = False
     #: every contact's (time constant s, damping ratio): MuJoCo's ``solref``, its default here
     contact_solref: tuple[float, float] = (0.02, 1.0)
+    #: every contact's impedance (dmin, dmax, width m[, midpoint, power]): MuJoCo's ``solimp``; None: MuJoCo's
+    #: own (0.9, 0.95, 0.001, 0.5, 2)
+    contact_solimp: tuple[float, ...] | None = None
+    #: the floor's own contact (time constant s, damping ratio), which its contacts take whatever they touch
+    #: (the floor geom gets MuJoCo ``priority`` 1); None: ``contact_solref``, like every other geom
+    floor_solref: tuple[float, float] | None = None
     objects: tuple[SceneObject, ...] = field(default_factory=tuple)
 
 
@@ -208,7 +217,8 @@ def build_mjcf(cfg: HumanoidConfig = HumanoidConfig()) -> str:
     ET.SubElement(root, "option", timestep=repr(cfg.timestep), integrator="implicitfast")
     ET.SubElement(root, "size", memory="16M")
     default = ET.SubElement(root, "default")
-    ET.SubElement(default, "geom", solref=_fmt(cfg.contact_solref))
+    solimp = {} if cfg.contact_solimp is None else {"solimp": _fmt(cfg.contact_solimp)}
+    ET.SubElement(default, "geom", solref=_fmt(cfg.contact_solref), **solimp)
     visual = ET.SubElement(root, "visual")
     ET.SubElement(visual, "global", offwidth="1920", offheight="1080")
     ET.SubElement(visual, "quality", shadowsize="1024")
@@ -224,8 +234,9 @@ def build_mjcf(cfg: HumanoidConfig = HumanoidConfig()) -> str:
     worldbody = ET.SubElement(root, "worldbody")
     ET.SubElement(worldbody, "light", name="sun", directional="true", pos="0 0 5",
                   dir="-0.2 0.2 -1", diffuse="0.8 0.8 0.8", castshadow="true")
+    floor = {} if cfg.floor_solref is None else {"solref": _fmt(cfg.floor_solref), "priority": "1"}
     ET.SubElement(worldbody, "geom", name="floor", type="plane", size="0 0 0.05", material="grid",
-                  contype="0", conaffinity="1", condim="3", friction=f"{cfg.friction:g} 0.005 0.0001")
+                  contype="0", conaffinity="1", condim="3", friction=f"{cfg.friction:g} 0.005 0.0001", **floor)
     actuator = ET.Element("actuator")
     _add_humanoid(worldbody, actuator, cfg)
     for obj in cfg.objects:

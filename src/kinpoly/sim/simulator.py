@@ -538,6 +538,17 @@ class HumanoidSim:
                               np.array([self._diverged]), ref, threshold, min_pelvis_height)[0])
 
 
+def floor_physics(contact_time: float | None) -> HumanoidConfig | None:
+    """The model whose floor has the contact time constant ``contact_time`` (s, critical damping; ours:
+    ``HumanoidConfig.floor_solref``, which wins over the geoms it touches); None for None (the model's own
+    contacts, 20 ms)."""
+    if contact_time is None:
+        return None
+    if not 0.0 < contact_time < 1.0:
+        raise KinpolyError(f"floor_contact_time must be in (0, 1) seconds, got {contact_time}")
+    return HumanoidConfig(floor_solref=(float(contact_time), 1.0))
+
+
 def landing_penetration(config: HumanoidConfig | None = None, height: float = 0.02, speed: float = 1.0,
                         seconds: float = 0.5) -> float:
     """Deepest floor penetration (m) within ``seconds`` after the humanoid lands on its feet from ``height``
