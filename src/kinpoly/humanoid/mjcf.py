@@ -18,8 +18,8 @@ The model (MuJoCo 4.0.1):
   1 mm (``benchmarks/contact_stiffness.py``). ``floor_solref`` gives the floor alone its own (MuJoCo
   ``priority``, so its contacts take it whatever they touch; ``kinpoly estimate --floor-contact-time``);
   ``contact_solimp`` sets the impedance. The shipped files were trained at 20 ms: under a 5 ms floor the
-  shipped default controller imitates walks as well, the closed loop keeps its test S_inter and loses 2
-  points of it on val (docs/RESULTS.md, *A harder floor*).
+  shipped default controller imitates walks as well and the closed loop's PT falls to 0.9 mm, but it loses
+  about 2 points of S_inter (docs/RESULTS.md, *A harder floor*).
 * Cameras: ``track`` (follows the humanoid's centre of mass) and ``egocentric`` (mounted on the head).
 
 Scene objects are added through ``SceneObject`` (a list of box/capsule/... geoms, a pose, free or fixed);
