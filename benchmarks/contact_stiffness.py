@@ -89,7 +89,8 @@ def main() -> None:
         config = HumanoidConfig(contact_solref=(tc, args.dampratio),
                                 contact_solimp=None if args.solimp is None else tuple(args.solimp))
         rows.append({"timeconst_s": tc, "dampratio": args.dampratio, "solimp": args.solimp,
-                     "landing_mm": round(1000.0 * landing_penetration(config), 2), **imitation(controller, clips, config)})
+                     "landing_mm": round(1000.0 * landing_penetration(config), 2),
+                     **imitation(controller, clips, config)})
     if args.json:
         print(json.dumps({"controller": args.checkpoint, "clips": [Path(p).name for p in paths], "rows": rows}))
         return
