@@ -180,6 +180,14 @@ def test_demo_estimates_the_built_in_sequence_with_the_shipped_weights(capsys, t
     assert video.parent == tmp_path and video.stat().st_size > 1000 and Path(out["result"]).is_file()
 
 
+def test_version(capsys):
+    from kinpoly import __version__
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"kinpoly {__version__}"
+
+
 def test_demo_with_a_missing_sequence_exits_2(capsys, tmp_path):
     code = main(["demo", "--sequence", str(tmp_path / "nowhere.npz"), "--out", str(tmp_path), "--json"])
     assert code == 2

@@ -497,8 +497,12 @@ def cmd_data_stats(args) -> None:
         print(f"plot: {stats['plot']}")
 
 
-#: the controller shipped in this checkout (absent from an installed wheel)
-SHIPPED_UHC = Path(__file__).resolve().parents[3] / "checkpoints" / "uhc" / "uhc_loop.pt"
+#: the shipped weights, inside the package (``kinpoly/checkpoints``; the top-level ``checkpoints`` of a
+#: checkout links to it): an installed wheel carries every file the commands load by default (pyproject's
+#: package data), the rest of the record stays in the source tree
+SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints"
+#: the shipped default controller
+SHIPPED_UHC = SHIPPED / "uhc" / "uhc_loop.pt"
 
 
 def cmd_data_validate(args) -> None:
@@ -574,11 +578,11 @@ def _parse_object(spec: str, index: int = 0):
 
 #: the shipped kinematic policies: dynamics-regulated (Alg. 2; what estimate/demo run), the same without
 #: its RL part (Table 2's ablation) and the supervised one (Alg. 1) they started from
-SHIPPED_KIN = SHIPPED_UHC.parents[1] / "kin" / "kin_dyna.pt"
+SHIPPED_KIN = SHIPPED / "kin" / "kin_dyna.pt"
 SHIPPED_KIN_NO_RL = SHIPPED_KIN.with_name("kin_dyna_no_rl.pt")
 SHIPPED_KIN_SL = SHIPPED_KIN.with_name("kin_sl.pt")
 #: the shipped baselines (posereg.pt, egopose.pt), from `kinpoly baselines train` + `export`
-SHIPPED_BASELINES = SHIPPED_UHC.parents[1] / "baselines"
+SHIPPED_BASELINES = SHIPPED / "baselines"
 
 
 def _progress(args) -> bool:
@@ -859,7 +863,10 @@ def _fraction(value: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from kinpoly import __version__
+
     p = argparse.ArgumentParser(prog="kinpoly", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"kinpoly {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     def add(parent, name, func, help_):
