@@ -7,9 +7,12 @@ position in the root's own frame is compared with the truth's (the orientation o
 as ``benchmarks/loop_errors.py``'s ``local_mpjpe_mm``). A frame counts as seated where the truth's pelvis
 is ``--drop`` metres (default 0.25) or more below its mean height over the first 10 frames. Prints, per
 sequence, its frames, seated frames and the two means (mm); then over
-all sit-downs each body's mean error, standing and seated, in MuJoCo body order.
+all sit-downs each body's mean error, standing and seated, in MuJoCo body order. With ``--train DIR``
+also the error of one constant pose on the same seated frames: the mean, joint by joint in the root's
+frame, of the seated frames of DIR's sit-downs (what a camera trajectory tells of a seated body beyond
+"seated", as a bound to compare the policy with).
 
-Run: ``python benchmarks/seated_errors.py --data EGO/val [--kin CKPT] [--drop M] [--json]``.
+Run: ``python benchmarks/seated_errors.py --data EGO/val [--kin CKPT] [--drop M] [--train EGO/train] [--json]``.
 """
 
 from __future__ import annotations
@@ -35,11 +38,23 @@ def seated_mask(qpos: np.ndarray, drop: float) -> np.ndarray:
     return qpos[:, 2] < qpos[:10, 2].mean() - drop
 
 
+def local_joints(qpos: np.ndarray) -> np.ndarray:
+    """Joint positions (T, 24, 3) in each pose's own root frame."""
+    return _local(qpos, MotionClip(qpos, fps=30).joint_positions())
+
+
 def local_errors(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """Per-frame, per-body error (T, 24) in mm of the joints in each pose's own root frame."""
-    jp = MotionClip(pred, fps=30).joint_positions()
-    jt = MotionClip(truth, fps=30).joint_positions()
-    return np.linalg.norm(_local(pred, jp) - _local(truth, jt), axis=-1) * 1000.0
+    return np.linalg.norm(local_joints(pred) - local_joints(truth), axis=-1) * 1000.0
+
+
+def mean_seated_pose(data: str, drop: float) -> np.ndarray:
+    """The mean (24, 3) over the seated frames of ``data``'s sit-downs of the joints in the root's frame."""
+    frames = [local_joints(seq.qpos)[seated_mask(seq.qpos, drop)]
+              for seq in map(load_sequence, evaluation_files(data)) if seq.action == "sit"]
+    if not frames:
+        raise SystemExit(f"error: {data}: no sit-down sequences")
+    return np.concatenate(frames).mean(axis=0)
 
 
 def main() -> None:
@@ -47,10 +62,14 @@ def main() -> None:
     ap.add_argument("--data", required=True)
     ap.add_argument("--kin", default=str(KIN))
     ap.add_argument("--drop", type=float, default=0.25)
+    ap.add_argument("--train", help="also a constant pose: the mean seated pose of this split's sit-downs")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     run = method_runner("kin_sl", args.kin)
+    constant = None if args.train is None else mean_seated_pose(args.train, args.drop)
     rows, parts = [], {"standing": [], "seated": []}
+    if constant is not None:
+        parts["seated, a constant pose"] = []
     for path in evaluation_files(args.data):
         seq = load_sequence(path)
         if seq.action != "sit":
@@ -59,6 +78,9 @@ def main() -> None:
         seated = seated_mask(seq.qpos, args.drop)
         parts["standing"].append(err[~seated])
         parts["seated"].append(err[seated])
+        if constant is not None:
+            truth = local_joints(seq.qpos)[seated]
+            parts["seated, a constant pose"].append(np.linalg.norm(truth - constant, axis=-1) * 1000.0)
         rows.append({"sequence": seq.name, "frames": len(seated), "seated": int(seated.sum()),
                      "standing_mm": float(err[~seated].mean()) if (~seated).any() else None,
                      "seated_mm": float(err[seated].mean()) if seated.any() else None})
@@ -71,8 +93,8 @@ def main() -> None:
                         "per_body_mm": dict(zip(MUJOCO_NAMES, np.round(frames.mean(0), 1).tolist()))
                         if len(frames) else {}}
     if args.json:
-        print(json.dumps({"data": args.data, "kin": args.kin, "drop_m": args.drop, "sequences": rows,
-                          "bodies": bodies}))
+        print(json.dumps({"data": args.data, "kin": args.kin, "drop_m": args.drop, "train": args.train,
+                          "sequences": rows, "bodies": bodies}))
         return
     for r in rows:
         standing, seated = ("-" if v is None else f"{v:.0f}" for v in (r["standing_mm"], r["seated_mm"]))
