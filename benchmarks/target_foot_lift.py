@@ -114,6 +114,8 @@ def main() -> None:
     ap.add_argument("--floor", type=float, default=0.0, help="clearance (m) of a swinging foot over the floor")
     ap.add_argument("--box", type=float, default=0.0, help="clearance (m) over the step box's edge")
     ap.add_argument("--speed", type=float, default=0.5, help="toe speed (m/s) above which a foot swings")
+    ap.add_argument("--floor-contact-time", type=float, default=None,
+                    help="the floor's contact time constant (s), as `kinpoly eval --floor-contact-time`")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -126,7 +128,8 @@ def main() -> None:
         init, step = for_object_class(policies, seq.object_class)
         for repeat in range(args.repeats):
             est = LiftedTargets(init, step, controller_for(controllers, seq.object_class), inputs["object_class"],
-                                inputs["object_size"], repeat_config(EstimateConfig(), START_JITTER, repeat),
+                                inputs["object_size"], repeat_config(EstimateConfig(floor_contact_time=args.floor_contact_time),
+                                                          START_JITTER, repeat),
                                 floor=args.floor, box=args.box, speed=args.speed)
             result = stream(est, inputs["camera"], inputs["object_pose"])
             m = result_metrics(seq, result)
@@ -144,7 +147,8 @@ def main() -> None:
         mean["failures"] = dict(collections.Counter(r["cause"] for r in rs if r["cause"]))
         table[action] = {"runs": len(rs), **mean}
     if args.json:
-        print(json.dumps({"floor": args.floor, "box": args.box, "speed": args.speed, "actions": table}))
+        print(json.dumps({"floor": args.floor, "box": args.box, "speed": args.speed,
+                          "floor_contact_time": args.floor_contact_time, "actions": table}))
         return
     print(f"floor {args.floor} m, box {args.box} m, speed {args.speed} m/s; {args.data}, {args.repeats} run(s) per sequence")
     print("| action | runs | S_inter | E_root | MPJPE mm | FS mm | PT mm | resets | residual N | lifted frames/seq | lift mm | failures |")
