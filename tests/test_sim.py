@@ -256,32 +256,14 @@ def test_contact_stiffness_sets_how_deep_a_landing_sinks():
     assert landing_penetration() > 0.005
 
 
-def _contact_solrefs(sim) -> dict[tuple[str, str], tuple]:
-    """The solref of each kind of contact now active: (floor|object, body|object) -> (time constant, ratio)."""
-    m, d = sim.model, sim.data
-    kinds = {}
-    for c in d.contact[:d.ncon]:
-        names = sorted(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in (c.geom1, c.geom2))
-        kind = tuple("floor" if n == "floor" else "object" if n.startswith("step_box") else "body" for n in names)
-        kinds[tuple(sorted(kind, key=("floor", "object", "body").index))] = tuple(np.round(c.solref, 6))
-    return kinds
-
-
-def test_a_floor_with_its_own_contact_time_sets_the_humanoids_contacts_with_it_alone():
+def test_a_floor_with_its_own_contact_time_wins_over_the_geoms_it_touches():
     hard = HumanoidConfig(floor_solref=(0.005, 1.0))
     sim = HumanoidSim(config=hard, objects=(make_object("step_box", pos=(2.0, 0.0, 0.0)),))
     names = [mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(sim.model.ngeom)]
     floor, box = names.index("floor"), names.index("step_box_0")
     assert np.all(sim.model.geom_solref[floor] == [0.005, 1.0]) and sim.model.geom_priority[floor] == 1
-    assert np.all(sim.model.geom_solref[box] == [0.02, 1.0]) and sim.model.geom_priority[box] == 2
+    assert np.all(sim.model.geom_solref[box] == [0.02, 1.0]) and sim.model.geom_priority[box] == 0
     assert np.all(HumanoidSim().model.geom_priority == 0)  # by default no geom's contact wins
-    # the contacts themselves: the standing feet take 5 ms, the box on the floor keeps 20 ms (and so do its
-    # contacts with the body: its priority is above the body's too)
-    q = rest_qpos()
-    sim.reset(q)
-    for _ in range(5):
-        sim.step(q[7:])
-    assert _contact_solrefs(sim) == {("floor", "body"): (0.005, 1.0), ("floor", "object"): (0.02, 1.0)}
     # the priority: a landing on the hard floor sinks as little as one with every contact at 5 ms
     assert landing_penetration(hard) == pytest.approx(landing_penetration(HumanoidConfig(contact_solref=(0.005, 1.0))))
 

@@ -786,10 +786,9 @@ OBJECT_SCALE_HELP = ("ours: the average's weights 1 / (1 + d / M)^2 for a detect
 ROOT_MOMENTUM_HELP = ("ours: the share S (0-1) of the simulated root's own horizontal velocity in each target pose's "
                       "root step, the rest pi_step's (default: estimate.DEFAULT_ROOT_MOMENTUM, 0.5; 0: all pi_step's, the "
                       "paper's target; see *A target that keeps the body's momentum* in docs/RESULTS.md)")
-FLOOR_CONTACT_HELP = ("ours: the contact time constant of the humanoid on the floor, S seconds (MuJoCo's solref; "
-                      "default: the model's, 0.02; the scene objects keep theirs): 0.005 keeps the feet within a "
-                      "millimetre of the floor (PT), but the shipped files were trained at 0.02 (see *A harder "
-                      "floor* in docs/RESULTS.md)")
+FLOOR_CONTACT_HELP = ("ours: the floor's contact time constant, S seconds (MuJoCo's solref; default: the model's, "
+                      "0.02): 0.005 keeps the feet within a millimetre of the floor (PT), but the shipped files were "
+                      "trained at 0.02 (see *A harder floor* in docs/RESULTS.md)")
 RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may push the pelvis down, N newtons "
                       "(its upward and horizontal parts are left as they are); 'none': no limit, the paper's "
                       "residual (default: sim.simulator.DEFAULT_RESIDUAL_DOWN, 0)")

@@ -15,14 +15,11 @@ The model (MuJoCo 4.0.1):
 * Contacts: every geom's ``solref`` is ``HumanoidConfig.contact_solref``, by default MuJoCo's own (a 20 ms
   time constant, critical damping). With it a foot landing sinks about 1 cm into the floor and a
   controller imitating a walk keeps its feet ~6 mm in it (the PT of the closed loop); 5 ms keeps it under
-  1 mm (``benchmarks/contact_stiffness.py``). ``floor_solref`` gives the humanoid's contacts with the floor
-  their own (``kinpoly estimate --floor-contact-time``): the floor geom gets MuJoCo ``priority`` 1, so the
-  humanoid's contacts with it take the floor's values, and the scene objects' geoms priority 2, so their
-  contacts, with the floor as with the humanoid, keep their own, as without it (a chair on a stiffer floor
-  tipped over under its sitter); ``contact_solimp`` sets the impedance. The shipped files were trained at
-  20 ms: under 5 ms for the feet the shipped default controller imitates walks as well and the closed
-  loop's PT falls to 0.9 mm, but it loses 1-2 points of S_inter and ~10% of E_root (docs/RESULTS.md, *A
-  harder floor*).
+  1 mm (``benchmarks/contact_stiffness.py``). ``floor_solref`` gives the floor alone its own (MuJoCo
+  ``priority``, so its contacts take it whatever they touch; ``kinpoly estimate --floor-contact-time``);
+  ``contact_solimp`` sets the impedance. The shipped files were trained at 20 ms: under a 5 ms floor the
+  shipped default controller imitates walks as well and the closed loop's PT falls to 0.9 mm, but it loses
+  about 2 points of S_inter (docs/RESULTS.md, *A harder floor*).
 * Cameras: ``track`` (follows the humanoid's centre of mass) and ``egocentric`` (mounted on the head).
 
 Scene objects are added through ``SceneObject`` (a list of box/capsule/... geoms, a pose, free or fixed);
@@ -126,8 +123,8 @@ class HumanoidConfig:
     #: every contact's impedance (dmin, dmax, width m[, midpoint, power]): MuJoCo's ``solimp``; None: MuJoCo's
     #: own (0.9, 0.95, 0.001, 0.5, 2)
     contact_solimp: tuple[float, ...] | None = None
-    #: the humanoid's contacts with the floor (time constant s, damping ratio): the floor geom gets MuJoCo
-    #: ``priority`` 1 and the scene objects' geoms 2, so that theirs keep their own; None: ``contact_solref``
+    #: the floor's own contact (time constant s, damping ratio), which its contacts take whatever they touch
+    #: (the floor geom gets MuJoCo ``priority`` 1); None: ``contact_solref``, like every other geom
     floor_solref: tuple[float, float] | None = None
     objects: tuple[SceneObject, ...] = field(default_factory=tuple)
 
@@ -184,9 +181,7 @@ def _add_humanoid(worldbody: ET.Element, actuator: ET.Element, cfg: HumanoidConf
             )
 
 
-def _add_object(worldbody: ET.Element, obj: SceneObject, own_contacts: bool = False) -> None:
-    """``obj`` as a body of ``worldbody``; ``own_contacts``: its geoms' contacts take their own solref (MuJoCo
-    ``priority`` 2, above a floor of ``HumanoidConfig.floor_solref``)."""
+def _add_object(worldbody: ET.Element, obj: SceneObject) -> None:
     body = ET.SubElement(worldbody, "body", name=obj.name, pos=_fmt(obj.pos), quat=_fmt(obj.quat))
     if obj.free:
         ET.SubElement(body, "freejoint", name=f"{obj.name}_root")
@@ -200,8 +195,6 @@ def _add_object(worldbody: ET.Element, obj: SceneObject, own_contacts: bool = Fa
         )
         if g.solref is not None:
             geom.set("solref", _fmt(g.solref))
-        if own_contacts:
-            geom.set("priority", "2")
 
 
 def _geom_volume(g: GeomSpec) -> float:
@@ -247,7 +240,7 @@ def build_mjcf(cfg: HumanoidConfig = HumanoidConfig()) -> str:
     actuator = ET.Element("actuator")
     _add_humanoid(worldbody, actuator, cfg)
     for obj in cfg.objects:
-        _add_object(worldbody, obj, own_contacts=cfg.floor_solref is not None)
+        _add_object(worldbody, obj)
     root.append(actuator)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")

@@ -539,9 +539,9 @@ class HumanoidSim:
 
 
 def floor_physics(contact_time: float | None) -> HumanoidConfig | None:
-    """The model whose humanoid touches the floor with the contact time constant ``contact_time`` (s,
-    critical damping; ours: ``HumanoidConfig.floor_solref``; the scene objects keep the model's contacts);
-    None for None (the model's own contacts, 20 ms)."""
+    """The model whose floor has the contact time constant ``contact_time`` (s, critical damping; ours:
+    ``HumanoidConfig.floor_solref``, which wins over the geoms it touches); None for None (the model's own
+    contacts, 20 ms)."""
     if contact_time is None:
         return None
     if not 0.0 < contact_time < 1.0:
