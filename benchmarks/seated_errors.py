@@ -10,7 +10,10 @@ sequence, its frames, seated frames and the two means (mm); then over
 all sit-downs each body's mean error, standing and seated, in MuJoCo body order. With ``--train DIR``
 also the error of one constant pose on the same seated frames: the mean, joint by joint in the root's
 frame, of the seated frames of DIR's sit-downs (what a camera trajectory tells of a seated body beyond
-"seated", as a bound to compare the policy with).
+"seated", as a bound to compare the policy with), and the split's MPJPE if every sit-down's seated frames
+were at the constant's error and every other frame exact (``mpjpe_floor_mm``: the mean over all the
+split's sequences, each sit-down counting its seated fraction times that error, as ``kinpoly eval``
+averages MPJPE over sequences).
 
 Run: ``python benchmarks/seated_errors.py --data EGO/val [--kin CKPT] [--drop M] [--train EGO/train] [--json]``.
 """
@@ -70,7 +73,9 @@ def main() -> None:
     rows, parts = [], {"standing": [], "seated": []}
     if constant is not None:
         parts["seated, a constant pose"] = []
-    for path in evaluation_files(args.data):
+    paths = evaluation_files(args.data)
+    floor = []  # per sit-down: its seated fraction times the constant's error on its seated frames
+    for path in paths:
         seq = load_sequence(path)
         if seq.action != "sit":
             continue
@@ -81,6 +86,7 @@ def main() -> None:
         if constant is not None:
             truth = local_joints(seq.qpos)[seated]
             parts["seated, a constant pose"].append(np.linalg.norm(truth - constant, axis=-1) * 1000.0)
+            floor.append(float(parts["seated, a constant pose"][-1].mean() * seated.mean()) if seated.any() else 0.0)
         rows.append({"sequence": seq.name, "frames": len(seated), "seated": int(seated.sum()),
                      "standing_mm": float(err[~seated].mean()) if (~seated).any() else None,
                      "seated_mm": float(err[seated].mean()) if seated.any() else None})
@@ -92,9 +98,10 @@ def main() -> None:
         bodies[name] = {"frames": len(frames), "mean_mm": float(frames.mean()) if len(frames) else None,
                         "per_body_mm": dict(zip(MUJOCO_NAMES, np.round(frames.mean(0), 1).tolist()))
                         if len(frames) else {}}
+    mpjpe_floor = None if constant is None else sum(floor) / len(paths)
     if args.json:
         print(json.dumps({"data": args.data, "kin": args.kin, "drop_m": args.drop, "train": args.train,
-                          "sequences": rows, "bodies": bodies}))
+                          "sequences": rows, "bodies": bodies, "mpjpe_floor_mm": mpjpe_floor}))
         return
     for r in rows:
         standing, seated = ("-" if v is None else f"{v:.0f}" for v in (r["standing_mm"], r["seated_mm"]))
@@ -104,6 +111,9 @@ def main() -> None:
         mean = "-" if b["mean_mm"] is None else f"{b['mean_mm']:.1f}"
         print(f"{name}: {b['frames']} frames, mean {mean} mm")
         print("  " + ", ".join(f"{k} {v:.0f}" for k, v in b["per_body_mm"].items()))
+    if mpjpe_floor is not None:
+        print(f"the split's MPJPE with the seated frames at the constant's error and every other frame exact "
+              f"({len(paths)} sequences): {mpjpe_floor:.1f} mm")
 
 
 if __name__ == "__main__":
