@@ -84,9 +84,9 @@ def main() -> None:
         parts["standing"].append(err[~seated])
         parts["seated"].append(err[seated])
         if constant is not None:
-            truth = local_joints(seq.qpos)[seated]
-            parts["seated, a constant pose"].append(np.linalg.norm(truth - constant, axis=-1) * 1000.0)
-            floor.append(float(parts["seated, a constant pose"][-1].mean() * seated.mean()) if seated.any() else 0.0)
+            const_err = np.linalg.norm(local_joints(seq.qpos)[seated] - constant, axis=-1) * 1000.0
+            parts["seated, a constant pose"].append(const_err)
+            floor.append(float(const_err.mean() * seated.mean()) if seated.any() else 0.0)
         rows.append({"sequence": seq.name, "frames": len(seated), "seated": int(seated.sum()),
                      "standing_mm": float(err[~seated].mean()) if (~seated).any() else None,
                      "seated_mm": float(err[seated].mean()) if seated.any() else None})

@@ -121,6 +121,7 @@ def main() -> None:
     torch.set_num_threads(1)
     policies = load_policy_set(shipped_policies())
     controllers = shipped_controllers()
+    config = EstimateConfig(floor_contact_time=args.floor_contact_time)
     rows = []
     for path in evaluation_files(args.data):
         seq = load_sequence(path)
@@ -128,8 +129,7 @@ def main() -> None:
         init, step = for_object_class(policies, seq.object_class)
         for repeat in range(args.repeats):
             est = LiftedTargets(init, step, controller_for(controllers, seq.object_class), inputs["object_class"],
-                                inputs["object_size"], repeat_config(EstimateConfig(floor_contact_time=args.floor_contact_time),
-                                                          START_JITTER, repeat),
+                                inputs["object_size"], repeat_config(config, START_JITTER, repeat),
                                 floor=args.floor, box=args.box, speed=args.speed)
             result = stream(est, inputs["camera"], inputs["object_pose"])
             m = result_metrics(seq, result)
