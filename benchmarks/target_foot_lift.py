@@ -7,7 +7,8 @@ leading foot passing the box edge lower than the truth's. This script runs ``kin
 --repeats``) with one edit of every target pose pi_step gives: where a foot's toe moves faster than
 ``--speed`` m/s, the foot (its lowest geom point, ankle and toe bodies) is raised to ``--floor`` m above
 the floor, and, in step-box scenes with ``--box`` > 0, to ``--box`` m above the box top while its toe
-is about to pass over the box edge (the toe 0.1 s ahead over the box, toe and ankle not yet); the lift
+is about to pass over the box edge (the toe 0.1 s ahead over the box, toe and ankle not yet), and only in
+targets whose pelvis is ``--min-pelvis`` m or more above the floor (default 0: every target); the lift
 is solved by two damped Gauss-Newton steps on that leg's hip, knee flexion and ankle hinges (numerical
 Jacobian of the ankle, toe and toe-side points). ``--floor 0 --box 0``: the loop as shipped.
 
@@ -72,9 +73,10 @@ def lift_foot(q: np.ndarray, side: str, lift: float, eps: float = 1e-4) -> np.nd
 class LiftedTargets(StreamingEstimator):
     """The shipped loop with the lift of the module docstring applied to every target pose."""
 
-    def __init__(self, *args, floor: float = 0.0, box: float = 0.0, speed: float = 0.5, **kwargs):
+    def __init__(self, *args, floor: float = 0.0, box: float = 0.0, speed: float = 0.5, min_pelvis: float = 0.0,
+                 **kwargs):
         super().__init__(*args, **kwargs)
-        self.floor, self.box, self.speed = floor, box, speed
+        self.floor, self.box, self.speed, self.min_pelvis = floor, box, speed, min_pelvis
         self.lifts: list[float] = []
 
     def _surface(self, t: int, toe_xy, ankle_xy, velocity) -> tuple[float, float]:
@@ -92,6 +94,8 @@ class LiftedTargets(StreamingEstimator):
 
     def _next_target(self, t: int) -> np.ndarray:
         q = super()._next_target(t)
+        if q[2] < self.min_pelvis:  # seated or crouching: no foot is swinging
+            return q
         pos, mats = forward_kinematics_np(np.stack([self.kin_qpos[-1], q]))
         low = geom_lowest_z(pos, mats)
         for side in "LR":
@@ -114,6 +118,8 @@ def main() -> None:
     ap.add_argument("--floor", type=float, default=0.0, help="clearance (m) of a swinging foot over the floor")
     ap.add_argument("--box", type=float, default=0.0, help="clearance (m) over the step box's edge")
     ap.add_argument("--speed", type=float, default=0.5, help="toe speed (m/s) above which a foot swings")
+    ap.add_argument("--min-pelvis", type=float, default=0.0,
+                    help="lift only targets whose pelvis is at least this high (m; e.g. 0.75 leaves seated poses)")
     ap.add_argument("--floor-contact-time", type=float, default=None,
                     help="the floor's contact time constant (s), as `kinpoly eval --floor-contact-time`")
     ap.add_argument("--json", action="store_true")
@@ -130,7 +136,7 @@ def main() -> None:
         for repeat in range(args.repeats):
             est = LiftedTargets(init, step, controller_for(controllers, seq.object_class), inputs["object_class"],
                                 inputs["object_size"], repeat_config(config, START_JITTER, repeat),
-                                floor=args.floor, box=args.box, speed=args.speed)
+                                floor=args.floor, box=args.box, speed=args.speed, min_pelvis=args.min_pelvis)
             result = stream(est, inputs["camera"], inputs["object_pose"])
             m = result_metrics(seq, result)
             rows.append({"action": seq.action, **{k: m[k] for k in ("s_inter", "e_root", "mpjpe_mm", "fs_mm", "pt_mm",
@@ -147,7 +153,7 @@ def main() -> None:
         mean["failures"] = dict(collections.Counter(r["cause"] for r in rs if r["cause"]))
         table[action] = {"runs": len(rs), **mean}
     if args.json:
-        print(json.dumps({"floor": args.floor, "box": args.box, "speed": args.speed,
+        print(json.dumps({"floor": args.floor, "box": args.box, "speed": args.speed, "min_pelvis": args.min_pelvis,
                           "floor_contact_time": args.floor_contact_time, "actions": table}))
         return
     print(f"floor {args.floor} m, box {args.box} m, speed {args.speed} m/s; {args.data}, {args.repeats} run(s) per sequence")
