@@ -46,9 +46,10 @@ def local_joints(qpos: np.ndarray) -> np.ndarray:
     return _local(qpos, MotionClip(qpos, fps=30).joint_positions())
 
 
-def local_errors(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """Per-frame, per-body error (T, 24) in mm of the joints in each pose's own root frame."""
-    return np.linalg.norm(local_joints(pred) - local_joints(truth), axis=-1) * 1000.0
+def local_errors(pred: np.ndarray, truth_local: np.ndarray) -> np.ndarray:
+    """Per-frame, per-body error (T, 24) in mm of ``pred``'s joints in its own root frame against
+    ``truth_local`` (:func:`local_joints` of the truth)."""
+    return np.linalg.norm(local_joints(pred) - truth_local, axis=-1) * 1000.0
 
 
 def mean_seated_pose(data: str, drop: float) -> np.ndarray:
@@ -79,12 +80,13 @@ def main() -> None:
         seq = load_sequence(path)
         if seq.action != "sit":
             continue
-        err = local_errors(run(seq).kin_qpos, seq.qpos)
+        truth_local = local_joints(seq.qpos)
+        err = local_errors(run(seq).kin_qpos, truth_local)
         seated = seated_mask(seq.qpos, args.drop)
         parts["standing"].append(err[~seated])
         parts["seated"].append(err[seated])
         if constant is not None:
-            const_err = np.linalg.norm(local_joints(seq.qpos)[seated] - constant, axis=-1) * 1000.0
+            const_err = np.linalg.norm(truth_local[seated] - constant, axis=-1) * 1000.0
             parts["seated, a constant pose"].append(const_err)
             floor.append(float(const_err.mean() * seated.mean()) if seated.any() else 0.0)
         rows.append({"sequence": seq.name, "frames": len(seated), "seated": int(seated.sum()),
