@@ -20,7 +20,8 @@ included in their parent).
 snapshot of the simulator and GRU state per frame, and any retried frames.
 
 Run: ``python benchmarks/estimate_fps.py [--sequence SEQ.npz] [--kin CKPT] [--uhc CKPT|expert]
-[--repeats 3] [--breakdown] [--retries N] [--json]``.
+[--repeats 3] [--breakdown] [--retries N] [--floor-margin M] [--json]`` (``--floor-margin``: the loop's floor and
+the physics-alone run's, default the loop's, ``sim.simulator.DEFAULT_FLOOR_MARGIN``).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from kinpoly.rl.fast import GaussianMean
 from kinpoly.rl.networks import GaussianPolicy
 from kinpoly.scene.objects import for_object_class
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.sim.simulator import HumanoidSim
+from kinpoly.sim.simulator import DEFAULT_FLOOR_MARGIN, HumanoidSim, floor_physics
 from kinpoly.uhc import fast as uhc_fast
 from kinpoly.uhc.evaluate import load_controller
 
@@ -85,19 +86,21 @@ COMMON = [
 ]
 
 
-def run(init, step, controller, inputs: dict, fast: bool, retries: int = 0):
+def run(init, step, controller, inputs: dict, fast: bool, retries: int = 0, margin: float = DEFAULT_FLOOR_MARGIN):
     """``estimate`` by one path: its result and the loop's CPU seconds (the estimator is built first,
     outside both clocks, as ``EstimateResult.seconds`` leaves it out)."""
     estimator = StreamingEstimator(init, step, controller, inputs["object_class"], inputs["object_size"],
-                                   EstimateConfig(fast=fast, retries=retries))
+                                   EstimateConfig(fast=fast, retries=retries, floor_margin=margin))
     cpu = time.process_time()
     result = stream(estimator, inputs["camera"], inputs["object_pose"])
     return result, time.process_time() - cpu
 
 
-def physics_fps(seq, kin_qpos: np.ndarray) -> tuple[float, float]:
-    """Frames per wall and per CPU second of the physics alone, driven to the loop's kinematic poses."""
-    sim = HumanoidSim(objects=() if not seq.object_class else (seq.scene_object(),))
+def physics_fps(seq, kin_qpos: np.ndarray, margin: float) -> tuple[float, float]:
+    """Frames per wall and per CPU second of the physics alone, driven to the loop's kinematic poses, on the
+    loop's floor."""
+    sim = HumanoidSim(objects=() if not seq.object_class else (seq.scene_object(),),
+                      config=floor_physics(None, margin))
     sim.reset(kin_qpos[0])
     start, cpu = time.perf_counter(), time.process_time()
     for q in kin_qpos[1:]:
@@ -106,7 +109,7 @@ def physics_fps(seq, kin_qpos: np.ndarray) -> tuple[float, float]:
     return frames / (time.perf_counter() - start), frames / (time.process_time() - cpu)
 
 
-def breakdown(init, step, controller, inputs: dict, fast: bool) -> dict[str, float]:
+def breakdown(init, step, controller, inputs: dict, fast: bool, margin: float) -> dict[str, float]:
     """CPU ms per frame by stage (one run with every stage's callable wrapped in a CPU-time timer)."""
     totals: dict[str, float] = defaultdict(float)
 
@@ -122,7 +125,7 @@ def breakdown(init, step, controller, inputs: dict, fast: bool) -> dict[str, flo
     with contextlib.ExitStack() as stack:
         for label, owner, name in STAGES["fast" if fast else "torch"] + COMMON:
             stack.enter_context(mock.patch.object(owner, name, timed(label, getattr(owner, name))))
-        result, cpu_seconds = run(init, step, controller, inputs, fast)
+        result, cpu_seconds = run(init, step, controller, inputs, fast, margin=margin)
     frames = result.num_frames
     out = {label: 1e3 * totals[label] / frames for label, _, _ in STAGES["fast" if fast else "torch"] + COMMON}
     top = sum(v for k, v in out.items() if not k.startswith(" "))
@@ -142,6 +145,8 @@ def main() -> None:
     parser.add_argument("--retries", type=int, default=0,
                         help="also time the fast path with EstimateConfig(retries=N) (ours; its per-frame "
                              "snapshots cost even when nothing fails)")
+    parser.add_argument("--floor-margin", type=float, default=DEFAULT_FLOOR_MARGIN,
+                        help="the loop's floor margin (m), as `kinpoly estimate --floor-margin` (default: the loop's)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -158,15 +163,17 @@ def main() -> None:
     for _ in range(args.repeats):
         for name in paths:
             result, cpu_seconds = run(init, step, controller, inputs, fast=name != "torch",
-                                      retries=args.retries if name == "fast_retries" else 0)
+                                      retries=args.retries if name == "fast_retries" else 0,
+                                      margin=args.floor_margin)
             fps[name].append(result.fps)
             fps[f"{name}_cpu"].append(result.num_frames / cpu_seconds)
             resets[name], retried[name] = len(result.resets), len(result.retried)
-        wall, cpu = physics_fps(seq, result.kin_qpos)
+        wall, cpu = physics_fps(seq, result.kin_qpos, args.floor_margin)
         fps["physics"].append(wall)
         fps["physics_cpu"].append(cpu)
     med = {k: float(np.median(v)) for k, v in fps.items()}
-    out = {"sequence": seq.name, "frames": seq.num_frames, "kin": Path(kin).name, "controller": Path(uhc).name,
+    out = {"sequence": seq.name, "frames": seq.num_frames, "floor_margin": args.floor_margin,
+           "kin": Path(kin).name, "controller": Path(uhc).name,
            "fast_fps": round(med["fast"], 1), "torch_fps": round(med["torch"], 1),
            "fast_over_torch": round(med["fast"] / med["torch"], 2), "physics_only_fps": round(med["physics"], 1),
            # frames per CPU second of the loop: what a shared, time-sliced core does not inflate
@@ -180,7 +187,7 @@ def main() -> None:
                    retried_fast_retries=retried["fast_retries"])
     if args.breakdown:
         out["ms_per_frame"] = {name: {k: round(v, 3) for k, v in breakdown(init, step, controller, inputs,
-                                                                           name == "fast").items()}
+                                                                           name == "fast", args.floor_margin).items()}
                                for name in ("fast", "torch")}
     if args.json:
         print(json.dumps(out))

@@ -209,10 +209,13 @@ def test_render_with_scene_objects(capsys, tmp_path):
     assert "bad --object" in capsys.readouterr().err and not bad.exists()
 
 
-def test_estimate_and_eval_pass_the_floor_contact_time_to_the_loop():
+def test_estimate_and_eval_pass_the_floor_contact_time_and_margin_to_the_loop():
     from kinpoly.cli.main import _loop_config, build_parser
+    from kinpoly.estimate import EstimateConfig
 
     for command in (["estimate", "--sequence", "S.npz", "--out", "o.npz"], ["eval", "--data", "D"]):
         args = build_parser().parse_args(command + ["--floor-contact-time", "0.005"])
         assert _loop_config(args).floor_contact_time == 0.005
         assert _loop_config(build_parser().parse_args(command)).floor_contact_time is None  # the model's own
+        assert _loop_config(build_parser().parse_args(command + ["--floor-margin", "0.004"])).floor_margin == 0.004
+        assert _loop_config(build_parser().parse_args(command)).floor_margin == EstimateConfig().floor_margin

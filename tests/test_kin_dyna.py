@@ -16,6 +16,7 @@ from kinpoly.cli.main import main
 from kinpoly.errors import KinpolyError
 from kinpoly.geometry import rotations as rot
 from kinpoly.geometry.fast import quat_yaw
+from kinpoly.estimate import EstimateConfig
 from kinpoly.humanoid.fk import forward_kinematics
 from kinpoly.kin.dyna import (REWARD_TERMS, DynaConfig, DynaEnvs, DynaRewardWeights, DynaTrainer, _Track,
                               dyna_config_from_dict, dyna_reward)
@@ -149,6 +150,15 @@ def test_a_floor_contact_time_gives_the_training_environments_their_floor(tmp_pa
             floor = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
             assert sim.model.geom_solref[floor][0] == (0.02 if time is None else time)
     assert dyna_config_from_dict(asdict(_config(floor_contact_time=0.005))).floor_contact_time == 0.005
+    envs = DynaEnvs([_Track(s) for s in _sequences()], step, ComputedTorqueExpert(),
+                    _config(num_envs=2, floor_margin=0.004), np.random.default_rng(0))
+    for sim in envs.sims:
+        assert sim.model.npair > 0 and np.all(sim.model.pair_margin == 0.004)
+    assert dyna_config_from_dict(asdict(_config(floor_margin=0.004))).floor_margin == 0.004
+    assert DynaConfig().floor_margin == EstimateConfig().floor_margin  # trained on the floor of test time
+    old = asdict(_config())
+    del old["floor_margin"]
+    assert dyna_config_from_dict(old).floor_margin == 0.0  # a run from before the option: the model's floor
     with pytest.raises(KinpolyError, match="floor_contact_time"):
         DynaTrainer(_sequences(), tmp_path / "run", _config(floor_contact_time=0.0), progress=False)
     assert not (tmp_path / "run").exists()  # refused before anything is written
