@@ -17,9 +17,9 @@ compare a controller's rows only with its own time constant's - or use the teach
 step anew.
 
 Run: ``python benchmarks/contact_stiffness.py [CLIP ...] [--timeconst 0.02 0.01 0.005] [--dampratio R]
-[--solimp DMIN DMAX WIDTH] [--floor-margin M] [--checkpoint CKPT|expert] [--limit N] [--json]`` (``--dampratio``:
+[--solimp DMIN DMAX WIDTH] [--contact-margin M] [--checkpoint CKPT|expert] [--limit N] [--json]`` (``--dampratio``:
 solref's damping ratio, default 1; ``--solimp``: every contact's impedance, default MuJoCo's own;
-``--floor-margin``: the humanoid's contacts with the floor start M metres above it, default 0; default clips:
+``--contact-margin``: the humanoid's contacts start M metres outside its geoms, default 0; default clips:
 the first ``--limit`` (8) held-out Bandai walks, ``happy`` and ``youthful``, under
 ``../shared/data/bandai``).
 """
@@ -68,9 +68,9 @@ def main() -> None:
     ap.add_argument("--dampratio", type=float, default=1.0, help="solref's damping ratio (default 1: critical)")
     ap.add_argument("--solimp", type=float, nargs="+", default=None,
                     help="every contact's MuJoCo solimp (dmin dmax width ...); default MuJoCo's own")
-    ap.add_argument("--floor-margin", type=float, default=0.0,
-                    help="the humanoid's contacts with the floor start this far (m) above it (HumanoidConfig."
-                         "floor_margin, `kinpoly estimate --floor-margin`); default 0")
+    ap.add_argument("--contact-margin", type=float, default=0.0,
+                    help="the humanoid's contacts start this far (m) outside its geoms (HumanoidConfig."
+                         "contact_margin, `kinpoly estimate --contact-margin`); default 0")
     ap.add_argument("--checkpoint", default=str(SHIPPED), help="controller checkpoint or 'expert'")
     ap.add_argument("--limit", type=int, default=8, help="at most this many of the default clips")
     ap.add_argument("--json", action="store_true")
@@ -92,9 +92,9 @@ def main() -> None:
     for tc in args.timeconst:
         config = HumanoidConfig(contact_solref=(tc, args.dampratio),
                                 contact_solimp=None if args.solimp is None else tuple(args.solimp),
-                                floor_margin=args.floor_margin)
+                                contact_margin=args.contact_margin)
         rows.append({"timeconst_s": tc, "dampratio": args.dampratio, "solimp": args.solimp,
-                     "floor_margin": args.floor_margin,
+                     "contact_margin": args.contact_margin,
                      "landing_mm": round(1000.0 * landing_penetration(config), 2),
                      **imitation(controller, clips, config)})
     if args.json:

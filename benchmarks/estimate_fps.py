@@ -20,8 +20,8 @@ included in their parent).
 snapshot of the simulator and GRU state per frame, and any retried frames.
 
 Run: ``python benchmarks/estimate_fps.py [--sequence SEQ.npz] [--kin CKPT] [--uhc CKPT|expert]
-[--repeats 3] [--breakdown] [--retries N] [--floor-margin M] [--json]`` (``--floor-margin``: the loop's floor and
-the physics-alone run's, default the loop's, ``sim.simulator.DEFAULT_FLOOR_MARGIN``).
+[--repeats 3] [--breakdown] [--retries N] [--contact-margin M] [--json]`` (``--contact-margin``: the humanoid's
+contact margin in the loop and in the physics-alone run, default the loop's, ``sim.simulator.DEFAULT_CONTACT_MARGIN``).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ from kinpoly.rl.fast import GaussianMean
 from kinpoly.rl.networks import GaussianPolicy
 from kinpoly.scene.objects import for_object_class
 from kinpoly.scene.sequence import load_sequence
-from kinpoly.sim.simulator import DEFAULT_FLOOR_MARGIN, HumanoidSim, floor_physics
+from kinpoly.sim.simulator import DEFAULT_CONTACT_MARGIN, HumanoidSim, contact_physics
 from kinpoly.uhc import fast as uhc_fast
 from kinpoly.uhc.evaluate import load_controller
 
@@ -86,21 +86,21 @@ COMMON = [
 ]
 
 
-def run(init, step, controller, inputs: dict, fast: bool, retries: int = 0, margin: float = DEFAULT_FLOOR_MARGIN):
+def run(init, step, controller, inputs: dict, fast: bool, retries: int = 0, margin: float = DEFAULT_CONTACT_MARGIN):
     """``estimate`` by one path: its result and the loop's CPU seconds (the estimator is built first,
     outside both clocks, as ``EstimateResult.seconds`` leaves it out)."""
     estimator = StreamingEstimator(init, step, controller, inputs["object_class"], inputs["object_size"],
-                                   EstimateConfig(fast=fast, retries=retries, floor_margin=margin))
+                                   EstimateConfig(fast=fast, retries=retries, contact_margin=margin))
     cpu = time.process_time()
     result = stream(estimator, inputs["camera"], inputs["object_pose"])
     return result, time.process_time() - cpu
 
 
 def physics_fps(seq, kin_qpos: np.ndarray, margin: float) -> tuple[float, float]:
-    """Frames per wall and per CPU second of the physics alone, driven to the loop's kinematic poses, on the
-    loop's floor."""
+    """Frames per wall and per CPU second of the physics alone, driven to the loop's kinematic poses, with the
+    loop's contacts."""
     sim = HumanoidSim(objects=() if not seq.object_class else (seq.scene_object(),),
-                      config=floor_physics(None, margin))
+                      config=contact_physics(None, margin))
     sim.reset(kin_qpos[0])
     start, cpu = time.perf_counter(), time.process_time()
     for q in kin_qpos[1:]:
@@ -145,8 +145,9 @@ def main() -> None:
     parser.add_argument("--retries", type=int, default=0,
                         help="also time the fast path with EstimateConfig(retries=N) (ours; its per-frame "
                              "snapshots cost even when nothing fails)")
-    parser.add_argument("--floor-margin", type=float, default=DEFAULT_FLOOR_MARGIN,
-                        help="the loop's floor margin (m), as `kinpoly estimate --floor-margin` (default: the loop's)")
+    parser.add_argument("--contact-margin", type=float, default=DEFAULT_CONTACT_MARGIN,
+                        help="the humanoid's contact margin (m), as `kinpoly estimate --contact-margin` (default: "
+                             "the loop's)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -164,15 +165,15 @@ def main() -> None:
         for name in paths:
             result, cpu_seconds = run(init, step, controller, inputs, fast=name != "torch",
                                       retries=args.retries if name == "fast_retries" else 0,
-                                      margin=args.floor_margin)
+                                      margin=args.contact_margin)
             fps[name].append(result.fps)
             fps[f"{name}_cpu"].append(result.num_frames / cpu_seconds)
             resets[name], retried[name] = len(result.resets), len(result.retried)
-        wall, cpu = physics_fps(seq, result.kin_qpos, args.floor_margin)
+        wall, cpu = physics_fps(seq, result.kin_qpos, args.contact_margin)
         fps["physics"].append(wall)
         fps["physics_cpu"].append(cpu)
     med = {k: float(np.median(v)) for k, v in fps.items()}
-    out = {"sequence": seq.name, "frames": seq.num_frames, "floor_margin": args.floor_margin,
+    out = {"sequence": seq.name, "frames": seq.num_frames, "contact_margin": args.contact_margin,
            "kin": Path(kin).name, "controller": Path(uhc).name,
            "fast_fps": round(med["fast"], 1), "torch_fps": round(med["torch"], 1),
            "fast_over_torch": round(med["fast"] / med["torch"], 2), "physics_only_fps": round(med["physics"], 1),
@@ -187,7 +188,7 @@ def main() -> None:
                    retried_fast_retries=retried["fast_retries"])
     if args.breakdown:
         out["ms_per_frame"] = {name: {k: round(v, 3) for k, v in breakdown(init, step, controller, inputs,
-                                                                           name == "fast", args.floor_margin).items()}
+                                                                           name == "fast", args.contact_margin).items()}
                                for name in ("fast", "torch")}
     if args.json:
         print(json.dumps(out))

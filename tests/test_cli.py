@@ -217,5 +217,5 @@ def test_estimate_and_eval_pass_the_floor_contact_time_and_margin_to_the_loop():
         args = build_parser().parse_args(command + ["--floor-contact-time", "0.005"])
         assert _loop_config(args).floor_contact_time == 0.005
         assert _loop_config(build_parser().parse_args(command)).floor_contact_time is None  # the model's own
-        assert _loop_config(build_parser().parse_args(command + ["--floor-margin", "0.004"])).floor_margin == 0.004
-        assert _loop_config(build_parser().parse_args(command)).floor_margin == EstimateConfig().floor_margin
+        assert _loop_config(build_parser().parse_args(command + ["--contact-margin", "0.004"])).contact_margin == 0.004
+        assert _loop_config(build_parser().parse_args(command)).contact_margin == EstimateConfig().contact_margin

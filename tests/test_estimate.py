@@ -17,7 +17,7 @@ from kinpoly.scene.camera import head_camera_pose, place_start
 from kinpoly.geometry.fast import quat_yaw
 from kinpoly.kin.networks import NetworkConfig, build_policies
 from kinpoly.motion.fileio import load_npz
-from kinpoly.sim.simulator import DEFAULT_FLOOR_MARGIN
+from kinpoly.sim.simulator import DEFAULT_CONTACT_MARGIN
 from kinpoly.uhc.expert import ComputedTorqueExpert
 
 from test_kin_context import make_sequence
@@ -217,20 +217,20 @@ def test_a_floor_contact_time_gives_the_loops_floor_its_own_contact(policies):
             EstimateConfig(floor_contact_time=bad)
 
 
-def test_a_floor_margin_is_the_loops_floor(policies):
+def test_a_contact_margin_is_the_loops(policies):
     seq = make_sequence(8, seed=4, with_object=False)
     inputs = estimate_sequence_inputs(seq)
-    raised = StreamingEstimator(*policies, ComputedTorqueExpert(), config=EstimateConfig(floor_margin=0.004))
+    raised = StreamingEstimator(*policies, ComputedTorqueExpert(), config=EstimateConfig(contact_margin=0.004))
     for t in range(seq.num_frames):
         raised.push(inputs["camera"][t])
-    assert raised.sim.model.npair > 0 and np.all(raised.sim.model.pair_margin == 0.004)
-    assert EstimateConfig().floor_margin == DEFAULT_FLOOR_MARGIN == 0.0  # the model's floor by default
+    assert np.all(raised.sim.model.geom_margin[raised.sim.layout.geom_humanoid >= 0] == 0.004)
+    assert EstimateConfig().contact_margin == DEFAULT_CONTACT_MARGIN > 0  # the loop's contacts by default
     assert not np.allclose(raised.finish().sim_qpos,
                            estimate(*policies, ComputedTorqueExpert(), **inputs,
-                                    config=EstimateConfig(floor_margin=0.0)).sim_qpos)
+                                    config=EstimateConfig(contact_margin=0.0)).sim_qpos)
     for bad in (-0.001, 0.5, float("nan")):
-        with pytest.raises(KinpolyError, match="floor_margin"):
-            EstimateConfig(floor_margin=bad)
+        with pytest.raises(KinpolyError, match="contact_margin"):
+            EstimateConfig(contact_margin=bad)
 
 
 def test_cli_estimate_on_a_sequence(policies, tmp_path, capsys):

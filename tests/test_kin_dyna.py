@@ -151,14 +151,14 @@ def test_a_floor_contact_time_gives_the_training_environments_their_floor(tmp_pa
             assert sim.model.geom_solref[floor][0] == (0.02 if time is None else time)
     assert dyna_config_from_dict(asdict(_config(floor_contact_time=0.005))).floor_contact_time == 0.005
     envs = DynaEnvs([_Track(s) for s in _sequences()], step, ComputedTorqueExpert(),
-                    _config(num_envs=2, floor_margin=0.004), np.random.default_rng(0))
+                    _config(num_envs=2, contact_margin=0.004), np.random.default_rng(0))
     for sim in envs.sims:
-        assert sim.model.npair > 0 and np.all(sim.model.pair_margin == 0.004)
-    assert dyna_config_from_dict(asdict(_config(floor_margin=0.004))).floor_margin == 0.004
-    assert DynaConfig().floor_margin == EstimateConfig().floor_margin  # trained on the floor of test time
+        assert np.all(sim.model.geom_margin[sim.layout.geom_humanoid >= 0] == 0.004)
+    assert dyna_config_from_dict(asdict(_config(contact_margin=0.004))).contact_margin == 0.004
+    assert DynaConfig().contact_margin == EstimateConfig().contact_margin  # trained on the floor of test time
     old = asdict(_config())
-    del old["floor_margin"]
-    assert dyna_config_from_dict(old).floor_margin == 0.0  # a run from before the option: the model's floor
+    del old["contact_margin"]
+    assert dyna_config_from_dict(old).contact_margin == 0.0  # a run from before the option: the model's contacts
     with pytest.raises(KinpolyError, match="floor_contact_time"):
         DynaTrainer(_sequences(), tmp_path / "run", _config(floor_contact_time=0.0), progress=False)
     assert not (tmp_path / "run").exists()  # refused before anything is written

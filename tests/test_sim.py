@@ -3,8 +3,6 @@ single, contacts and penetration, fall detection."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import mujoco
 import numpy as np
 import pytest
@@ -13,11 +11,11 @@ from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.fk import lowest_point, rest_qpos
 from kinpoly.humanoid.hinges import hinge_axis_names
 from kinpoly.humanoid.mjcf import HumanoidConfig
-from kinpoly.humanoid.skeleton import MUJOCO_NAMES, NUM_BODIES
+from kinpoly.humanoid.skeleton import MUJOCO_NAMES
 from kinpoly.scene import push_box
 from kinpoly.scene.objects import make_object
 from kinpoly.sim import CONTROL_DT, BatchedHumanoidSim, HumanoidSim, landing_penetration, root_pd_residual
-from kinpoly.sim.simulator import floor_physics
+from kinpoly.sim.simulator import contact_physics, contacts_from_data
 
 SLOT = {n: 7 + i for i, n in enumerate(hinge_axis_names())}
 BODY = {n: i for i, n in enumerate(MUJOCO_NAMES)}
@@ -271,10 +269,10 @@ def test_a_floor_with_its_own_contact_time_wins_over_the_geoms_it_touches():
     assert landing_penetration(hard) == pytest.approx(landing_penetration(HumanoidConfig(contact_solref=(0.005, 1.0))))
 
 
-def test_a_floor_margin_moves_the_soft_floors_sink_above_its_surface():
-    def stand(config):  # the rest pose held for a second: its geometric penetration and root height, settled
+def test_a_contact_margin_moves_the_soft_contacts_sink_outside_the_body():
+    def stand(config):  # the rest pose held for a second next to a step box: penetration, root height, the box
         q0 = rest_qpos()
-        sim = HumanoidSim(config=config)
+        sim = HumanoidSim(config=config, objects=(make_object("step_box", pos=(2.0, 0.0, 0.0)),))
         sim.reset(q0)
         depth, z = [], []
         for _ in range(30):
@@ -283,50 +281,40 @@ def test_a_floor_margin_moves_the_soft_floors_sink_above_its_surface():
             sim.step(q0[7:], residual)
             depth.append(sim.penetration())
             z.append(sim.qpos[2])
-        return np.mean(depth[15:]), np.mean(z[15:])
-
-    margin = floor_physics(None, 0.005)
-    assert margin.floor_margin == 0.005 and margin.floor_solref is None
-    model = HumanoidSim(config=margin).model
-    assert model.npair == NUM_BODIES and np.all(model.pair_margin == 0.005)  # one pair per body with the floor
-    assert np.all(model.geom_margin == 0.0) and HumanoidSim().model.npair == 0
-    soft_depth, soft_z = stand(None)
-    depth, z = stand(margin)
-    assert depth == 0.0 < soft_depth  # the body stands on the surface, not in it
-    assert z - soft_z == pytest.approx(0.005, abs=0.001)  # the same soft floor, raised by the margin
-    assert landing_penetration(margin) < landing_penetration() - 0.004
-    assert floor_physics(None) is None and floor_physics(None, 0.0) is None  # the model's own floor
-    assert floor_physics(0.005, 0.004) == HumanoidConfig(floor_solref=(0.005, 1.0), floor_margin=0.004)
-    for bad in (-0.001, 0.05, float("nan")):
-        with pytest.raises(KinpolyError, match="floor_margin"):
-            floor_physics(None, bad)
-
-
-def test_the_floor_pairs_have_the_dynamic_contacts_parameters_and_leave_the_objects_on_the_floor():
-    def land(config):  # a landing next to a step box: the humanoid's states, and where the box stands
-        q0 = rest_qpos()
-        q = q0.copy()
-        q[2] += 0.02
-        sim = HumanoidSim(config=config, objects=(make_object("step_box", pos=(2.0, 0.0, 0.0)),))
-        sim.reset(q, np.r_[0.0, 0.0, -1.0, np.zeros(72)])
-        states = []
-        for _ in range(30):
-            residual = root_pd_residual(sim.qpos, sim.qvel, q0[:3], q0[3:7])
-            residual[:3] = 0.0
-            sim.step(q0[7:], residual)
-            states.append(sim.qpos.copy())
         box = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "step_box_0")
-        return np.array(states), sim.data.geom_xpos[box, 2] - sim.model.geom_size[box, 2]
+        return np.mean(depth[15:]), np.mean(z[15:]), sim.data.geom_xpos[box, 2] - sim.model.geom_size[box, 2]
 
-    for base in (HumanoidConfig(), HumanoidConfig(floor_solref=(0.005, 1.0)),
-                 HumanoidConfig(contact_solimp=(0.99, 0.99, 0.001))):
-        plain, box_plain = land(base)
-        paired, _ = land(dataclasses.replace(base, floor_margin=1e-12))  # pairs, no margin to speak of
-        np.testing.assert_allclose(paired, plain, atol=1e-9)  # the same contacts as the dynamic ones
-    plain, box_plain = land(HumanoidConfig())
-    raised, box = land(floor_physics(None, 0.006))
-    assert box == pytest.approx(box_plain, abs=1e-6) and abs(box) < 0.001  # the box stands on the floor
-    assert raised[-1, 2] > plain[-1, 2] + 0.004  # the body stands higher
+    margin = contact_physics(None, 0.005)
+    assert margin.contact_margin == 0.005 and margin.floor_solref is None
+    sim = HumanoidSim(config=margin, objects=(make_object("step_box", pos=(2.0, 0.0, 0.0)),))
+    body = sim.layout.geom_humanoid >= 0
+    assert np.all(sim.model.geom_margin[body] == 0.005) and np.all(sim.model.geom_margin[~body] == 0.0)
+    assert np.all(HumanoidSim().model.geom_margin == 0.0)
+    soft_depth, soft_z, soft_box = stand(None)
+    depth, z, box = stand(margin)
+    assert depth == 0.0 < soft_depth  # the body stands on the floor, not in it
+    assert z - soft_z == pytest.approx(0.005, abs=0.001)  # the same soft contact, 5 mm out
+    assert box == pytest.approx(soft_box, abs=1e-6) and abs(box) < 0.001  # the box stands on the floor
+    assert landing_penetration(margin) < landing_penetration() - 0.004
+    assert contact_physics(None) is None and contact_physics(None, 0.0) is None  # the model's own contacts
+    assert contact_physics(0.005, 0.004) == HumanoidConfig(floor_solref=(0.005, 1.0), contact_margin=0.004)
+    for bad in (-0.001, 0.05, float("nan")):
+        with pytest.raises(KinpolyError, match="contact_margin"):
+            contact_physics(None, bad)
+
+
+def test_a_contact_margin_reaches_the_objects_too():
+    # the feet 3 mm above a step box's top: in contact with a 5 mm margin, not without one
+    touching = []
+    for config in (None, contact_physics(None, 0.005)):
+        sim = HumanoidSim(config=config, objects=(make_object("step_box", pos=(0.0, 0.0, 0.0)),))
+        box = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "step_box_0")
+        top = sim.data.geom_xpos[box, 2] + sim.model.geom_size[box, 2]
+        q = rest_qpos()
+        q[2] += top - lowest_point(q) + 0.003
+        sim.reset(q)
+        touching.append(bool(contacts_from_data(sim.layout, sim.data).objects["step_box"].any()))
+    assert touching == [False, True]
 
 
 def test_contact_impedance_is_mujocos_unless_given():

@@ -92,8 +92,8 @@ from kinpoly.scene.sequence import EgoSequence
 from kinpoly.scene.tracking import (DEFAULT_OBJECT_INPUT, DEFAULT_OBJECT_PLACEMENT, DISTANCE_SCALE, OBJECT_INPUTS,
                                     OBJECT_PLACEMENTS, STAYS_PUT, DetectionAverage, check_choice)
 from kinpoly.sim.replay import kinematic_replay
-from kinpoly.sim.simulator import (DEFAULT_FLOOR_MARGIN, DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim,
-                                  check_residual_limit, floor_physics, limit_residual)
+from kinpoly.sim.simulator import (DEFAULT_CONTACT_MARGIN, DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim,
+                                  check_residual_limit, contact_physics, limit_residual)
 from kinpoly.uhc import fast as uhc_fast
 from kinpoly.uhc.evaluate import control
 from kinpoly.uhc.expert import ComputedTorqueExpert
@@ -128,7 +128,7 @@ class EstimateConfig:
     object_distance_scale: float = DISTANCE_SCALE  # ours: the average's distance weights (m; inf: uniform)
     root_momentum: float = DEFAULT_ROOT_MOMENTUM  # ours: share of the simulated root's own horizontal velocity in the target's step
     floor_contact_time: float | None = None  # ours: the floor's contact time constant (s); None: the model's (20 ms)
-    floor_margin: float = DEFAULT_FLOOR_MARGIN  # ours: m above the floor where the body's contacts with it start
+    contact_margin: float = DEFAULT_CONTACT_MARGIN  # ours: m outside the body's geoms where its contacts start
 
     def __post_init__(self):
         if self.retries < 0 or self.retry_window < 1 or not self.retry_noise >= 0:
@@ -144,7 +144,7 @@ class EstimateConfig:
         if not 0.0 <= self.root_momentum <= 1.0:
             raise KinpolyError(f"root_momentum must be in [0, 1], got {self.root_momentum}")
         check_start(self.start)
-        floor_physics(self.floor_contact_time, self.floor_margin)  # (a clear error for a bad time or margin)
+        contact_physics(self.floor_contact_time, self.contact_margin)  # (a clear error for a bad time or margin)
 
 
 @dataclass
@@ -400,8 +400,8 @@ class StreamingEstimator:
             objects = (_scene_object(self.object_class, self._object_placement(0), self.object_size),)
         if isinstance(self.controller, ComputedTorqueExpert):  # plan with the object, within the loop's limit
             self.controller = self._controller = self.controller.planning(objects, self.config.residual_down)
-        self.sim = HumanoidSim(objects=objects, config=floor_physics(self.config.floor_contact_time,
-                                                                           self.config.floor_margin))
+        self.sim = HumanoidSim(objects=objects, config=contact_physics(self.config.floor_contact_time,
+                                                                           self.config.contact_margin))
         q_start = start_perturbed(q0, self.config.start_jitter, self.config.seed)
         self.sim.reset(q_start)
         self._path.start(self.sim)

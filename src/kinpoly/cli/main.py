@@ -302,7 +302,8 @@ def _kin_train_dyna(args) -> None:
                             start=_start(args), check_data=args.check_data, residual_down=_residual_down(args),
                             root_momentum=args.root_momentum or 0.0,
                             floor_contact_time=args.floor_contact_time,
-                            floor_margin=DynaConfig().floor_margin if args.floor_margin is None else args.floor_margin,
+                            contact_margin=DynaConfig().contact_margin if args.contact_margin is None
+                            else args.contact_margin,
                             object_input=args.object_input or DynaConfig().object_input,
                             object_placement=args.object_placement or DynaConfig().object_placement,
                             reward_weights=_named_weights(args.reward, "reward", REWARD_TERMS, DynaRewardWeights),
@@ -790,11 +791,12 @@ ROOT_MOMENTUM_HELP = ("ours: the share S (0-1) of the simulated root's own horiz
 FLOOR_CONTACT_HELP = ("ours: the floor's contact time constant, S seconds (MuJoCo's solref; default: the model's, "
                       "0.02): 0.005 keeps the feet within a millimetre of the floor (PT), but the shipped files were "
                       "trained at 0.02 (see *A harder floor* in docs/RESULTS.md)")
-FLOOR_MARGIN_HELP = ("ours: the humanoid's contacts with the floor start M metres above it (MuJoCo contact pairs "
-                     "with a margin; the objects stay on the floor): the soft contact's sink happens above the "
-                     "floor instead of in it, as in a compliant sole; 0.006 keeps the feet within ~1.5 mm of it "
-                     "(PT) at about one point of S_inter (default 0: the model's floor; see *A floor that pushes "
-                     "from above* in docs/RESULTS.md)")
+CONTACT_MARGIN_HELP = ("ours: every contact of the humanoid (floor, seat, box, obstacle) starts M metres outside "
+                       "its geoms (their MuJoCo margin; the objects' own contacts with the floor keep none): the "
+                       "soft contact's sink happens outside the body instead of in what it touches, as in a "
+                       "compliant skin and sole (default 0.006, sim.simulator.DEFAULT_CONTACT_MARGIN; 0: the "
+                       "model's contacts, the loop before stop 51; see *A floor that pushes from above* in "
+                       "docs/RESULTS.md)")
 RESIDUAL_DOWN_HELP = ("ours: the most the controller's residual root force may push the pelvis down, N newtons "
                       "(its upward and horizontal parts are left as they are); 'none': no limit, the paper's "
                       "residual (default: sim.simulator.DEFAULT_RESIDUAL_DOWN, 0)")
@@ -813,7 +815,8 @@ def _loop_config(args, **fields):
                           else args.object_distance_scale, root_momentum=DEFAULT_ROOT_MOMENTUM
                           if args.root_momentum is None else args.root_momentum,
                           floor_contact_time=args.floor_contact_time,
-                          floor_margin=EstimateConfig().floor_margin if args.floor_margin is None else args.floor_margin,
+                          contact_margin=EstimateConfig().contact_margin if args.contact_margin is None
+                          else args.contact_margin,
                           **fields)
 
 
@@ -1041,7 +1044,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--object-distance-scale", type=float, default=None, metavar="M", help=OBJECT_SCALE_HELP)
     sp.add_argument("--root-momentum", type=float, default=None, metavar="S", help=ROOT_MOMENTUM_HELP)
     sp.add_argument("--floor-contact-time", type=float, default=None, metavar="S", help=FLOOR_CONTACT_HELP)
-    sp.add_argument("--floor-margin", type=float, default=None, metavar="M", help=FLOOR_MARGIN_HELP)
+    sp.add_argument("--contact-margin", type=float, default=None, metavar="M", help=CONTACT_MARGIN_HELP)
     sp.add_argument("--bvh", help="also write the simulated motion as BVH")
     sp.add_argument("--render", metavar="OUT.mp4", help="video: ground truth (with --sequence) and the estimate")
     sp.add_argument("--width", type=int, default=640)
@@ -1099,9 +1102,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--floor-contact-time", type=float, default=None, metavar="S",
                     help="dyna: as estimate --floor-contact-time, in training and in its check (default: the "
                          "model's, 0.02)")
-    sp.add_argument("--floor-margin", type=float, default=None, metavar="M",
-                    help="dyna: as estimate --floor-margin, in training and in its check (default: "
-                         "kin.dyna.DynaConfig.floor_margin)")
+    sp.add_argument("--contact-margin", type=float, default=None, metavar="M",
+                    help="dyna: as estimate --contact-margin, in training and in its check (default: "
+                         "kin.dyna.DynaConfig.contact_margin)")
     sp.add_argument("--object-input", default=None, metavar="INPUT",
                     help="dyna (ours): the object pose pi_step reads in training, as estimate --object-input "
                          "(default: detection, the paper's; the check runs with estimate's default)")
@@ -1185,7 +1188,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--object-distance-scale", type=float, default=None, metavar="M", help=OBJECT_SCALE_HELP)
     sp.add_argument("--root-momentum", type=float, default=None, metavar="S", help=ROOT_MOMENTUM_HELP)
     sp.add_argument("--floor-contact-time", type=float, default=None, metavar="S", help=FLOOR_CONTACT_HELP)
-    sp.add_argument("--floor-margin", type=float, default=None, metavar="M", help=FLOOR_MARGIN_HELP)
+    sp.add_argument("--contact-margin", type=float, default=None, metavar="M", help=CONTACT_MARGIN_HELP)
     sp.add_argument("--workers", type=int, default=1, metavar="N",
                     help="(ours) processes sharing the sequences, one core each; the same report as one "
                          "(default 1)")

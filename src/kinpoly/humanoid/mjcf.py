@@ -19,10 +19,10 @@ The model (MuJoCo 4.0.1):
   ``priority``, so its contacts take it whatever they touch; ``kinpoly estimate --floor-contact-time``);
   ``contact_solimp`` sets the impedance. The shipped files were trained at 20 ms: under a 5 ms floor the
   shipped default controller imitates walks as well and the closed loop's PT falls to 0.9 mm, but it loses
-  about 2 points of S_inter (docs/RESULTS.md, *A harder floor*). ``floor_margin`` (ours) makes the humanoid's
-  contacts with the floor start that far above it (explicit MuJoCo ``pair``s with the margin and the
-  parameters the dynamic contacts would have): the same soft contact, but its sink happens above the surface,
-  as in a compliant sole (``sim.simulator.DEFAULT_FLOOR_MARGIN``, the closed loop's floor).
+  about 2 points of S_inter (docs/RESULTS.md, *A harder floor*). ``contact_margin`` (ours) makes every
+  contact of the humanoid start that far outside its geoms (their MuJoCo ``margin``): the same soft contact,
+  but its sink happens outside the body's surface, as in a compliant skin and sole
+  (``sim.simulator.DEFAULT_CONTACT_MARGIN``, the closed loop's).
 * Cameras: ``track`` (follows the humanoid's centre of mass) and ``egocentric`` (mounted on the head).
 
 Scene objects are added through ``SceneObject`` (a list of box/capsule/... geoms, a pose, free or fixed);
@@ -112,10 +112,6 @@ class SceneObject:
     free: bool = True
 
 
-#: MuJoCo's default contact impedance (dmin, dmax, width m, midpoint, power)
-MUJOCO_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
-
-
 @dataclass(frozen=True)
 class HumanoidConfig:
     """Knobs of the generated model; defaults are the paper's setting (450 Hz physics)."""
@@ -133,9 +129,10 @@ class HumanoidConfig:
     #: the floor's own contact (time constant s, damping ratio), which its contacts take whatever they touch
     #: (the floor geom gets MuJoCo ``priority`` 1); None: ``contact_solref``, like every other geom
     floor_solref: tuple[float, float] | None = None
-    #: (m) how far above the floor the humanoid's contacts with it start (MuJoCo ``margin`` of explicit
-    #: floor-body pairs; the scene objects' contacts with the floor keep none)
-    floor_margin: float = 0.0
+    #: (m) how far outside the humanoid's geoms its contacts (with the floor and the scene objects) start: the
+    #: MuJoCo ``margin`` of the 24 body geoms (a contact takes the larger of its two geoms'); the objects' own
+    #: contacts with the floor keep none
+    contact_margin: float = 0.0
     objects: tuple[SceneObject, ...] = field(default_factory=tuple)
 
 
@@ -170,6 +167,8 @@ def _add_humanoid(worldbody: ET.Element, actuator: ET.Element, cfg: HumanoidConf
             density=_fmt(spec.density), contype=str(contype), conaffinity=str(conaffinity),
             condim="3", friction=f"{cfg.friction:g} 0.005 0.0001", material="body",
         )
+        if cfg.contact_margin:
+            geom.set("margin", _fmt(cfg.contact_margin))
         if spec.fromto is not None:
             geom.set("fromto", _fmt(spec.fromto))
         elif spec.geom_pos is not None:
@@ -220,21 +219,6 @@ def _geom_volume(g: GeomSpec) -> float:
     raise ValueError(f"unsupported scene geom type {g.type!r}")
 
 
-def _add_floor_pairs(root: ET.Element, cfg: HumanoidConfig) -> None:
-    """The humanoid's contacts with the floor as explicit MuJoCo pairs (which replace the dynamic ones of the
-    same geoms) that start ``cfg.floor_margin`` above the floor, with the parameters the dynamic contacts have
-    (the geoms' condim and friction, the floor's or every geom's solref, the impedance); the scene objects
-    keep their own contacts with the floor, so they stand on it."""
-    solref = cfg.contact_solref if cfg.floor_solref is None else cfg.floor_solref
-    solimp = MUJOCO_SOLIMP if cfg.contact_solimp is None else cfg.contact_solimp
-    f = f"{cfg.friction:g}"
-    contact = ET.SubElement(root, "contact")
-    for spec in BODIES:
-        ET.SubElement(contact, "pair", geom1="floor", geom2=spec.name, condim="3",
-                      friction=f"{f} {f} 0.005 0.0001 0.0001", solref=_fmt(solref), solimp=_fmt(solimp),
-                      margin=_fmt(cfg.floor_margin))
-
-
 def build_mjcf(cfg: HumanoidConfig = HumanoidConfig()) -> str:
     """Return the MJCF XML string of the humanoid, the floor and ``cfg.objects``."""
     root = ET.Element("mujoco", model="kinpoly_smpl_humanoid")
@@ -266,8 +250,6 @@ def build_mjcf(cfg: HumanoidConfig = HumanoidConfig()) -> str:
     _add_humanoid(worldbody, actuator, cfg)
     for obj in cfg.objects:
         _add_object(worldbody, obj)
-    if cfg.floor_margin:
-        _add_floor_pairs(root, cfg)
     root.append(actuator)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")

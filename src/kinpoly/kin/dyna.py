@@ -84,8 +84,8 @@ from kinpoly.scene.camera import DEFAULT_START, check_start, head_camera_from_bo
 from kinpoly.scene.objects import make_object
 from kinpoly.scene.sequence import EgoSequence, load_sequences
 from kinpoly.scene.tracking import OBJECT_INPUTS, STAYS_PUT, averaged_detections, check_choice
-from kinpoly.sim.simulator import (DEFAULT_FLOOR_MARGIN, DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim,
-                                   floor_physics, humanoid_weight_n, limit_residual)
+from kinpoly.sim.simulator import (DEFAULT_CONTACT_MARGIN, DEFAULT_RESIDUAL_DOWN, FALL_PELVIS_HEIGHT, HumanoidSim,
+                                   contact_physics, humanoid_weight_n, limit_residual)
 from kinpoly.training import TrainingLoop, float_state, open_run, update_weight_average
 from kinpoly.uhc.env import reference_fk
 from kinpoly.uhc.evaluate import control, controller_for, load_controllers, policy_control
@@ -216,7 +216,7 @@ class DynaConfig:
     object_placement: str = "truth"  # ours: TRAIN_PLACEMENTS, where the simulated object stands in training
     root_momentum: float = 0.0  # ours: EstimateConfig.root_momentum, in training and check
     floor_contact_time: float | None = None  # ours: EstimateConfig.floor_contact_time, in training and check
-    floor_margin: float = DEFAULT_FLOOR_MARGIN  # ours: EstimateConfig.floor_margin, in training and check
+    contact_margin: float = DEFAULT_CONTACT_MARGIN  # ours: EstimateConfig.contact_margin, in training and check
     seed: int = 0
     workers: int = 0  # Ray rollout actors, each with num_envs environments (0: in this process)
     ray_address: str | None = None  # Ray cluster for the actors (None: a local Ray)
@@ -236,6 +236,7 @@ def dyna_config_from_dict(d: dict) -> DynaConfig:
     """Inverse of ``dataclasses.asdict`` for :class:`DynaConfig`; unknown keys are an error."""
     d = dict(d)
     d.setdefault("residual_down", None)  # runs from before the option simulated the paper's residual
+    d.setdefault("contact_margin", 0.0)  # and the model's contacts
     net = {k: tuple(v) if isinstance(v, list) else v for k, v in d.pop("network", {}).items()}
     try:
         return DynaConfig(network=NetworkConfig(**net), loss=LossWeights(**d.pop("loss", {})),
@@ -327,8 +328,8 @@ class DynaEnvs:
         from_init = tr.first_pose is not None and self.rng.random() < self.cfg.init_start_prob
         t0 = 0 if from_init else int(self.rng.integers(0, len(tr) - 2))
         objects = tr.objects(t0)
-        sim = HumanoidSim(objects=objects, config=floor_physics(self.cfg.floor_contact_time,
-                                                                          self.cfg.floor_margin))
+        sim = HumanoidSim(objects=objects, config=contact_physics(self.cfg.floor_contact_time,
+                                                                          self.cfg.contact_margin))
         if from_init:  # as at test time: pi_init's first pose, at rest
             sim.reset(tr.first_pose)
         else:
@@ -636,7 +637,7 @@ class DynaTrainer:
         if ray_address is not None:
             cfg.ray_address = ray_address
         check_start(cfg.start)
-        floor_physics(cfg.floor_contact_time, cfg.floor_margin)  # (a clear error for a bad time or margin)
+        contact_physics(cfg.floor_contact_time, cfg.contact_margin)  # (a clear error for a bad time or margin)
         check_choice("object_input", cfg.object_input, OBJECT_INPUTS)
         check_choice("object_placement", cfg.object_placement, TRAIN_PLACEMENTS)
         if not 0.0 <= cfg.weight_average < 1.0:
@@ -820,7 +821,7 @@ class DynaTrainer:
                                   self.config.failsafe_m, self.config.fall_height, start=self.config.start,
                                   residual_down=self.config.residual_down, root_momentum=self.config.root_momentum,
                                   floor_contact_time=self.config.floor_contact_time,
-                                  floor_margin=self.config.floor_margin)
+                                  contact_margin=self.config.contact_margin)
         best = improved_best(self.best, check, self.iteration)
         if best is not None:
             self.best = best

@@ -538,32 +538,32 @@ class HumanoidSim:
                               np.array([self._diverged]), ref, threshold, min_pelvis_height)[0])
 
 
-#: the largest ``floor_physics`` margin (m): a few times the 20 ms floor's sink, far below a foot's height
-MAX_FLOOR_MARGIN = 0.02
-#: ours: how far above the floor (m) the humanoid's contacts with it start in the closed loops of ``kinpoly
-#: estimate`` and of the dynamics-regulated training (``HumanoidConfig.floor_margin``; 0: the model's floor).
+#: the largest ``contact_physics`` margin (m): a few times the 20 ms floor's sink, far below a body's size
+MAX_CONTACT_MARGIN = 0.02
+#: ours: how far outside the humanoid's geoms (m) its contacts start in the closed loops of ``kinpoly estimate``
+#: and of the dynamics-regulated training (``HumanoidConfig.contact_margin``; 0: the model's contacts).
 #: MuJoCo's soft contact (20 ms) lets a standing foot sink ~4 mm into the floor and a walk's feet ~5 mm (the
-#: loop's PT, 4.5 mm on EGO12/val); with a margin the same soft contact builds up above the surface, as in a
-#: compliant sole of that thickness. 6 mm brings the loop's PT to 1.4 mm on EGO12/val and its FS from 29.6 to
-#: 24.3 mm, but costs 3 of its 372 runs, one more than the rule for a new default allowed, so it is off by
-#: default (docs/RESULTS.md: *A floor that pushes from above*). The controllers' own imitation (``uhc``,
-#: ``data validate``) keeps the model's floor.
-DEFAULT_FLOOR_MARGIN = 0.0
+#: loop's PT, 4.5 mm on EGO12/val); with the margin the same soft contact builds up outside the body's surface,
+#: as in a compliant skin and sole of that thickness, on the floor, a seat or a box alike: PT 1.0 mm on
+#: EGO12/val, 1.2-1.3 on the test splits, FS 18-19% lower (docs/RESULTS.md: *A floor that pushes from above*;
+#: chosen on EGO12/val by a rule written before the runs). The controllers' own imitation (``uhc``, ``data
+#: validate``) keeps the model's contacts.
+DEFAULT_CONTACT_MARGIN = 0.006
 
 
-def floor_physics(contact_time: float | None, margin: float = 0.0) -> HumanoidConfig | None:
+def contact_physics(contact_time: float | None, margin: float = 0.0) -> HumanoidConfig | None:
     """The model whose floor has the contact time constant ``contact_time`` (s, critical damping; ours:
     ``HumanoidConfig.floor_solref``, which wins over the geoms it touches; None: the model's own, 20 ms)
-    and whose contacts with the humanoid start ``margin`` (m, ours: ``HumanoidConfig.floor_margin``) above it;
-    None for neither (the model's own floor)."""
+    and whose humanoid's contacts start ``margin`` (m, ours: ``HumanoidConfig.contact_margin``) outside its
+    geoms; None for neither (the model's own contacts)."""
     if contact_time is not None and not 0.0 < contact_time < 1.0:
         raise KinpolyError(f"floor_contact_time must be in (0, 1) seconds, got {contact_time}")
-    if not 0.0 <= margin <= MAX_FLOOR_MARGIN:
-        raise KinpolyError(f"floor_margin must be in [0, {MAX_FLOOR_MARGIN}] metres, got {margin}")
+    if not 0.0 <= margin <= MAX_CONTACT_MARGIN:
+        raise KinpolyError(f"contact_margin must be in [0, {MAX_CONTACT_MARGIN}] metres, got {margin}")
     if contact_time is None and not margin:
         return None
     return HumanoidConfig(floor_solref=None if contact_time is None else (float(contact_time), 1.0),
-                          floor_margin=float(margin))
+                          contact_margin=float(margin))
 
 
 def landing_penetration(config: HumanoidConfig | None = None, height: float = 0.02, speed: float = 1.0,
