@@ -20,8 +20,9 @@ included in their parent).
 snapshot of the simulator and GRU state per frame, and any retried frames.
 
 Run: ``python benchmarks/estimate_fps.py [--sequence SEQ.npz] [--kin CKPT] [--uhc CKPT|expert]
-[--repeats 3] [--breakdown] [--retries N] [--contact-margin M] [--json]`` (``--contact-margin``: the humanoid's
-contact margin in the loop and in the physics-alone run, default the loop's, ``sim.simulator.DEFAULT_CONTACT_MARGIN``).
+[--repeats 3] [--breakdown] [--retries N] [--contact-margin M] [--json]`` (``--contact-margin``: the
+humanoid's contact margin in the loop and in the physics-alone run, default the loop's,
+``sim.simulator.DEFAULT_CONTACT_MARGIN``).
 """
 
 from __future__ import annotations
@@ -86,7 +87,8 @@ COMMON = [
 ]
 
 
-def run(init, step, controller, inputs: dict, fast: bool, retries: int = 0, margin: float = DEFAULT_CONTACT_MARGIN):
+def run(init, step, controller, inputs: dict, fast: bool, retries: int = 0,
+        margin: float = DEFAULT_CONTACT_MARGIN):
     """``estimate`` by one path: its result and the loop's CPU seconds (the estimator is built first,
     outside both clocks, as ``EstimateResult.seconds`` leaves it out)."""
     estimator = StreamingEstimator(init, step, controller, inputs["object_class"], inputs["object_size"],
@@ -187,9 +189,8 @@ def main() -> None:
                    fast_retries_fps_cpu=round(med["fast_retries_cpu"], 1), resets_fast_retries=resets["fast_retries"],
                    retried_fast_retries=retried["fast_retries"])
     if args.breakdown:
-        out["ms_per_frame"] = {name: {k: round(v, 3) for k, v in breakdown(init, step, controller, inputs,
-                                                                           name == "fast", args.contact_margin).items()}
-                               for name in ("fast", "torch")}
+        out["ms_per_frame"] = {name: {k: round(v, 3) for k, v in breakdown(
+            init, step, controller, inputs, name == "fast", args.contact_margin).items()} for name in ("fast", "torch")}
     if args.json:
         print(json.dumps(out))
         return

@@ -203,12 +203,19 @@ def test_bad_inputs_are_clear_errors(policies):
         StreamingEstimator(*policies, ComputedTorqueExpert()).finish()
 
 
-def test_a_floor_contact_time_gives_the_loops_floor_its_own_contact(policies):
+def _streamed(policies, config: EstimateConfig):
+    """The streaming loop of a short sequence without an object under ``config``: the estimator, every camera
+    frame pushed (its simulator kept), and the sequence's inputs."""
     seq = make_sequence(8, seed=4, with_object=False)
     inputs = estimate_sequence_inputs(seq)
-    hard = StreamingEstimator(*policies, ComputedTorqueExpert(), config=EstimateConfig(floor_contact_time=0.005))
+    stream = StreamingEstimator(*policies, ComputedTorqueExpert(), config=config)
     for t in range(seq.num_frames):
-        hard.push(inputs["camera"][t])
+        stream.push(inputs["camera"][t])
+    return stream, inputs
+
+
+def test_a_floor_contact_time_gives_the_loops_floor_its_own_contact(policies):
+    hard, inputs = _streamed(policies, EstimateConfig(floor_contact_time=0.005))
     floor = mujoco.mj_name2id(hard.sim.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
     assert np.all(hard.sim.model.geom_solref[floor] == [0.005, 1.0]) and hard.sim.model.geom_priority[floor] == 1
     assert not np.allclose(hard.finish().sim_qpos, estimate(*policies, ComputedTorqueExpert(), **inputs).sim_qpos)
@@ -218,11 +225,7 @@ def test_a_floor_contact_time_gives_the_loops_floor_its_own_contact(policies):
 
 
 def test_a_contact_margin_is_the_loops(policies):
-    seq = make_sequence(8, seed=4, with_object=False)
-    inputs = estimate_sequence_inputs(seq)
-    raised = StreamingEstimator(*policies, ComputedTorqueExpert(), config=EstimateConfig(contact_margin=0.004))
-    for t in range(seq.num_frames):
-        raised.push(inputs["camera"][t])
+    raised, inputs = _streamed(policies, EstimateConfig(contact_margin=0.004))
     assert np.all(raised.sim.model.geom_margin[raised.sim.layout.geom_humanoid >= 0] == 0.004)
     assert EstimateConfig().contact_margin == DEFAULT_CONTACT_MARGIN > 0  # the loop's contacts by default
     assert not np.allclose(raised.finish().sim_qpos,
