@@ -227,6 +227,7 @@ def test_a_floor_contact_time_gives_the_loops_floor_its_own_contact(policies):
 def test_a_contact_margin_is_the_loops(policies):
     raised, inputs = _streamed(policies, EstimateConfig(contact_margin=0.004))
     assert np.all(raised.sim.model.geom_margin[raised.sim.layout.geom_humanoid >= 0] == 0.004)
+    assert raised.controller.config.body_margin == 0.004  # the teacher plans with the body it simulates
     assert EstimateConfig().contact_margin == DEFAULT_CONTACT_MARGIN > 0  # the loop's contacts by default
     assert not np.allclose(raised.finish().sim_qpos,
                            estimate(*policies, ComputedTorqueExpert(), **inputs,

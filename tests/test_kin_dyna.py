@@ -154,6 +154,7 @@ def test_a_floor_contact_time_gives_the_training_environments_their_floor(tmp_pa
                     _config(num_envs=2, contact_margin=0.004), np.random.default_rng(0))
     for sim in envs.sims:
         assert np.all(sim.model.geom_margin[sim.layout.geom_humanoid >= 0] == 0.004)
+    assert all(e.config.body_margin == 0.004 for e in envs.experts)  # the teacher plans with that body
     assert dyna_config_from_dict(asdict(_config(contact_margin=0.004))).contact_margin == 0.004
     assert DynaConfig().contact_margin == EstimateConfig().contact_margin  # trained on the floor of test time
     old = asdict(_config())

@@ -14,7 +14,7 @@ from kinpoly.kin.networks import NetworkConfig
 from kinpoly.kin.supervised import SLConfig, SupervisedTrainer
 from kinpoly.loop_labels import LoopLabeller, _LabellingPath
 from kinpoly.scene.objects import make_object
-from kinpoly.sim.simulator import HumanoidSim
+from kinpoly.sim.simulator import HumanoidSim, contact_physics
 from kinpoly.uhc import fast as uhc_fast
 from kinpoly.uhc.distill import Distiller
 from kinpoly.uhc.env import RESIDUAL_SCALE
@@ -70,6 +70,10 @@ def test_a_labelled_step_records_the_teachers_action_and_executes_the_students()
     np.testing.assert_allclose(pd, target[7:] + mean[:69], atol=1e-5)
     np.testing.assert_allclose(residual, mean[69:] * RESIDUAL_SCALE, atol=1e-3)
     assert not np.allclose(pd, target[7:] + teacher[:69], atol=1e-3)
+    # a loop whose body's contacts start 4 mm out: its teacher plans with that margin
+    sim = HumanoidSim(objects=(chair,), config=contact_physics(None, 0.004))
+    path.start(sim)
+    assert path.teacher.config.body_margin == 0.004
 
 
 def test_the_labeller_runs_sequences_one_after_another_and_labels_every_simulated_frame(kin):

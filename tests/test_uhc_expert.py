@@ -68,6 +68,25 @@ def _planned_supports(box_mass: float | None) -> int:
     return 0 if columns is None else columns.shape[1] // 4
 
 
+def test_the_plan_counts_contacts_within_the_simulated_bodys_margin():
+    # a body whose contacts start 6 mm out (HumanoidConfig.contact_margin) is carried from 6 mm up: planned
+    # without that margin its feet 12 mm up are no support and the residual carries the weight; with it they are
+    clip = _swaying_clip(2, amplitude=0.0)
+    q, v = clip.qpos[:1].copy(), np.zeros((1, 75))
+    q[0, 2] += 0.012  # beyond the planning's own 2 x 5 mm (MuJoCo adds a pair's margins), within 10 + 6
+    weight = float(np.sum(default_model().body_mass[1:25])) * 9.81
+    plain = ComputedTorqueExpert()
+    aware = plain.planning((), None, body_margin=0.006)
+    assert plain.planning((), None) is plain and aware.config.body_margin == 0.006
+    humanoid = aware._geom_humanoid
+    np.testing.assert_allclose(aware.model.geom_margin[humanoid], 0.011)
+    np.testing.assert_allclose(aware.model.geom_margin[~humanoid], 0.005)  # the floor's and the objects'
+    assert plain.action(q, v, q, v)[0, 71] > 0.8 * weight
+    assert abs(aware.action(q, v, q, v)[0, 71]) < 0.1 * weight
+    with pytest.raises(KinpolyError, match="body_margin"):
+        ExpertConfig(body_margin=-0.001)
+
+
 def test_a_light_free_object_is_pushed_not_leaned_on():
     # the 1 kg push box is no support of the force planning (expert.py's docstring); a 40 kg box is
     feet = _planned_supports(None)

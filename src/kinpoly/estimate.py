@@ -398,8 +398,9 @@ class StreamingEstimator:
         self._placed_from = len(self._camera) - 1  # the detections the start may use (pi_init's)
         if self.object_class:
             objects = (_scene_object(self.object_class, self._object_placement(0), self.object_size),)
-        if isinstance(self.controller, ComputedTorqueExpert):  # plan with the object, within the loop's limit
-            self.controller = self._controller = self.controller.planning(objects, self.config.residual_down)
+        if isinstance(self.controller, ComputedTorqueExpert):  # plan with the object, the loop's limit and margin
+            self.controller = self._controller = self.controller.planning(objects, self.config.residual_down,
+                                                                          self.config.contact_margin)
         self.sim = HumanoidSim(objects=objects, config=contact_physics(self.config.floor_contact_time,
                                                                            self.config.contact_margin))
         q_start = start_perturbed(q0, self.config.start_jitter, self.config.seed)

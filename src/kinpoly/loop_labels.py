@@ -12,13 +12,15 @@ closed loop").
 :class:`LoopLabeller` runs that loop (``estimate.StreamingEstimator``: a given kinematic policy, the
 fail-safe, the scene object simulated) on training sequences, one after another in a random order, with
 the student controller acting (its mean plus N(0, ``noise``) action units), and labels the observation
-of every frame with the teacher's action (``uhc.expert``, planning with the sequence's object) for the
-same state, target and target velocity: DAgger on the closed loop's own states. ``uhc.distill`` adds
+of every frame with the teacher's action (``uhc.expert``, planning with the sequence's object and the
+loop's body margin) for the same state, target and target velocity: DAgger on the closed loop's own
+states. ``uhc.distill`` adds
 those labels to its buffer (``DistillConfig.loop_frames`` per iteration).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Sequence
 
 import numpy as np
@@ -51,7 +53,8 @@ class _LabellingPath(_FastPath):
 
     def start(self, sim) -> None:
         super().start(sim)
-        self.teacher = ComputedTorqueExpert(self.expert, sim.config.objects)
+        self.teacher = ComputedTorqueExpert(replace(self.expert, body_margin=sim.config.contact_margin),
+                                            sim.config.objects)
 
     def control(self, controller, q_sim, qvel, q_kin, target_vel, sim_fk, kin_fk, scene_qpos):
         obs = uhc_fast.observation(q_sim, qvel, q_kin, sim_fk, kin_fk)

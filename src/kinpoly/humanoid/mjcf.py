@@ -130,7 +130,7 @@ class HumanoidConfig:
     #: (the floor geom gets MuJoCo ``priority`` 1); None: ``contact_solref``, like every other geom
     floor_solref: tuple[float, float] | None = None
     #: (m) how far outside the humanoid's geoms its contacts (with the floor and the scene objects) start: the
-    #: MuJoCo ``margin`` of the 24 body geoms (a contact takes the larger of its two geoms'); the objects' own
+    #: MuJoCo ``margin`` of the 24 body geoms (MuJoCo adds the margins of a contact's two geoms); the objects' own
     #: contacts with the floor keep none
     contact_margin: float = 0.0
     objects: tuple[SceneObject, ...] = field(default_factory=tuple)

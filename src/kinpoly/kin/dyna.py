@@ -338,7 +338,8 @@ class DynaEnvs:
         self.track[i], self.t[i], self.length[i], self.touched[i] = k, t0, 0, False
         controller = self._controller(i)
         if isinstance(controller, ComputedTorqueExpert):  # the teacher plans with the scene's object,
-            self.experts[i] = controller.planning(objects, self.cfg.residual_down)  # within the loop's limit
+            self.experts[i] = controller.planning(objects, self.cfg.residual_down,  # the loop's residual limit
+                                                  self.cfg.contact_margin)  # and its body's contact margin
         self.kin_prev[i] = sim.qpos
         self.hidden[i] = self._warm_hidden(tr, t0)[0]
         self.episode_return[i] = 0.0

@@ -147,7 +147,7 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
     learned Gaussian policy (its mean acts, by the torch modules), the numpy mirror of one
     (``uhc.fast.controller_mean``: the same mean to float32 rounding, about twice as fast per clip:
     ``benchmarks/uhc_throughput.py``) or
-    the model-based ``ComputedTorqueExpert`` (its planning scene is rebuilt with ``objects``). numpy's
+    the model-based ``ComputedTorqueExpert`` (it plans with ``objects`` and ``config``'s body margin). numpy's
     BLAS runs on one thread meanwhile (``kinpoly.threads``: the same rounding on any machine)."""
     with one_blas_thread():
         return _evaluate_clip(policy, clip, objects, config)
@@ -155,8 +155,9 @@ def evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...] = (
 
 def _evaluate_clip(policy, clip: MotionClip, objects: tuple[SceneObject, ...],
                    config: HumanoidConfig | None) -> ClipResult:
-    if isinstance(policy, ComputedTorqueExpert) and objects:
-        policy = ComputedTorqueExpert(policy.config, objects)
+    if isinstance(policy, ComputedTorqueExpert):  # plan with the scene and the simulated body's margin
+        margin = 0.0 if config is None else config.contact_margin
+        policy = policy.planning(objects, policy.config.residual_down, margin)
     numpy_mean = isinstance(policy, GaussianMean)
     sim = HumanoidSim(objects=objects, config=config)
     ref, ref_vel = clip.qpos, clip.qvel()

@@ -10,10 +10,12 @@ the imitation environment's format (PD-target residuals to ``q_ref`` and a resid
    is ``mj_differentiatePos(q, q_ref)`` (so the free root is handled on the quaternion manifold).
 2. Generalized force needed for it, ``tau = M(q) a + c(q, v)`` (``mj_mulM`` + ``qfrc_bias``).
 3. Contact forces: every contact between a humanoid geom and the floor or a supporting scene object
-   (detected with a small extra ``margin``, so a foot hovering a few mm above the floor counts) gets a
-   4-edge friction pyramid; non-negative edge magnitudes are fitted by NNLS so that the contact forces
-   provide the root's 6 rows of ``tau`` (force rows weight 1, torque rows ``torque_weight``). What they cannot
-   provide is the residual root wrench; the hinge torques are ``tau[6:]`` minus the contacts' share.
+   (detected with a small extra ``margin``, so a foot hovering a few mm above the floor counts; ours:
+   plus ``body_margin`` on the humanoid's geoms, the simulated body's ``HumanoidConfig.contact_margin``,
+   whose contacts carry it from that far out) gets a 4-edge friction pyramid; non-negative edge
+   magnitudes are fitted by NNLS so that the contact forces provide the root's 6 rows of ``tau`` (force
+   rows weight 1, torque rows ``torque_weight``). What they cannot provide is the residual root wrench;
+   the hinge torques are ``tau[6:]`` minus the contacts' share.
 4. Hinge torques become PD targets for MuJoCo's position actuators (``kp (target - q) - kv qdot``),
    evaluated at the predicted mid-step state: ``target = q_mid + (tau_j + kv v_mid) / kp``, at most
    1 rad from ``q_mid`` and inside the joint range; the residual is clipped per component to
@@ -54,7 +56,8 @@ from scipy.optimize import nnls
 from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.mjcf import SceneObject
 from kinpoly.humanoid.skeleton import NQ, NV
-from kinpoly.sim.simulator import CONTROL_DT, build_sim_model, check_residual_limit, make_layout
+from kinpoly.sim.simulator import (CONTROL_DT, MAX_CONTACT_MARGIN, build_sim_model, check_residual_limit,
+                                   make_layout)
 
 #: friction pyramid edge directions in the contact frame's tangent plane
 _EDGES = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
@@ -65,16 +68,20 @@ _BALANCE_WEIGHT = 100.0
 @dataclass(frozen=True)
 class ExpertConfig:
     alpha: float = 0.4  # weight of the position-landing acceleration (the rest lands on the velocity)
-    margin: float = 0.005  # m: extra contact detection distance for the force planning
+    margin: float = 0.005  # m on every geom: extra contact detection distance for the force planning (MuJoCo
+    # adds a pair's margins: a foot is planned as a support up to 10 mm above the floor)
     friction: float = 0.8  # pyramid friction coefficient used for the planning (MuJoCo's geoms have 1.0)
     torque_weight: float = 0.3  # weight of the root torque rows against the force rows in the NNLS
     max_force: float = 1500.0  # N per component of the residual root force (clipped)
     max_torque: float = 600.0  # N m per component of the residual root torque (clipped)
     min_support_mass: float = 5.0  # kg: lighter free objects are not planned as supports (module docstring)
     residual_down: float | None = None  # ours: N the planned residual may push the pelvis down (None: any)
+    body_margin: float = 0.0  # ours: m, the simulated humanoid's contact margin (step 3 of the module docstring)
 
     def __post_init__(self):
         check_residual_limit(self.residual_down, "residual_down")
+        if not 0.0 <= self.body_margin <= MAX_CONTACT_MARGIN:
+            raise KinpolyError(f"body_margin must be in [0, {MAX_CONTACT_MARGIN}] metres, got {self.body_margin}")
 
 
 class ComputedTorqueExpert:
@@ -83,10 +90,11 @@ class ComputedTorqueExpert:
     def __init__(self, config: ExpertConfig = ExpertConfig(), objects: Sequence[SceneObject] = ()):
         self.config = config
         self.model, _ = build_sim_model(objects)
-        self.model.geom_margin[:] = config.margin
-        self.data = mujoco.MjData(self.model)
         layout = make_layout(self.model, objects)
         self._geom_humanoid = layout.geom_humanoid >= 0
+        self.model.geom_margin[:] = config.margin
+        self.model.geom_margin[self._geom_humanoid] += config.body_margin  # MuJoCo adds a pair's margins
+        self.data = mujoco.MjData(self.model)
         supports = np.array([not o.free or o.mass >= config.min_support_mass for o in objects] + [False])
         self._geom_support = layout.geom_floor | supports[layout.geom_object]  # geom_object -1: not an object
         self._geom_body = np.asarray(self.model.geom_bodyid)
@@ -97,10 +105,12 @@ class ComputedTorqueExpert:
         self._ctrl_low = np.array(self.model.actuator_ctrlrange[:, 0])
         self._ctrl_high = np.array(self.model.actuator_ctrlrange[:, 1])
 
-    def planning(self, objects: Sequence[SceneObject], residual_down: float | None) -> "ComputedTorqueExpert":
-        """This teacher for a closed loop with ``objects`` and that loop's residual limit (``residual_down``):
-        itself where neither changes its plan (no objects and the same limit), else a new one."""
-        plan = replace(self.config, residual_down=residual_down)
+    def planning(self, objects: Sequence[SceneObject], residual_down: float | None,
+                 body_margin: float = 0.0) -> "ComputedTorqueExpert":
+        """This teacher for a simulation with ``objects``, that loop's residual limit (``residual_down``) and
+        the simulated body's contact margin (``body_margin``, m): itself where none changes its plan (no
+        objects, the same limit and margin), else a new one."""
+        plan = replace(self.config, residual_down=residual_down, body_margin=float(body_margin))
         if not objects and plan == self.config:
             return self
         return ComputedTorqueExpert(plan, objects)
