@@ -14,8 +14,7 @@ fail-safe, the scene object simulated) on training sequences, one after another 
 the student controller acting (its mean plus N(0, ``noise``) action units), and labels the observation
 of every frame with the teacher's action (``uhc.expert``, planning with the sequence's object and the
 loop's body margin) for the same state, target and target velocity: DAgger on the closed loop's own
-states. ``uhc.distill`` adds
-those labels to its buffer (``DistillConfig.loop_frames`` per iteration).
+states. ``uhc.distill`` adds those labels to its buffer (``DistillConfig.loop_frames`` per iteration).
 """
 
 from __future__ import annotations

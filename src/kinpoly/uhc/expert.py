@@ -10,9 +10,10 @@ the imitation environment's format (PD-target residuals to ``q_ref`` and a resid
    is ``mj_differentiatePos(q, q_ref)`` (so the free root is handled on the quaternion manifold).
 2. Generalized force needed for it, ``tau = M(q) a + c(q, v)`` (``mj_mulM`` + ``qfrc_bias``).
 3. Contact forces: every contact between a humanoid geom and the floor or a supporting scene object
-   (detected with a small extra ``margin``, so a foot hovering a few mm above the floor counts; ours:
-   plus ``body_margin`` on the humanoid's geoms, the simulated body's ``HumanoidConfig.contact_margin``,
-   whose contacts carry it from that far out) gets a 4-edge friction pyramid; non-negative edge
+   (detected with a small extra ``margin`` on every geom, so a foot up to 2 ``margin`` above the floor
+   counts: MuJoCo adds a pair's margins; ours: plus ``body_margin`` on the humanoid's geoms, the simulated
+   body's ``HumanoidConfig.contact_margin``, whose contacts carry it from that far out: docs/RESULTS.md,
+   *The teacher plans with the body's margin*) gets a 4-edge friction pyramid; non-negative edge
    magnitudes are fitted by NNLS so that the contact forces provide the root's 6 rows of ``tau`` (force
    rows weight 1, torque rows ``torque_weight``). What they cannot provide is the residual root wrench;
    the hinge torques are ``tau[6:]`` minus the contacts' share.
@@ -68,8 +69,7 @@ _BALANCE_WEIGHT = 100.0
 @dataclass(frozen=True)
 class ExpertConfig:
     alpha: float = 0.4  # weight of the position-landing acceleration (the rest lands on the velocity)
-    margin: float = 0.005  # m on every geom: extra contact detection distance for the force planning (MuJoCo
-    # adds a pair's margins: a foot is planned as a support up to 10 mm above the floor)
+    margin: float = 0.005  # m on every geom: extra contact detection distance for the force planning
     friction: float = 0.8  # pyramid friction coefficient used for the planning (MuJoCo's geoms have 1.0)
     torque_weight: float = 0.3  # weight of the root torque rows against the force rows in the NNLS
     max_force: float = 1500.0  # N per component of the residual root force (clipped)
