@@ -551,6 +551,12 @@ MAX_CONTACT_MARGIN = 0.02
 DEFAULT_CONTACT_MARGIN = 0.006
 
 
+def check_contact_margin(value: float, name: str) -> None:
+    """A contact margin (m) in [0, ``MAX_CONTACT_MARGIN``], else an error naming it as ``name``."""
+    if not 0.0 <= value <= MAX_CONTACT_MARGIN:
+        raise KinpolyError(f"{name} must be in [0, {MAX_CONTACT_MARGIN}] metres, got {value}")
+
+
 def contact_physics(contact_time: float | None, margin: float = 0.0) -> HumanoidConfig | None:
     """The model whose floor has the contact time constant ``contact_time`` (s, critical damping; ours:
     ``HumanoidConfig.floor_solref``, which wins over the geoms it touches; None: the model's own, 20 ms)
@@ -558,8 +564,7 @@ def contact_physics(contact_time: float | None, margin: float = 0.0) -> Humanoid
     geoms; None for neither (the model's own contacts)."""
     if contact_time is not None and not 0.0 < contact_time < 1.0:
         raise KinpolyError(f"floor_contact_time must be in (0, 1) seconds, got {contact_time}")
-    if not 0.0 <= margin <= MAX_CONTACT_MARGIN:
-        raise KinpolyError(f"contact_margin must be in [0, {MAX_CONTACT_MARGIN}] metres, got {margin}")
+    check_contact_margin(margin, "contact_margin")
     if contact_time is None and not margin:
         return None
     return HumanoidConfig(floor_solref=None if contact_time is None else (float(contact_time), 1.0),

@@ -57,7 +57,7 @@ from scipy.optimize import nnls
 from kinpoly.errors import KinpolyError
 from kinpoly.humanoid.mjcf import SceneObject
 from kinpoly.humanoid.skeleton import NQ, NV
-from kinpoly.sim.simulator import (CONTROL_DT, MAX_CONTACT_MARGIN, build_sim_model, check_residual_limit,
+from kinpoly.sim.simulator import (CONTROL_DT, build_sim_model, check_contact_margin, check_residual_limit,
                                    make_layout)
 
 #: friction pyramid edge directions in the contact frame's tangent plane
@@ -80,8 +80,7 @@ class ExpertConfig:
 
     def __post_init__(self):
         check_residual_limit(self.residual_down, "residual_down")
-        if not 0.0 <= self.body_margin <= MAX_CONTACT_MARGIN:
-            raise KinpolyError(f"body_margin must be in [0, {MAX_CONTACT_MARGIN}] metres, got {self.body_margin}")
+        check_contact_margin(self.body_margin, "body_margin")
 
 
 class ComputedTorqueExpert:
