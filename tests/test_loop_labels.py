@@ -120,3 +120,30 @@ def test_the_loop_limits_the_residual_as_the_teacher_plans_it(kin, tmp_path):
             del saved["expert"]["residual_down"]  # a run saved before the option: the paper's residual
         labeller = _loop_labeller(distill_config_from_dict(saved))
         assert labeller.config.residual_down == down and labeller.path.expert.residual_down == down
+
+
+def test_a_distillation_records_its_loop_and_a_resumed_one_keeps_it(kin, tmp_path):
+    from kinpoly.cli.main import _loop_labeller, _saved_distill_config, main
+    from kinpoly.estimate import DEFAULT_CONTACT_MARGIN
+    from kinpoly.motion.io import save_motion
+    from kinpoly.scene.sequence import save_sequence
+
+    run, seqs = kin
+    save_sequence(seqs[1], tmp_path / "scenes" / "walk.npz")
+    save_motion(_swaying_clip(40), tmp_path / "data" / "dataset-1_sway_normal_001.npz", fmt="clip")
+    save_motion(_swaying_clip(30), tmp_path / "data" / "dataset-1_sway_happy_001.npz", fmt="clip")
+    out = tmp_path / "run"
+    assert main(["uhc", "distill", "--data", str(tmp_path / "data"), "--run", str(out), "--test", "happy",
+                 "--cache", str(tmp_path / "cache"), "--iterations", "1", "--envs", "2", "--threads", "1",
+                 "--policy", "mlp", "--loop-scenes", str(tmp_path / "scenes"), "--loop-kin", str(run),
+                 "--loop-frames", "4", "--json"]) == 0
+    saved = _saved_distill_config(out)
+    assert saved.loop_estimate["contact_margin"] == DEFAULT_CONTACT_MARGIN
+    assert saved.loop_estimate["residual_down"] == saved.expert.residual_down == 0.0
+    # the recorded loop, not estimate's defaults of the day, is the one a resumed run labels
+    changed = dataclasses.replace(saved, loop_estimate={**saved.loop_estimate, "contact_margin": 0.002})
+    assert _loop_labeller(changed).config.contact_margin == 0.002
+    assert _loop_labeller(dataclasses.replace(saved, loop_estimate=None)).config.contact_margin == DEFAULT_CONTACT_MARGIN
+    assert main(["uhc", "distill", "--data", str(tmp_path / "data"), "--run", str(out), "--test", "happy",
+                 "--cache", str(tmp_path / "cache"), "--resume", "--iterations", "2", "--json"]) == 0
+    assert _saved_distill_config(out).loop_estimate == saved.loop_estimate

@@ -141,7 +141,7 @@ def cmd_uhc_train(args) -> None:
 
 def cmd_uhc_distill(args) -> None:
     """Train the controller by DAgger from the model-based teacher (checkpoints in --run; --resume)."""
-    from dataclasses import replace
+    from dataclasses import asdict, replace
 
     import torch
 
@@ -175,8 +175,13 @@ def cmd_uhc_distill(args) -> None:
                                              tip_max_deg=args.tip_deg),
                          expert=replace(config.expert, residual_down=_residual_down(args)))
         if args.loop_scenes:
+            from kinpoly.estimate import EstimateConfig
+
+            # the loop of estimate's defaults, recorded so that a resumed run keeps it when the defaults change
+            loop = EstimateConfig(residual_down=config.expert.residual_down)
             config = replace(config, loop_frames=args.loop_frames, loop_scenes=args.loop_scenes,
-                             loop_kin=_shipped(args.loop_kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"))
+                             loop_kin=_shipped(args.loop_kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"),
+                             loop_estimate=asdict(loop))
     loop = _loop_labeller(config if config is not None else _saved_distill_config(args.run))
     distiller = Distiller(clips, args.run, config, resume=args.resume, progress=_progress(args), scenes=scenes,
                           init=args.init, loop=loop)
@@ -215,9 +220,12 @@ def _loop_labeller(config):
     from kinpoly.loop_labels import LoopLabeller
     from kinpoly.scene.sequence import load_sequences
 
-    # the loop limits the residual as the teacher plans it (a run saved without the limit: the paper's)
+    if config.loop_estimate is not None:
+        loop = EstimateConfig(**config.loop_estimate)
+    else:  # a run saved before the record: today's defaults, the residual limited as the teacher plans it
+        loop = EstimateConfig(residual_down=config.expert.residual_down)
     return LoopLabeller(load_sequences(config.loop_scenes), config.loop_kin, config.expert, config.action_noise,
-                        config.seed + 7, EstimateConfig(residual_down=config.expert.residual_down))
+                        config.seed + 7, loop)
 
 
 #: ``kin train --mode init``'s defaults: updates and windows per update (docs/RESULTS.md, *pi_init on its own loss*)

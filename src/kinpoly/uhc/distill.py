@@ -39,7 +39,8 @@ a day (our PPO run: 1.4M samples, 5% held-out success). Here the policy (the sam
 - ``loop_frames`` n > 0 (ours): each iteration also labels n frames of the closed loop of ``kinpoly
   estimate`` (``loop_labels.LoopLabeller``: the kinematic policy ``loop_kin`` on the sequences under
   ``loop_scenes``, the student acting with ``action_noise``): states where the target is the kinematic
-  policy's next pose from the simulated one, not a clip's next frame.
+  policy's next pose from the simulated one, not a clip's next frame. The loop's settings (contact margin,
+  residual limit, ...) are recorded in ``loop_estimate`` when the run starts, so a resumed run keeps them.
 - Labels go to a ring buffer of ``buffer_size`` samples; ``updates_per_iteration`` Adam steps on
   minibatches minimise the Huber loss (squared below 1 action unit, linear above: rare large residual
   forces do not swamp the hinge targets) of the policy mean (normalised observations; the normaliser is
@@ -174,6 +175,7 @@ class DistillConfig:
     loop_frames: int = 0  # closed-loop frames labelled per iteration (ours; needs a LoopLabeller)
     loop_scenes: str | None = None  # the folder of egocentric sequences the LoopLabeller runs (a record)
     loop_kin: str | None = None  # its kinematic-policy checkpoint (a record)
+    loop_estimate: dict | None = None  # its loop's estimate.EstimateConfig as a dict (None: saved before the record)
     checkpoint_minutes: float = 5.0
     seed: int = 0
     expert: ExpertConfig = field(default_factory=ExpertConfig)
