@@ -178,10 +178,10 @@ def cmd_uhc_distill(args) -> None:
             from kinpoly.estimate import EstimateConfig
 
             # the loop of estimate's defaults, recorded so that a resumed run keeps it when the defaults change
-            loop = EstimateConfig(residual_down=config.expert.residual_down)
+            loop_config = EstimateConfig(residual_down=config.expert.residual_down)
             config = replace(config, loop_frames=args.loop_frames, loop_scenes=args.loop_scenes,
                              loop_kin=_shipped(args.loop_kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"),
-                             loop_estimate=asdict(loop))
+                             loop_estimate=asdict(loop_config))
     loop = _loop_labeller(config if config is not None else _saved_distill_config(args.run))
     distiller = Distiller(clips, args.run, config, resume=args.resume, progress=_progress(args), scenes=scenes,
                           init=args.init, loop=loop)
