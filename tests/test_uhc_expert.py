@@ -206,6 +206,16 @@ def test_distill_fits_the_expert_checkpoints_and_resumes(tmp_path):
     assert result.frames == 20
 
 
+def test_cli_distill_resume_names_a_run_folder_without_a_checkpoint_before_it_reads_the_data(tmp_path, capsys):
+    from kinpoly.cli.main import main
+
+    (tmp_path / "run").mkdir()
+    assert main(["uhc", "distill", "--data", str(tmp_path / "no data"), "--run", str(tmp_path / "run"),
+                 "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "no checkpoint.pt to resume from" in err and str(tmp_path / "run") in err
+
+
 def test_cli_distill_resume_and_eval_with_the_expert(tmp_path, capsys):
     import json
 

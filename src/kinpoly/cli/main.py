@@ -151,6 +151,7 @@ def cmd_uhc_distill(args) -> None:
 
     if args.threads:
         torch.set_num_threads(args.threads)  # the updates too: two runs on two cores do not contend
+    saved = _saved_distill_config(args.run) if args.resume else None  # (a bad run folder fails before the indexing)
     clips, test = _train_split(args)
     scenes = load_sequences(args.scenes) if args.scenes else []
     config = None
@@ -182,7 +183,7 @@ def cmd_uhc_distill(args) -> None:
             config = replace(config, loop_frames=args.loop_frames, loop_scenes=args.loop_scenes,
                              loop_kin=_shipped(args.loop_kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"),
                              loop_estimate=asdict(loop_config))
-    loop = _loop_labeller(config if config is not None else _saved_distill_config(args.run))
+    loop = _loop_labeller(config if config is not None else saved)
     distiller = Distiller(clips, args.run, config, resume=args.resume, progress=_progress(args), scenes=scenes,
                           init=args.init, loop=loop)
     if args.resume and args.iterations:
