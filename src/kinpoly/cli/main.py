@@ -176,13 +176,10 @@ def cmd_uhc_distill(args) -> None:
                                              tip_max_deg=args.tip_deg),
                          expert=replace(config.expert, residual_down=_residual_down(args)))
         if args.loop_scenes:
-            from kinpoly.estimate import EstimateConfig
-
             # the loop of estimate's defaults, recorded so that a resumed run keeps it when the defaults change
-            loop_config = EstimateConfig(residual_down=config.expert.residual_down)
             config = replace(config, loop_frames=args.loop_frames, loop_scenes=args.loop_scenes,
                              loop_kin=_shipped(args.loop_kin, SHIPPED_KIN, "kinematic policy", "`kinpoly kin train`"),
-                             loop_estimate=asdict(loop_config))
+                             loop_estimate=asdict(_distill_loop_config(config)))
     loop = _loop_labeller(config if config is not None else saved)
     distiller = Distiller(clips, args.run, config, resume=args.resume, progress=_progress(args), scenes=scenes,
                           init=args.init, loop=loop)
@@ -213,20 +210,25 @@ def _saved_distill_config(run):
     return distill_config_from_dict(saved["distill"])
 
 
+def _distill_loop_config(config):
+    """The ``EstimateConfig`` of a distillation config's loop: the recorded one, or (none recorded) estimate's
+    defaults with the residual limited as the teacher plans it."""
+    from kinpoly.estimate import EstimateConfig
+
+    if config.loop_estimate is not None:
+        return EstimateConfig(**config.loop_estimate)
+    return EstimateConfig(residual_down=config.expert.residual_down)
+
+
 def _loop_labeller(config):
     """The closed loop's labeller of a distillation config (``loop_frames`` > 0), else None."""
     if not config.loop_frames:
         return None
-    from kinpoly.estimate import EstimateConfig
     from kinpoly.loop_labels import LoopLabeller
     from kinpoly.scene.sequence import load_sequences
 
-    if config.loop_estimate is not None:
-        loop = EstimateConfig(**config.loop_estimate)
-    else:  # a run saved before the record: today's defaults, the residual limited as the teacher plans it
-        loop = EstimateConfig(residual_down=config.expert.residual_down)
     return LoopLabeller(load_sequences(config.loop_scenes), config.loop_kin, config.expert, config.action_noise,
-                        config.seed + 7, loop)
+                        config.seed + 7, _distill_loop_config(config))
 
 
 #: ``kin train --mode init``'s defaults: updates and windows per update (docs/RESULTS.md, *pi_init on its own loss*)
